@@ -1,0 +1,1 @@
+//! The constant-amplitude feedback loop.

@@ -1,0 +1,1 @@
+//! The tokio service: run queue, control API, recording, journal and watchdog.

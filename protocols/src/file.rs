@@ -1,0 +1,1 @@
+//! Protocol files (TOML) that users write; errors name the file, line and field.

@@ -1,0 +1,16 @@
+//! Experiment protocols for the vibrated granular layer.
+//!
+//! A protocol is plain data: steps ([`steps`]) such as quench, set Γ, ramp, wait, perturb and
+//! observe, read from files users write ([`file`]). On top of the steps sit the threshold searches
+//! for a_l and a_c ([`search`]), the hysteresis scan over frequency ([`scan`]) and the
+//! front-velocity measurement ([`front`]), which uses the image pipeline of [`phase`] to find the
+//! gaseous region in camera frames. Protocols run against a [`rig::Rig`], which the daemon
+//! implements on real instruments or on the simulator.
+
+pub mod file;
+pub mod front;
+pub mod phase;
+pub mod rig;
+pub mod scan;
+pub mod search;
+pub mod steps;

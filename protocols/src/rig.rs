@@ -1,0 +1,1 @@
+//! The rig a protocol runs against: set Γ, quench, perturb, observe.

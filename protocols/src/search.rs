@@ -1,0 +1,1 @@
+//! Adaptive Bayesian threshold searches for a_l and a_c.

@@ -1,0 +1,1 @@
+//! Protocol steps as plain data.

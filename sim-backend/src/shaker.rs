@@ -1,0 +1,1 @@
+//! The simulated shaker: amplifier → electrodynamic shaker → plate, with drift, noise, harmonics.
