@@ -32,4 +32,9 @@ pub trait Accelerometer {
     fn read_block(&mut self) -> Result<AccelBlock, Self::Error>;
     /// Samples per second.
     fn sample_rate_hz(&self) -> f64;
+    /// The channel's clipping level in g, if known: samples at or beyond it are saturated, and
+    /// the control loop aborts on them.
+    fn full_scale_g(&self) -> Option<f64> {
+        None
+    }
 }

@@ -1,1 +1,0 @@
-//! The simulated shaker: amplifier → electrodynamic shaker → plate, with drift, noise, harmonics.
