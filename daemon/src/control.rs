@@ -1,1 +1,0 @@
-//! The constant-amplitude feedback loop.
