@@ -44,8 +44,9 @@ pub struct ControlConfig {
     pub convergence: f64,
     /// Fraction taken on the way down (toward a lower amplitude; may be 1).
     pub convergence_down: f64,
-    /// Averaging weight of a new plant-gain estimate that is within noise of the old one.
-    pub gain_filter: f64,
+    /// Random-walk allowance of the plant gain per update (relative standard deviation): the
+    /// process noise of the gain's Kalman filter, so it follows drift.
+    pub gain_walk_rel: f64,
     /// A gain change beyond this many standard deviations of the estimate is taken at once.
     pub gain_jump_sigmas: f64,
     /// Relative noise of a demodulated reading when the instrument does not report one.
@@ -92,7 +93,7 @@ impl Default for ControlConfig {
             min_window_s: 0.05,
             convergence: 0.6,
             convergence_down: 0.9,
-            gain_filter: 0.15,
+            gain_walk_rel: 1e-4,
             gain_jump_sigmas: 4.0,
             demod_noise_rel: 0.002,
             ramp_rate_g_per_s: 1.0,
@@ -161,10 +162,11 @@ impl ControlConfig {
                 format!("{} must be in (0, 1]", self.convergence_down),
             );
         }
-        if !(self.gain_filter > 0.0 && self.gain_filter <= 1.0) {
+        if !(self.gain_walk_rel.is_finite() && self.gain_walk_rel > 0.0 && self.gain_walk_rel < 1.0)
+        {
             return bad(
-                "gain_filter",
-                format!("{} must be in (0, 1]", self.gain_filter),
+                "gain_walk_rel",
+                format!("{} must be in (0, 1)", self.gain_walk_rel),
             );
         }
         if !pos(self.gain_jump_sigmas) {
@@ -499,6 +501,8 @@ pub struct ControlLoop {
     output_on: bool,
     setpoint_g: f64,
     gain: Option<f64>,
+    /// Variance of the gain estimate, (g/V)².
+    gain_var: f64,
     check_gains: Vec<(f64, f64)>,
     last: Option<Measurement>,
     last_t_s: f64,
@@ -524,6 +528,7 @@ impl ControlLoop {
             output_on: false,
             setpoint_g: 0.0,
             gain: None,
+            gain_var: 0.0,
             check_gains: Vec::new(),
             last: None,
             last_t_s: f64::NEG_INFINITY,
@@ -877,6 +882,10 @@ impl ControlLoop {
                     return;
                 }
                 self.gain = Some(k);
+                // variance of a mean of the check windows
+                let var_rel =
+                    rest.iter().map(|g| g.1 * g.1).sum::<f64>() / (rest.len() as f64).powi(2);
+                self.gain_var = var_rel * k * k;
                 self.setpoint_g = m.amplitude_g.min(self.cfg.target_g);
                 self.state = LoopState::Ramping;
                 self.next_drive(m, window_s);
@@ -892,24 +901,31 @@ impl ControlLoop {
         }
     }
 
-    /// Noise-aware filter of the plant gain K = measured/drive.
+    /// Noise-aware filter of the plant gain K = measured/drive: a scalar Kalman filter whose
+    /// measurement variance comes from the lock-in's noise estimate (so low-amplitude windows
+    /// weigh little) and whose process noise lets it follow drift. An innovation beyond
+    /// `gain_jump_sigmas` standard deviations is a real change (a gain step): it is taken at once.
     fn update_gain(&mut self, m: Measurement, applied: f64) {
         if applied <= 0.0 {
             return;
         }
         let k_new = m.amplitude_g / applied;
+        let r = (m.sigma_g / applied).powi(2).max(1e-30);
         let Some(k) = self.gain else {
             self.gain = Some(k_new);
+            self.gain_var = r;
             return;
         };
-        let rel_sigma = m.sigma_g / m.amplitude_g.max(1e-300);
-        let jump = (k_new / k - 1.0).abs();
-        let k = if jump > self.cfg.gain_jump_sigmas * rel_sigma {
-            k_new
-        } else {
-            k + self.cfg.gain_filter * (k_new - k)
-        };
-        self.gain = Some(k);
+        let p = self.gain_var + (self.cfg.gain_walk_rel * k).powi(2);
+        let innovation = k_new - k;
+        if innovation.abs() > self.cfg.gain_jump_sigmas * (p + r).sqrt() {
+            self.gain = Some(k_new);
+            self.gain_var = r;
+            return;
+        }
+        let g = p / (p + r);
+        self.gain = Some(k + g * innovation);
+        self.gain_var = (1.0 - g) * p;
     }
 
     fn next_drive(&mut self, m: Measurement, window_s: f64) {
