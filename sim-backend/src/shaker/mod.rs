@@ -591,8 +591,13 @@ impl SimShaker {
 
     /// Advances virtual time by `dt_s` without reading the accelerometer (the plant still runs).
     pub fn advance(&mut self, dt_s: f64) {
-        let n = (dt_s * self.params.sample_rate_hz).round().max(0.0) as usize;
-        self.simulate(n, None);
+        let mut n = (dt_s * self.params.sample_rate_hz).round().max(0.0) as usize;
+        // In blocks, so the drift is evaluated as finely as when reading.
+        while n > 0 {
+            let k = n.min(self.params.block_len);
+            self.simulate(k, None);
+            n -= k;
+        }
     }
 
     fn dropped_out(&self) -> bool {
@@ -680,3 +685,6 @@ impl Accelerometer for SimShaker {
         Some(self.params.full_scale_g())
     }
 }
+
+#[cfg(test)]
+mod tests;
