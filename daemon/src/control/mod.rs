@@ -61,7 +61,8 @@ pub struct ControlConfig {
     pub max_up_step_frac: f64,
     /// Largest target the loop accepts, g (a limit checked before anything moves).
     pub max_target_g: f64,
-    /// Loop-check drive, V.
+    /// Loop-check drive, V; lowered so that a plant at the top of the plausible gain band would
+    /// reach only half the target.
     pub check_drive_volts: f64,
     /// Windows measured during the loop check (the first one is discarded as settling).
     pub check_updates: u32,
@@ -605,7 +606,12 @@ impl ControlLoop {
             return Err(ControlError::NotRunning { state: self.state });
         }
         self.state = LoopState::LoopCheck;
-        self.drive_volts = self.cfg.check_drive_volts;
+        // Even the most sensitive plausible plant must stay at half the target during the check.
+        let mut check = self.cfg.check_drive_volts;
+        if self.cfg.target_g > 0.0 {
+            check = check.min(0.5 * self.cfg.target_g / self.cfg.plausible_gain_g_per_volt[1]);
+        }
+        self.drive_volts = check;
         self.output_on = true;
         self.last_t_s = t_s;
         self.check_gains.clear();
@@ -1023,3 +1029,6 @@ impl ControlLoop {
         }
     }
 }
+
+#[cfg(test)]
+mod tests;

@@ -17,7 +17,9 @@ fn same_seed_same_bits_other_seed_other_bits() {
     let run = |seed| {
         let mut s = shaker(ShakerParams::default(), seed);
         drive(&mut s, 80.0, 0.5);
-        (0..4).flat_map(|_| s.read_block().unwrap().samples_g).collect::<Vec<f64>>()
+        (0..4)
+            .flat_map(|_| s.read_block().unwrap().samples_g)
+            .collect::<Vec<f64>>()
     };
     let (a, b, c) = (run(3), run(3), run(4));
     assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()));
@@ -44,7 +46,10 @@ fn true_fundamental_matches_analytic_steady_state() {
         let a1 = plate.harmonics[0].amplitude_m * w * w / G;
         assert!((a1 / exact - 1.0).abs() < 1e-12);
         let mass_line = 2.0 * 20.0 / 3.0 * v / G;
-        assert!((exact / mass_line - 1.0).abs() < 0.08, "{exact} vs {mass_line}");
+        assert!(
+            (exact / mass_line - 1.0).abs() < 0.08,
+            "{exact} vs {mass_line}"
+        );
     }
 }
 
@@ -129,7 +134,10 @@ fn gain_drift_and_step_scale_the_amplitude() {
     assert!((ratio - 1.01).abs() < 1e-4, "ratio {ratio}");
     let mut s = shaker(
         ShakerParams {
-            gain_step: Some(GainStep { pct: -5.0, at_s: 2.0 }),
+            gain_step: Some(GainStep {
+                pct: -5.0,
+                at_s: 2.0,
+            }),
             ..ShakerParams::default()
         },
         1,
