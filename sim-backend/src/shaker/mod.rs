@@ -510,6 +510,7 @@ impl SimShaker {
 
     /// Plays `n` samples through the plant; returns the samples the ADC reports (in g) if `out`
     /// is given.
+    #[allow(clippy::needless_range_loop)] // the 4×4 product reads like the algebra
     fn simulate(&mut self, n: usize, mut out: Option<&mut Vec<f64>>) {
         let fs = self.params.sample_rate_hz;
         let omega = TAU * self.freq_hz;
@@ -543,32 +544,54 @@ impl SimShaker {
         let inv_lsb = 1.0 / lsb;
         let to_g = lsb / self.params.accel_sensitivity_v_per_g;
         let (code_min, code_max) = (self.code_min, self.code_max);
+        // The hot loop works on locals (plant state and matrices, the truth fit) so that they
+        // stay in registers; they are written back at the end.
+        let (phi, gamma, cvec) = self.plant.matrices_and_output();
+        let (phi, gamma, cvec) = (*phi, *gamma, *cvec);
+        let mut x = self.plant.state();
+        let mut fit = self.cycle_fit;
+        let mut count = self.cycle_count;
+        let cycle_len = self.cycle_len;
+        let mut index = self.sample_index;
+        // Adding and subtracting 1.5·2^52 rounds to the nearest integer (ties to even) for
+        // |v| < 2^51, without a libm call.
+        const ROUND: f64 = 6_755_399_441_055_744.0;
         for _ in 0..n {
             let u = a * s;
-            let gain = if self.sample_index >= step_index {
+            let gain = if index >= step_index {
                 base_gain * step_factor
             } else {
                 base_gain
             };
             let current = gain * (u + h2 * u * u + h3 * u * u * u);
-            let accel_g = self.plant.step(current) * inv_g;
+            let mut nx = [0.0; 4];
+            for i in 0..4 {
+                nx[i] = phi[i][0] * x[0]
+                    + phi[i][1] * x[1]
+                    + phi[i][2] * x[2]
+                    + phi[i][3] * x[3]
+                    + gamma[i] * current;
+            }
+            x = nx;
+            let accel_g =
+                (cvec[0] * x[0] + cvec[1] * x[1] + cvec[2] * x[2] + cvec[3] * x[3]) * inv_g;
 
             // Truth: fit over the drive cycle, on the drive's own phase.
-            self.cycle_fit.add(accel_g, c, s);
-            self.cycle_count += 1;
-            if self.cycle_count == self.cycle_len {
-                if let Some((ac, bs)) = self.cycle_fit.solve() {
+            fit.add(accel_g, c, s);
+            count += 1;
+            if count == cycle_len {
+                if let Some((ac, bs)) = fit.solve() {
                     self.true_fundamental_g = (ac * ac + bs * bs).sqrt();
                     self.true_phase_rad = (-bs).atan2(ac);
                 }
                 if self.record_truth {
                     self.truth.push(TruthSample {
-                        t_s: (self.sample_index + 1) as f64 / fs,
+                        t_s: (index + 1) as f64 / fs,
                         amplitude_g: self.true_fundamental_g,
                     });
                 }
-                self.cycle_count = 0;
-                self.cycle_fit = CycleFit::default();
+                count = 0;
+                fit = CycleFit::default();
             }
 
             if let Some(out) = out.as_deref_mut() {
@@ -577,16 +600,20 @@ impl SimShaker {
                     let z: f64 = StandardNormal.sample(&mut self.rng);
                     volts += noise_v * z;
                 }
-                let code = (volts * inv_lsb).round().clamp(code_min, code_max);
+                let code = ((volts * inv_lsb).clamp(code_min, code_max) + ROUND) - ROUND;
                 out.push(code * to_g);
             }
 
-            // Advance the drive oscillator by one sample (rotation; renormalised per block).
+            // Advance the drive oscillator by one sample (rotation; re-seeded every block).
             let s_next = s * dc + c * ds;
             c = c * dc - s * ds;
             s = s_next;
-            self.sample_index += 1;
+            index += 1;
         }
+        self.plant.set_state(x);
+        self.cycle_fit = fit;
+        self.cycle_count = count;
+        self.sample_index = index;
     }
 
     /// Advances virtual time by `dt_s` without reading the accelerometer (the plant still runs).

@@ -269,6 +269,16 @@ impl Plant {
         self.x
     }
 
+    /// Sets the state (the simulator's hot loop keeps it in locals).
+    pub fn set_state(&mut self, x: [f64; 4]) {
+        self.x = x;
+    }
+
+    /// Φ, Γ and the output row C (payload acceleration = C x).
+    pub fn matrices_and_output(&self) -> (&Mat<4>, &[f64; 4], &[f64; 4]) {
+        (&self.phi, &self.gamma, &self.c)
+    }
+
     /// Exact steady-state response of the *sampled* system to a sampled sine current at ω:
     /// (re, im) with i[n] = sin(ω n T) giving a[n] = |H| sin(ω n T + arg H), in (m/s²)/A.
     pub fn accel_response(&self, omega: f64) -> (f64, f64) {
