@@ -197,3 +197,34 @@ fn blocks_are_contiguous() {
     let b = s.read_block().unwrap();
     assert!((b.t0_s - (a.t0_s + a.duration_s())).abs() < 1e-12);
 }
+
+/// `true_plate()` is the waveform the simulation actually plays: at steady state, the noise-free
+/// ADC samples (31-bit, LSB 9 nV) equal the HarmonicPlate's acceleration at the sample times, to
+/// 1e-6 g (the discrete steady state is exact; what remains is the 3 s-old transient, e^-37).
+/// This pins the plate's phase on the shaker's clock for the bead physics.
+#[test]
+fn true_plate_reproduces_the_simulated_waveform_in_time() {
+    use crate::plate::PlateMotion;
+    let p = ShakerParams {
+        noise_g: 0.0,
+        adc_bits: 31,
+        adc_full_scale_volts: 10.0, // 6 g must not clip
+        ..ShakerParams::default()
+    };
+    let mut s = shaker(p, 1);
+    s.set_frequency_hz(55.0).unwrap();
+    s.advance(0.0123); // so the drive does not start at t = 0
+    s.set_frequency_hz(73.0).unwrap(); // exercise the phase offset
+    s.set_amplitude_volts(4.5).unwrap(); // large drive: visible 2nd/3rd harmonics
+    s.set_output(true).unwrap();
+    s.advance(3.0);
+    let plate = s.true_plate();
+    let b = s.read_block().unwrap();
+    let mut worst: f64 = 0.0;
+    for (i, y) in b.samples_g.iter().enumerate() {
+        let a = plate.state(b.time_of(i)).a_m_per_s2 / G;
+        worst = worst.max((a - y).abs());
+    }
+    assert!(worst < 1e-6, "worst deviation {worst} g");
+    assert!(plate.accel_bound_m_per_s2() / G > 6.0);
+}
