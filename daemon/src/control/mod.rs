@@ -600,11 +600,24 @@ impl ControlLoop {
         }
     }
 
-    /// Starts the loop check at time `t_s`: the drive goes to the check level.
+    /// Starts the loop check at time `t_s` (the accelerometer clock's current time): the drive
+    /// goes to the check level. Allowed when idle or stopped (after a ramp down: every start
+    /// checks the loop again); after an abort, [`ControlLoop::reset`] first.
     pub fn start(&mut self, t_s: f64) -> Result<ControlOutput, ControlError> {
-        if self.state != LoopState::Idle {
+        if !matches!(self.state, LoopState::Idle | LoopState::Stopped) {
             return Err(ControlError::NotRunning { state: self.state });
         }
+        // A new sample stream: continuity is checked from its first block on.
+        self.lockin = None;
+        self.gain = None;
+        self.last = None;
+        self.setpoint_g = 0.0;
+        self.missed = 0;
+        self.warn_count = 0;
+        self.abort_count = 0;
+        self.limit_count = 0;
+        self.warning = false;
+        self.abort_reason = None;
         self.state = LoopState::LoopCheck;
         // Even the most sensitive plausible plant must stay at half the target during the check.
         let mut check = self.cfg.check_drive_volts;
@@ -615,28 +628,25 @@ impl ControlLoop {
         self.output_on = true;
         self.last_t_s = t_s;
         self.check_gains.clear();
-        if let Some(li) = self.lockin.as_mut() {
-            li.restart_at(t_s);
-        }
         Ok(self.output())
     }
 
     /// Moves the target to `target_g` while running: the setpoint ramps there at the ramp rate;
-    /// upward it is approached from below, downward from above (never crossing it). Idle: just
-    /// sets the target for the coming start.
+    /// upward it is approached from below, downward from above (never crossing it). Idle or
+    /// stopped: sets the target for the next start. Aborted: refused until [`ControlLoop::reset`].
     pub fn set_target_g(&mut self, target_g: f64) -> Result<(), ControlError> {
         let mut cfg = self.cfg.clone();
         cfg.target_g = target_g;
         cfg.validate()?;
         match self.state {
-            LoopState::Idle | LoopState::LoopCheck => {}
+            LoopState::Idle | LoopState::LoopCheck | LoopState::Stopped => {}
             LoopState::Ramping | LoopState::Holding | LoopState::RampingDown => {
                 self.state = LoopState::Ramping;
                 self.warn_count = 0;
                 self.abort_count = 0;
                 self.warning = false;
             }
-            LoopState::Stopped | LoopState::Aborted => {
+            LoopState::Aborted => {
                 return Err(ControlError::NotRunning { state: self.state });
             }
         }
@@ -659,6 +669,16 @@ impl ControlLoop {
             }
             _ => {}
         }
+    }
+
+    /// Clears an abort (an operator has seen it): back to idle, drive 0, output off. The reason
+    /// stays readable in [`ControlLoop::abort_reason`] until the next start.
+    pub fn reset(&mut self) {
+        if self.state == LoopState::Aborted {
+            self.state = LoopState::Idle;
+        }
+        self.drive_volts = 0.0;
+        self.output_on = false;
     }
 
     /// Aborts: drive 0, output off, at once.

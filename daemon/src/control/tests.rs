@@ -160,6 +160,16 @@ fn nan_and_stale_blocks_abort() {
     lp.update(&block(0.0, 0.0));
     let out = lp.update(&block(0.25, 0.0));
     assert_eq!(out.abort_reason.map(|r| r.code()), Some("missing_samples"));
+
+    // An aborted loop refuses to start until reset; then it starts a fresh stream.
+    assert!(lp.start(1.0).is_err());
+    assert!(lp.set_target_g(0.5).is_err());
+    lp.reset();
+    assert_eq!(lp.state(), LoopState::Idle);
+    let out = lp.start(1.0).unwrap();
+    assert_eq!(out.state, LoopState::LoopCheck);
+    assert!(out.abort_reason.is_none());
+    assert!(lp.update(&block(1.0, 0.0)).abort_reason.is_none());
 }
 
 /// Changing the set point while running: up is approached from below, down from above, and
@@ -208,6 +218,16 @@ fn set_target_and_ramp_down_approach_without_crossing() {
     assert_eq!(sim.effective_drive_volts(), 0.0);
     // the ramp down took about 0.6 g / (1 g/s)
     assert!(out.last.t_s < 9.0 + 0.6 + 0.3, "{}", out.last.t_s);
+
+    // A stopped loop starts again (with a new loop check) after the shaker idled unread.
+    sim.advance(2.0);
+    lp.set_target_g(0.8).unwrap(); // for the next start
+    let t = sim.time_s();
+    start(&mut lp, &mut sim, t).unwrap();
+    assert_eq!(lp.state(), LoopState::LoopCheck);
+    run_for(&mut lp, &mut sim, t + 3.0, |_, _, _| {}).unwrap();
+    assert_eq!(lp.state(), LoopState::Holding);
+    assert!((sim.true_fundamental_g() / 0.8 - 1.0).abs() < 1e-3);
 }
 
 /// The demodulated entry (an SR830's R, θ): a plant of gain 1.7 g/V with 0.05 % reading noise
