@@ -755,13 +755,16 @@ impl ControlLoop {
                     full_scale_g: fs,
                 });
             }
-            self.process(Measurement {
-                t_s: w.t_end_s,
-                amplitude_g: w.amplitude_g,
-                phase_rad: w.phase_rad,
-                thd: Some(w.thd),
-                sigma_g: w.amplitude_sigma_g,
-            });
+            self.process(
+                Measurement {
+                    t_s: w.t_end_s,
+                    amplitude_g: w.amplitude_g,
+                    phase_rad: w.phase_rad,
+                    thd: Some(w.thd),
+                    sigma_g: w.amplitude_sigma_g,
+                },
+                before,
+            );
             if !self.is_running() {
                 break;
             }
@@ -790,17 +793,22 @@ impl ControlLoop {
             return self.abort(AbortReason::NotANumber { t_s: reading.t_s });
         }
         self.last_t_s = reading.t_s;
+        // The reading was taken with the drive of the last answer.
+        let applied = self.drive_volts;
         let sigma = reading
             .amplitude_sigma_g
             .filter(|s| s.is_finite() && *s >= 0.0)
             .unwrap_or(self.cfg.demod_noise_rel * reading.amplitude_g.abs());
-        self.process(Measurement {
-            t_s: reading.t_s,
-            amplitude_g: reading.amplitude_g,
-            phase_rad: reading.phase_rad,
-            thd: reading.thd,
-            sigma_g: sigma,
-        });
+        self.process(
+            Measurement {
+                t_s: reading.t_s,
+                amplitude_g: reading.amplitude_g,
+                phase_rad: reading.phase_rad,
+                thd: reading.thd,
+                sigma_g: sigma,
+            },
+            applied,
+        );
         self.output()
     }
 
@@ -856,7 +864,8 @@ impl ControlLoop {
     }
 
     /// One control update from one measurement.
-    fn process(&mut self, m: Measurement) {
+    /// `applied` is the drive that was in effect while `m` was measured.
+    fn process(&mut self, m: Measurement, applied: f64) {
         self.updates += 1;
         self.updated = true;
         self.missed = 0;
@@ -865,7 +874,6 @@ impl ControlLoop {
             return;
         }
         self.last = Some(m);
-        let applied = self.drive_volts;
         let window_s = self
             .lockin
             .as_ref()

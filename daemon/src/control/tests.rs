@@ -380,3 +380,32 @@ mod properties {
         }
     }
 }
+
+/// Blocks that do not match the update window (137 samples against 500, and 1200 against 500 so
+/// that one block completes two windows): the loop still holds 0.93 g at 80 Hz within the
+/// issue's bounds; windows that straddle a drive change are discarded, not mixed.
+#[test]
+fn holds_with_blocks_of_any_length() {
+    for block_len in [137, 1200] {
+        let mut sim = SimShaker::new(
+            ShakerParams {
+                block_len,
+                gain_drift_pct_per_min: 1.0,
+                ..ShakerParams::default()
+            },
+            4,
+        )
+        .unwrap();
+        let mut lp = ControlLoop::new(ControlConfig::new(80.0, 0.93)).unwrap();
+        sim.set_record_truth(true);
+        start(&mut lp, &mut sim, 0.0).unwrap();
+        run_for(&mut lp, &mut sim, 12.0, |_, _, _| {}).unwrap();
+        let truth = sim.drain_truth();
+        let m = super::sim::metrics(&truth, 0.93, None);
+        let ctx = format!("block {block_len}: {m:?}");
+        println!("{ctx} updates {}", lp.updates());
+        assert_eq!(lp.state(), LoopState::Holding, "{ctx}");
+        assert!(m.rms_error_pct.unwrap() <= 0.1, "{ctx}");
+        assert!(m.overshoot_pct <= 0.2, "{ctx}");
+    }
+}
