@@ -265,6 +265,42 @@ fn demodulated_readings_drive_the_loop() {
     assert_eq!(out.abort_reason.map(|r| r.code()), Some("stale_samples"));
 }
 
+/// Warning and abort bands count only when exceeded for N updates in a row: readings 3 % high
+/// raise the warning on the 3rd update; 15 % high abort on the 3rd, with the drive at 0.
+#[test]
+fn warning_and_abort_bands_are_held_for_n_updates() {
+    let mut lp = ControlLoop::new(ControlConfig::new(80.0, 0.93)).unwrap();
+    let mut out = lp.start(0.0).unwrap();
+    let mut t = 0.0;
+    let mut read = |lp: &mut ControlLoop, g: f64| {
+        t += 0.05;
+        lp.update_demodulated(&DemodReading {
+            t_s: t,
+            amplitude_g: g,
+            phase_rad: 0.0,
+            thd: None,
+            amplitude_sigma_g: Some(1e-4),
+        })
+    };
+    while out.state != LoopState::Holding {
+        let g = 1.5 * out.drive_volts;
+        out = read(&mut lp, g);
+        assert!(out.updates < 100);
+    }
+    for n in 1..=3 {
+        out = read(&mut lp, 0.93 * 1.03);
+        assert_eq!(out.warning, n == 3, "update {n}");
+    }
+    out = read(&mut lp, 0.93);
+    assert!(!out.warning);
+    for n in 1..=3 {
+        out = read(&mut lp, 0.93 * 1.15);
+        assert_eq!(out.state == LoopState::Aborted, n == 3, "update {n}");
+    }
+    assert_eq!(out.abort_reason.map(|r| r.code()), Some("abort_band"));
+    assert_eq!((out.drive_volts, out.output_on), (0.0, false));
+}
+
 /// A timeout from the accelerometer counts as a missed update; one aborts by default.
 #[test]
 fn a_timeout_is_a_missed_update() {
@@ -318,7 +354,8 @@ mod properties {
         /// Over random plants (resonances, masses, amplifier gain over 4 decades, noise, drift),
         /// frequencies and targets, the loop either holds the target (within 1 % at the end and
         /// never more than 1 % above it) or stops cleanly (aborted with a reason, drive 0,
-        /// output off) — it never runs away, never commands NaN or more than its limit.
+        /// output off) — it never runs away, never commands NaN, more than its limit or a
+        /// step beyond the slew limit.
         #[test]
         fn holds_or_stops_cleanly(
             suspension_hz in 3.0f64..30.0,
@@ -350,12 +387,16 @@ mod properties {
             sim.set_record_truth(true);
             start(&mut lp, &mut sim, 0.0).unwrap();
             let max_drive = lp.config().max_drive_volts;
+            let max_step = lp.config().max_slew_volts_per_s * 0.05 * 1.25; // windows ≤ 62.5 ms
             let mut peak: f64 = 0.0;
             let mut bad_drive = None;
+            let mut prev = 0.0;
             run_for(&mut lp, &mut sim, 6.0, |out, _, sim| {
-                if !(out.drive_volts.is_finite() && out.drive_volts <= max_drive) {
+                let slewed = out.output_on && (out.drive_volts - prev).abs() > max_step;
+                if !(out.drive_volts.is_finite() && out.drive_volts <= max_drive) || slewed {
                     bad_drive = Some(out.drive_volts);
                 }
+                prev = out.drive_volts;
                 for t in sim.drain_truth() {
                     peak = peak.max(t.amplitude_g);
                 }
