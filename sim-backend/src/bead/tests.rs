@@ -1,0 +1,244 @@
+//! Analytic checks of the single-bead model, for both methods.
+
+use super::exact::ExactBead;
+use super::*;
+use crate::G;
+
+fn cfg(params: BeadParams, method: Method, transient_s: f64, duration_s: f64) -> RunConfig {
+    RunConfig {
+        params,
+        method,
+        transient_s,
+        duration_s,
+        seed: 1,
+        drop_height_m: None,
+        record_impacts: 0,
+    }
+}
+
+fn unperturbed(accel_g: f64) -> BeadParams {
+    BeadParams {
+        accel_g,
+        perturb_rate_hz: 0.0,
+        ..BeadParams::default()
+    }
+}
+
+#[test]
+fn locked_bead_has_energy_e0() {
+    // Below 1 g a bead riding the plate stays there; over whole periods its mean energy is E0
+    // exactly (closed-form integral, so only round-off: 1e-12 relative).
+    let p = unperturbed(0.9);
+    let s = run(&cfg(p, Method::Exact, 0.0, 100.0 / p.freq_hz)).unwrap();
+    assert!(
+        (s.mean_energy - s.e0).abs() < 1e-12 * s.e0,
+        "{} vs {}",
+        s.mean_energy,
+        s.e0
+    );
+    assert_eq!(s.impacts, 0);
+    assert_eq!(s.locked_fraction, 1.0);
+    assert_eq!(s.first_lock_time_s, Some(0.0));
+    // The fixed-step average samples a trigonometric polynomial of degree 2 on 250 points per
+    // period: exact up to round-off too.
+    let s = run(&cfg(
+        p,
+        Method::FixedStep { dt_s: 5e-5 },
+        0.0,
+        100.0 / p.freq_hz,
+    ))
+    .unwrap();
+    assert!(
+        (s.mean_energy - s.e0).abs() < 1e-9 * s.e0,
+        "{} vs {}",
+        s.mean_energy,
+        s.e0
+    );
+}
+
+#[test]
+fn e0_and_e1_formulas() {
+    let p = BeadParams::default();
+    let a = 0.9 * G;
+    assert!((p.e0() - a * a / (16.0 * std::f64::consts::PI.powi(2) * 6400.0)).abs() < 1e-18);
+    assert!((p.e1() - G * G / (8.0 * 6400.0)).abs() < 1e-18);
+}
+
+#[test]
+fn dropped_on_a_still_plate_comes_to_rest_in_finite_time() {
+    // Still plate: constant gravity, so the geometric series is exact: flights 2u_k/g with
+    // u_k = αᵏ u₀, u₀ = √(2gh); rest at t_fall (1 + 2α/(1−α)) = √(2h/g)(1+α)/(1−α).
+    let h = 0.01;
+    let alpha = 0.9;
+    let p = BeadParams {
+        accel_g: 0.0,
+        perturb_rate_hz: 0.0,
+        alpha_plate: alpha,
+        ..BeadParams::default()
+    };
+    let mut c = cfg(p, Method::Exact, 0.0, 2.0);
+    c.drop_height_m = Some(h);
+    c.record_impacts = 10;
+    let s = run(&c).unwrap();
+    let t_rest = (2.0 * h / G).sqrt() * (1.0 + alpha) / (1.0 - alpha);
+    let t_lock = s.first_lock_time_s.unwrap();
+    assert!((t_lock - t_rest).abs() < 1e-14, "{t_lock} vs {t_rest}");
+    assert_eq!(s.chatter_locks, 1, "the infinite sequence is summed once");
+    assert!((s.impact_times[0] - (2.0 * h / G).sqrt()).abs() < 1e-15);
+    assert!((s.impact_speeds[0] - (2.0 * G * h).sqrt()).abs() < 1e-14);
+    // Energy: after rest, E = 0 on the (still, z = 0) plate; before, E = g h in flight.
+    assert!(s.mean_energy < G * h);
+}
+
+#[test]
+fn chatter_summation_agrees_with_impact_by_impact() {
+    // A slowly vibrating plate (J > 0): summed chatter vs impacts followed one by one down to the
+    // clock's resolution. The bound of the module docs says the true lock time lies in
+    // [t, t + Δ₊] ⊂ [t, t + 2Δ₀]; the two runs must agree within that.
+    let p = BeadParams {
+        freq_hz: 5.0,
+        accel_g: 0.3,
+        perturb_rate_hz: 0.0,
+        ..BeadParams::default()
+    };
+    let mut c = cfg(p, Method::Exact, 0.0, 1.0);
+    c.drop_height_m = Some(1e-3);
+    let mut a = ExactBead::new(p.plate(), &c);
+    let mut b = ExactBead::new(p.plate(), &c);
+    b.set_chatter_summation(false);
+    a.advance_to(1.0);
+    b.advance_to(1.0);
+    let (sa, sb) = (a.stats(), b.stats());
+    let (ta, tb) = (sa.first_lock_time_s.unwrap(), sb.first_lock_time_s.unwrap());
+    assert!(
+        sa.impacts + 50 < sb.impacts,
+        "{} vs {}",
+        sa.impacts,
+        sb.impacts
+    );
+    // The impact-by-impact lock time (its own error: round-off) lies in the proven window.
+    let (t_start, d0, dplus) = sa.last_chatter_window.unwrap();
+    assert_eq!(ta, t_start + d0);
+    assert!(
+        tb >= t_start && tb <= t_start + dplus,
+        "{tb} not in [{t_start}, +{dplus}]"
+    );
+    assert!((ta - tb).abs() <= dplus);
+    let e = (sa.energy_integral - sb.energy_integral).abs();
+    assert!(
+        e <= sa.energy_integral_error_bound + 1e-12,
+        "{e} vs bound {}",
+        sa.energy_integral_error_bound
+    );
+}
+
+#[test]
+fn period1_orbit_exists_only_above_threshold() {
+    let alpha = 0.9;
+    let g1 = period1_threshold_g(alpha);
+    assert!((g1 - std::f64::consts::PI * 0.1 / 1.9).abs() < 1e-15);
+    let at = |a: f64| BeadParams {
+        accel_g: a,
+        alpha_plate: alpha,
+        ..unperturbed(a)
+    };
+    assert!(period1_orbit(&at(g1 * 0.999)).is_none());
+    assert!(period1_orbit(&at(g1 * 1.001)).is_some());
+    // Below the threshold the best attempt (take-off g/(2f) at the plate's fastest upward
+    // phase) cannot be sustained: the bead ends up locked.
+    let p = at(0.9 * g1);
+    let c = cfg(p, Method::Exact, 0.0, 5.0);
+    let mut b = ExactBead::new(p.plate(), &c);
+    let omega = std::f64::consts::TAU * p.freq_hz;
+    let t0 = 0.75 / p.freq_hz; // v_p = −Xω sin(ωt) is maximal at ωt = 3π/2
+    assert!((b.plate().velocity_m_per_s(t0) - p.plate().amplitude_m * omega).abs() < 1e-12);
+    b.set_flight(t0, b.plate().position_m(t0), G / (2.0 * p.freq_hz));
+    b.advance_to(5.0);
+    assert!(b.stats().first_lock_time_s.is_some());
+}
+
+#[test]
+fn period1_orbit_takes_off_at_g_over_2f() {
+    // Start on the analytic period-1 orbit and check that the simulation repeats it: an impact
+    // every period, each with approach speed v' + v_p, v' = g/(2f). The orbit is stable here, so
+    // round-off stays at round-off: 1e-9 relative is generous.
+    let alpha = 0.9;
+    let p = BeadParams {
+        accel_g: 0.4,
+        alpha_plate: alpha,
+        ..unperturbed(0.4)
+    };
+    let (v_takeoff, v_plate) = period1_orbit(&p).unwrap();
+    assert!((v_takeoff - G / (2.0 * p.freq_hz)).abs() < 1e-15);
+    let plate = p.plate();
+    let omega = std::f64::consts::TAU * p.freq_hz;
+    // v_p = −Xω sin(ωt) = v_plate with the plate decelerating upward motion (ωt in (3π/2, 2π)):
+    // the stable branch.
+    let phase = 2.0 * std::f64::consts::PI - (v_plate / (plate.amplitude_m * omega)).asin();
+    let t0 = phase / omega;
+    let mut c = cfg(p, Method::Exact, 0.0, 3.0);
+    c.record_impacts = 200;
+    let mut b = ExactBead::new(plate, &c);
+    b.set_flight(t0, plate.position_m(t0), v_takeoff);
+    b.advance_to(t0 + 150.5 / p.freq_hz);
+    let s = b.stats();
+    assert_eq!(s.impacts, 150);
+    for (k, (&t, &u)) in s
+        .impact_times_s
+        .iter()
+        .zip(&s.impact_speeds_m_per_s)
+        .enumerate()
+    {
+        let expect_t = t0 + (k + 1) as f64 / p.freq_hz;
+        assert!(
+            (t - expect_t).abs() < 1e-9 / p.freq_hz,
+            "impact {k}: {t} vs {expect_t}"
+        );
+        assert!(
+            (u - (v_takeoff + v_plate)).abs() < 1e-9 * v_takeoff,
+            "impact {k}: {u}"
+        );
+    }
+}
+
+#[test]
+fn both_methods_see_the_same_perturbations() {
+    let p = BeadParams {
+        perturb_rate_hz: 500.0,
+        ..BeadParams::default()
+    };
+    let a = run(&cfg(p, Method::Exact, 0.0, 2.0)).unwrap();
+    let b = run(&cfg(p, Method::FixedStep { dt_s: 5e-5 }, 0.0, 2.0)).unwrap();
+    assert_eq!(a.perturbations, b.perturbations);
+    assert!(a.perturbations > 800);
+    // Same seed, same bits.
+    let a2 = run(&cfg(p, Method::Exact, 0.0, 2.0)).unwrap();
+    assert_eq!(a.mean_energy.to_bits(), a2.mean_energy.to_bits());
+}
+
+#[test]
+fn bad_parameters_are_named() {
+    let mut c = RunConfig::default();
+    c.params.alpha_plate = 1.5;
+    let e = run(&c).unwrap_err();
+    assert!(e.to_string().contains("alpha_plate"), "{e}");
+    let mut c = RunConfig::default();
+    c.params.freq_hz = f64::NAN;
+    assert!(run(&c).unwrap_err().to_string().contains("freq_hz"));
+    let mut c = RunConfig::default();
+    c.method = Method::FixedStep { dt_s: 1.0 };
+    assert!(run(&c).unwrap_err().to_string().contains("dt_s"));
+    let mut c = RunConfig::default();
+    c.duration_s = 0.0;
+    assert!(run(&c).unwrap_err().to_string().contains("duration_s"));
+    assert!(log_space(0.0, 1.0, 3).is_err());
+}
+
+#[test]
+fn log_space_endpoints() {
+    let v = log_space(0.1, 8000.0, 25).unwrap();
+    assert_eq!(v.len(), 25);
+    assert_eq!(v[0], 0.1);
+    assert_eq!(v[24], 8000.0);
+    assert!((v[12] - (0.1f64 * 8000.0).sqrt()).abs() < 1e-9);
+}
