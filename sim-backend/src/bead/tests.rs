@@ -225,11 +225,15 @@ fn bad_parameters_are_named() {
     let mut c = RunConfig::default();
     c.params.freq_hz = f64::NAN;
     assert!(run(&c).unwrap_err().to_string().contains("freq_hz"));
-    let mut c = RunConfig::default();
-    c.method = Method::FixedStep { dt_s: 1.0 };
+    let c = RunConfig {
+        method: Method::FixedStep { dt_s: 1.0 },
+        ..RunConfig::default()
+    };
     assert!(run(&c).unwrap_err().to_string().contains("dt_s"));
-    let mut c = RunConfig::default();
-    c.duration_s = 0.0;
+    let c = RunConfig {
+        duration_s: 0.0,
+        ..RunConfig::default()
+    };
     assert!(run(&c).unwrap_err().to_string().contains("duration_s"));
     assert!(log_space(0.0, 1.0, 3).is_err());
 }
