@@ -15,7 +15,7 @@ pub mod perturber;
 pub mod serial;
 
 pub use accel::{AccelBlock, Accelerometer};
-pub use camera::{Camera, Frame};
+pub use camera::{Camera, Frame, FrameLayoutError};
 pub use drive::DriveSource;
 pub use error::{Error, ErrorKind};
 pub use perturber::{PerturbKick, Perturber};
