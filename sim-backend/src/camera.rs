@@ -305,8 +305,10 @@ mod tests {
 
     #[test]
     fn bad_settings_are_refused() {
-        let mut cfg = CameraConfig::default();
-        cfg.frame_rate_hz = 120.0;
+        let mut cfg = CameraConfig {
+            frame_rate_hz: 120.0,
+            ..CameraConfig::default()
+        };
         assert!(matches!(
             SimCamera::new(cfg.clone(), R),
             Err(CameraConfigError::FrameRate(_))
