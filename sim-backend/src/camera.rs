@@ -11,6 +11,7 @@
 //! The simulator's ground truth for the gaseous region, which the image pipeline is checked
 //! against, lives in [`truth`].
 
+pub mod synthetic;
 pub mod truth;
 
 use rand::{SeedableRng, rngs::StdRng};
