@@ -137,7 +137,7 @@ fn check_samples(samples: &[FrontSample]) -> Result<(), FitError> {
 /// least-squares slope through the origin of the smoothed points whose area is in range.
 pub fn fit_beta(samples: &[FrontSample], cfg: &BetaConfig) -> Result<BetaFit, FitError> {
     let w = cfg.window;
-    if w == 0 || w % 2 == 0 {
+    if w == 0 || w.is_multiple_of(2) {
         return Err(FitError::Window(w));
     }
     check_samples(samples)?;
