@@ -1,1 +1,390 @@
-//! The rig a protocol runs against: set Γ, quench, perturb, observe.
+//! The rig a protocol runs against: set Γ (from below, through the loop), ramp, quench,
+//! perturb, advance time, observe the moving fraction or gas area.
+//!
+//! [`Rig`] is what a protocol needs and no more: the daemon implements it on real instruments
+//! or on the simulator (`shaker_daemon::rig`). The ramp, the approach from below and the quench
+//! have default implementations in terms of [`Rig::set_drive`] and [`Rig::advance`]; a rig may
+//! override them (the simulator replaces the quench by a copy of a quenched snapshot).
+//! [`synthetic::PsychometricRig`] is a cheap stand-in with known thresholds, for testing
+//! searches, scans and the daemon's queue without the bead layer.
+
+use shaker_drivers::ErrorKind;
+
+use crate::steps::{LimitError, Limits, Observable, PerturbKick, Quench, RampWatch};
+
+/// Why a rig refused or failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RigError {
+    #[error("limit: {0}")]
+    Limit(#[from] LimitError),
+    #[error("{what} is not available on this rig")]
+    Unsupported { what: &'static str },
+    #[error("interlock: {0}")]
+    Interlock(String),
+    #[error("instrument ({kind}): {message}")]
+    Instrument { kind: ErrorKind, message: String },
+    #[error("simulation: {0}")]
+    Simulation(String),
+    #[error("aborted: {0}")]
+    Aborted(String),
+}
+
+/// One look at the layer.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Observation {
+    /// Rig time, s.
+    pub t_s: f64,
+    /// Fraction of beads moving (ground truth) or of the plate area that is gas (camera).
+    pub moving_fraction: f64,
+    /// Area of the gaseous region, if the rig measures it.
+    pub gas_area_cm2: Option<f64>,
+    /// Nothing moves and nothing can start to move without a kick (the simulator's layer fully
+    /// asleep). A physical rig never knows this and always says `false`.
+    pub settled: bool,
+}
+
+/// What a protocol needs from a rig. All times are rig time (virtual on the simulator).
+pub trait Rig {
+    /// The shaker's limits (Γ, frequency range, ramp rate, perturber).
+    fn limits(&self) -> Limits;
+    /// Current rig time, s.
+    fn time_s(&self) -> f64;
+    /// The Γ currently commanded (0 = off).
+    fn commanded_accel_g(&self) -> f64;
+    /// The frequency currently commanded.
+    fn commanded_freq_hz(&self) -> f64;
+    /// Sets the loop's target now (0 g = off). Callers ramp; this does not.
+    fn set_drive(&mut self, freq_hz: f64, accel_g: f64) -> Result<(), RigError>;
+    /// Lets `dt_s` of rig time pass at the current drive.
+    fn advance(&mut self, dt_s: f64) -> Result<(), RigError>;
+    /// Kicks the bead(s) nearest a point.
+    fn perturb(&mut self, kick: &PerturbKick) -> Result<(), RigError>;
+    /// Looks at the layer.
+    fn observe(&mut self, what: Observable) -> Result<Observation, RigError>;
+
+    /// Time between target updates on ramps, s.
+    fn ramp_step_s(&self) -> f64 {
+        0.1
+    }
+
+    /// Drive to 0 at once.
+    fn drive_off(&mut self) -> Result<(), RigError> {
+        let f = self.commanded_freq_hz();
+        self.set_drive(f, 0.0)
+    }
+
+    /// Vibrates at `q.accel_g` for `q.duration_s`, switches off abruptly and waits (at most
+    /// `q.settle_max_s`) for the layer to come to rest.
+    fn quench(&mut self, q: &Quench) -> Result<(), RigError> {
+        self.set_drive(q.freq_hz, q.accel_g)?;
+        self.advance(q.duration_s)?;
+        self.drive_off()?;
+        let t0 = self.time_s();
+        while self.time_s() - t0 < q.settle_max_s {
+            self.advance(0.5_f64.min(q.settle_max_s - (self.time_s() - t0)))?;
+            if self.observe(Observable::GroundTruth)?.settled {
+                break;
+            }
+        }
+        Ok(())
+    }
+
+    /// Brings Γ to `accel_g` from below: from the current Γ if it is lower (at the same
+    /// frequency), else from 0, ramping at `rate_g_per_s`.
+    fn set_accel_from_below(
+        &mut self,
+        freq_hz: f64,
+        accel_g: f64,
+        rate_g_per_s: f64,
+    ) -> Result<(), RigError> {
+        let same_freq = (self.commanded_freq_hz() - freq_hz).abs() < 1e-9;
+        if !same_freq || self.commanded_accel_g() > accel_g {
+            self.set_drive(freq_hz, 0.0)?;
+        }
+        self.ramp(
+            freq_hz,
+            accel_g,
+            rate_g_per_s,
+            None,
+            Observable::GroundTruth,
+        )?;
+        Ok(())
+    }
+
+    /// Ramps Γ linearly to `to_g`. With `watch`, observes after every update and stops at the
+    /// first crossing, returning the Γ commanded then (`None` if the ramp ended without one).
+    fn ramp(
+        &mut self,
+        freq_hz: f64,
+        to_g: f64,
+        rate_g_per_s: f64,
+        watch: Option<&RampWatch>,
+        what: Observable,
+    ) -> Result<Option<f64>, RigError> {
+        let dt = self.ramp_step_s();
+        let from = self.commanded_accel_g();
+        let n = (((to_g - from).abs() / (rate_g_per_s * dt)).ceil() as usize).max(1);
+        for i in 1..=n {
+            let a = from + (to_g - from) * (i as f64 / n as f64);
+            self.set_drive(freq_hz, a)?;
+            self.advance(dt)?;
+            if let Some(w) = watch {
+                let obs = self.observe(what)?;
+                let crossed = match *w {
+                    RampWatch::Melt { fraction } => obs.moving_fraction >= fraction,
+                    RampWatch::Freeze { fraction } => obs.moving_fraction <= fraction,
+                };
+                if crossed {
+                    return Ok(Some(a));
+                }
+            }
+        }
+        Ok(None)
+    }
+}
+
+pub mod synthetic {
+    //! A synthetic rig with known thresholds: each trial's outcome is drawn from a logistic
+    //! psychometric function around a_l(f) (after a perturbation) or a_c(f) (spontaneous),
+    //! with a seeded generator. No bead physics: it exists to test the search, the scan and
+    //! the daemon's queue quickly, against answers known exactly.
+
+    use rand::{RngExt, SeedableRng, rngs::StdRng};
+
+    use super::*;
+
+    /// A threshold that is linear in frequency: `at_80_hz_g + per_hz_g * (f − 80)`.
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    pub struct LinearThreshold {
+        pub at_80_hz_g: f64,
+        pub per_hz_g: f64,
+    }
+
+    impl LinearThreshold {
+        pub fn at(&self, freq_hz: f64) -> f64 {
+            self.at_80_hz_g + self.per_hz_g * (freq_hz - 80.0)
+        }
+    }
+
+    /// The synthetic rig.
+    #[derive(Debug)]
+    pub struct PsychometricRig {
+        pub a_l: LinearThreshold,
+        pub a_c: LinearThreshold,
+        /// Logistic width of both transitions, g.
+        pub width_g: f64,
+        /// Probability that an outcome is flipped (a lapse).
+        pub lapse: f64,
+        /// Time the gas takes to form after its cause, s.
+        pub melt_delay_s: f64,
+        rng: StdRng,
+        t_s: f64,
+        freq_hz: f64,
+        accel_g: f64,
+        /// Time at which the layer turns to gas, once decided.
+        melt_at_s: Option<f64>,
+        gas: bool,
+    }
+
+    impl PsychometricRig {
+        /// Thresholds resembling the paper's Fig. 4 (band closing near 120 Hz).
+        pub fn paper_like(seed: u64) -> Self {
+            Self::new(
+                LinearThreshold {
+                    at_80_hz_g: 0.88,
+                    per_hz_g: 0.0015,
+                },
+                LinearThreshold {
+                    at_80_hz_g: 0.94,
+                    per_hz_g: 0.0,
+                },
+                0.002,
+                0.01,
+                seed,
+            )
+        }
+
+        pub fn new(
+            a_l: LinearThreshold,
+            a_c: LinearThreshold,
+            width_g: f64,
+            lapse: f64,
+            seed: u64,
+        ) -> Self {
+            Self {
+                a_l,
+                a_c,
+                width_g,
+                lapse,
+                melt_delay_s: 5.0,
+                rng: StdRng::seed_from_u64(seed),
+                t_s: 0.0,
+                freq_hz: 80.0,
+                accel_g: 0.0,
+                melt_at_s: None,
+                gas: false,
+            }
+        }
+
+        fn draw(&mut self, threshold_g: f64) -> bool {
+            let p = 1.0 / (1.0 + (-(self.accel_g - threshold_g) / self.width_g).exp());
+            let yes = self.rng.random::<f64>() < p;
+            if self.rng.random::<f64>() < self.lapse {
+                !yes
+            } else {
+                yes
+            }
+        }
+    }
+
+    impl Rig for PsychometricRig {
+        fn limits(&self) -> Limits {
+            Limits::lab()
+        }
+        fn time_s(&self) -> f64 {
+            self.t_s
+        }
+        fn commanded_accel_g(&self) -> f64 {
+            self.accel_g
+        }
+        fn commanded_freq_hz(&self) -> f64 {
+            self.freq_hz
+        }
+        fn set_drive(&mut self, freq_hz: f64, accel_g: f64) -> Result<(), RigError> {
+            let lim = self.limits();
+            if accel_g > lim.max_accel_g || freq_hz < lim.min_freq_hz || freq_hz > lim.max_freq_hz {
+                return Err(RigError::Interlock(format!(
+                    "refused drive {accel_g} g at {freq_hz} Hz"
+                )));
+            }
+            if accel_g != self.accel_g && self.melt_at_s == Some(f64::INFINITY) {
+                // A new Γ: the spontaneous melt is drawn afresh.
+                self.melt_at_s = None;
+            }
+            self.freq_hz = freq_hz;
+            self.accel_g = accel_g;
+            if accel_g >= 1.5 {
+                self.gas = true;
+                self.melt_at_s = None;
+            } else if accel_g < 0.5 {
+                self.gas = false;
+                self.melt_at_s = None;
+            }
+            Ok(())
+        }
+        fn advance(&mut self, dt_s: f64) -> Result<(), RigError> {
+            // A spontaneous melt is drawn once per Γ held, when time first passes at it.
+            if !self.gas && self.melt_at_s.is_none() && self.accel_g >= 0.5 {
+                let a_c = self.a_c.at(self.freq_hz);
+                if self.draw(a_c) {
+                    let delay = self.melt_delay_s * (1.0 + self.rng.random::<f64>());
+                    self.melt_at_s = Some(self.t_s + delay);
+                } else {
+                    self.melt_at_s = Some(f64::INFINITY);
+                }
+            }
+            self.t_s += dt_s;
+            if let Some(t) = self.melt_at_s {
+                if self.t_s >= t {
+                    self.gas = true;
+                }
+            }
+            Ok(())
+        }
+        fn perturb(&mut self, _kick: &PerturbKick) -> Result<(), RigError> {
+            if !self.gas {
+                let a_l = self.a_l.at(self.freq_hz);
+                if self.draw(a_l) {
+                    self.melt_at_s = Some(self.t_s + self.melt_delay_s);
+                }
+            }
+            Ok(())
+        }
+        fn observe(&mut self, _what: Observable) -> Result<Observation, RigError> {
+            let moving = if self.gas { 1.0 } else { 0.0 };
+            Ok(Observation {
+                t_s: self.t_s,
+                moving_fraction: moving,
+                gas_area_cm2: None,
+                // A layer at rest that nothing will wake (no melt scheduled).
+                settled: !self.gas && self.melt_at_s.is_none_or(|t| t.is_infinite()),
+            })
+        }
+        fn ramp_step_s(&self) -> f64 {
+            0.5
+        }
+        fn quench(&mut self, q: &Quench) -> Result<(), RigError> {
+            self.set_drive(q.freq_hz, q.accel_g)?;
+            self.t_s += q.duration_s + 5.0;
+            self.accel_g = 0.0;
+            self.gas = false;
+            self.melt_at_s = None;
+            Ok(())
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::synthetic::PsychometricRig;
+    use super::*;
+    use crate::steps::{OutcomeRule, Step, execute};
+
+    fn a_l_trial(accel_g: f64) -> Vec<Step> {
+        vec![
+            Step::Quench(Quench::paper(80.0)),
+            Step::SetAccel {
+                freq_hz: 80.0,
+                accel_g,
+                approach_rate_g_per_s: 0.5,
+            },
+            Step::Perturb {
+                x_cm: 0.0,
+                y_cm: 0.0,
+                speed_m_per_s: 0.5,
+            },
+            Step::Observe {
+                observable: Observable::GroundTruth,
+                rule: OutcomeRule::paper_a_l(),
+                sample_every_s: 0.5,
+            },
+            Step::DriveOff,
+        ]
+    }
+
+    #[test]
+    fn far_above_and_below_threshold_trials_decide_early() {
+        let mut rig = PsychometricRig::paper_like(3);
+        // 80 Hz: a_l = 0.88, a_c = 0.94. At 0.80 g nothing can melt: settled at once.
+        let low = execute(&mut rig, &a_l_trial(0.80)).unwrap();
+        let v = low.verdict.unwrap();
+        assert!(!v.positive && v.early);
+        // At 0.91 g the kick starts a gas that takes over within the melt delay.
+        let high = execute(&mut rig, &a_l_trial(0.91)).unwrap();
+        let v = high.verdict.unwrap();
+        assert!(v.positive && v.early, "{v:?}");
+        assert_eq!(rig.commanded_accel_g(), 0.0, "drive off at the end");
+    }
+
+    #[test]
+    fn watched_up_ramp_stops_at_the_melt() {
+        let mut rig = PsychometricRig::paper_like(5);
+        rig.lapse = 0.0;
+        rig.width_g = 1e-4;
+        rig.quench(&Quench::paper(80.0)).unwrap();
+        rig.set_accel_from_below(80.0, 0.85, 0.5).unwrap();
+        let crossing = rig
+            .ramp(
+                80.0,
+                1.0,
+                0.002,
+                Some(&RampWatch::Melt { fraction: 0.9 }),
+                Observable::GroundTruth,
+            )
+            .unwrap()
+            .unwrap();
+        // Melt is drawn at the first held Γ above a_c = 0.94 and appears ≤ 10 s later, i.e.
+        // ≤ 0.02 g further up the ramp.
+        assert!((0.94..0.965).contains(&crossing), "{crossing}");
+    }
+}
