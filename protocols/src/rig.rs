@@ -284,10 +284,8 @@ pub mod synthetic {
                 }
             }
             self.t_s += dt_s;
-            if let Some(t) = self.melt_at_s {
-                if self.t_s >= t {
-                    self.gas = true;
-                }
+            if self.melt_at_s.is_some_and(|t| self.t_s >= t) {
+                self.gas = true;
             }
             Ok(())
         }
