@@ -237,6 +237,8 @@ pub struct LimitError {
     /// 1-based position of the step in its list.
     pub index: usize,
     pub name: &'static str,
+    /// The step's parameter at fault (`accel_g`, `freq_hz`, ...).
+    pub param: &'static str,
     pub reason: String,
 }
 
@@ -301,28 +303,34 @@ fn rate_ok(v: f64, lim: &Limits) -> Result<(), String> {
     Ok(())
 }
 
-fn check_one(step: &Step, lim: &Limits, freq_set: &mut bool) -> Result<(), String> {
+type Fault = (&'static str, String);
+
+fn at(param: &'static str) -> impl FnOnce(String) -> Fault {
+    move |reason| (param, reason)
+}
+
+fn check_one(step: &Step, lim: &Limits, freq_set: &mut bool) -> Result<(), Fault> {
     match step {
         Step::Quench(q) => {
-            freq_ok(q.freq_hz, lim)?;
-            accel_ok("quench Γ", q.accel_g, lim)?;
+            freq_ok(q.freq_hz, lim).map_err(at("freq_hz"))?;
+            accel_ok("quench Γ", q.accel_g, lim).map_err(at("accel_g"))?;
             if q.accel_g < 2.0 {
-                return Err(format!(
-                    "quench Γ {} g is below the 2 g a quench needs",
-                    q.accel_g
+                return Err((
+                    "accel_g",
+                    format!("quench Γ {} g is below the 2 g a quench needs", q.accel_g),
                 ));
             }
-            duration_ok("quench duration", q.duration_s, lim)?;
-            duration_ok("quench settle time", q.settle_max_s, lim)?;
+            duration_ok("quench duration", q.duration_s, lim).map_err(at("duration_s"))?;
+            duration_ok("quench settle time", q.settle_max_s, lim).map_err(at("settle_max_s"))?;
         }
         Step::SetAccel {
             freq_hz,
             accel_g,
             approach_rate_g_per_s,
         } => {
-            freq_ok(*freq_hz, lim)?;
-            accel_ok("Γ", *accel_g, lim)?;
-            rate_ok(*approach_rate_g_per_s, lim)?;
+            freq_ok(*freq_hz, lim).map_err(at("freq_hz"))?;
+            accel_ok("Γ", *accel_g, lim).map_err(at("accel_g"))?;
+            rate_ok(*approach_rate_g_per_s, lim).map_err(at("approach_rate_g_per_s"))?;
             *freq_set = true;
         }
         Step::Ramp {
@@ -332,31 +340,39 @@ fn check_one(step: &Step, lim: &Limits, freq_set: &mut bool) -> Result<(), Strin
             ..
         } => {
             if !*freq_set {
-                return Err("a ramp needs a frequency: put a set_accel step before it".into());
+                return Err((
+                    "to_g",
+                    "a ramp needs a frequency: put a set_accel step before it".into(),
+                ));
             }
-            accel_ok("ramp end Γ", *to_g, lim)?;
-            rate_ok(*rate_g_per_s, lim)?;
+            accel_ok("ramp end Γ", *to_g, lim).map_err(at("to_g"))?;
+            rate_ok(*rate_g_per_s, lim).map_err(at("rate_g_per_s"))?;
             match watch {
                 Some(RampWatch::Melt { fraction: f }) | Some(RampWatch::Freeze { fraction: f }) => {
-                    fraction("ramp watch fraction", *f)?
+                    fraction("ramp watch fraction", *f).map_err(at("watch"))?
                 }
                 None => {}
             }
         }
-        Step::Wait { duration_s } => duration_ok("wait", *duration_s, lim)?,
+        Step::Wait { duration_s } => {
+            duration_ok("wait", *duration_s, lim).map_err(at("duration_s"))?
+        }
         Step::Perturb {
             x_cm,
             y_cm,
             speed_m_per_s,
         } => {
             if !x_cm.is_finite() || !y_cm.is_finite() {
-                return Err("perturbation position must be finite".into());
+                return Err(("x_cm", "perturbation position must be finite".into()));
             }
-            positive("perturbation speed", *speed_m_per_s)?;
+            positive("perturbation speed", *speed_m_per_s).map_err(at("speed_m_per_s"))?;
             if *speed_m_per_s > lim.max_perturb_speed_m_per_s {
-                return Err(format!(
-                    "perturbation speed {speed_m_per_s} m/s exceeds the perturber's {} m/s",
-                    lim.max_perturb_speed_m_per_s
+                return Err((
+                    "speed_m_per_s",
+                    format!(
+                        "perturbation speed {speed_m_per_s} m/s exceeds the perturber's {} m/s",
+                        lim.max_perturb_speed_m_per_s
+                    ),
                 ));
             }
         }
@@ -365,23 +381,24 @@ fn check_one(step: &Step, lim: &Limits, freq_set: &mut bool) -> Result<(), Strin
             sample_every_s,
             ..
         } => {
-            positive("observation interval", *sample_every_s)?;
+            positive("observation interval", *sample_every_s).map_err(at("sample_every_s"))?;
             match rule {
                 OutcomeRule::GasPersists {
                     persist_s,
                     gas_fraction,
                     min_gas_fraction,
                 } => {
-                    duration_ok("persistence time", *persist_s, lim)?;
-                    fraction("gas fraction", *gas_fraction)?;
-                    fraction("minimum gas fraction", *min_gas_fraction)?;
+                    duration_ok("persistence time", *persist_s, lim).map_err(at("persist_s"))?;
+                    fraction("gas fraction", *gas_fraction).map_err(at("gas_fraction"))?;
+                    fraction("minimum gas fraction", *min_gas_fraction)
+                        .map_err(at("min_gas_fraction"))?;
                 }
                 OutcomeRule::SpontaneousMelt {
                     window_s,
                     gas_fraction,
                 } => {
-                    duration_ok("melt window", *window_s, lim)?;
-                    fraction("gas fraction", *gas_fraction)?;
+                    duration_ok("melt window", *window_s, lim).map_err(at("window_s"))?;
+                    fraction("gas fraction", *gas_fraction).map_err(at("gas_fraction"))?;
                 }
             }
         }
@@ -394,10 +411,11 @@ fn check_one(step: &Step, lim: &Limits, freq_set: &mut bool) -> Result<(), Strin
 pub fn check_steps(steps: &[Step], limits: &Limits, context: &str) -> Result<(), LimitError> {
     let mut freq_set = false;
     for (i, step) in steps.iter().enumerate() {
-        check_one(step, limits, &mut freq_set).map_err(|reason| LimitError {
+        check_one(step, limits, &mut freq_set).map_err(|(param, reason)| LimitError {
             context: context.to_string(),
             index: i + 1,
             name: step.name(),
+            param,
             reason,
         })?;
     }
@@ -434,10 +452,20 @@ pub struct Executed {
 /// The drive is left as the last step set it; callers end trials with [`Step::DriveOff`] or
 /// a quench.
 pub fn execute<R: Rig + ?Sized>(rig: &mut R, steps: &[Step]) -> Result<Executed, RigError> {
+    execute_with(rig, steps, &mut |_, _| {})
+}
+
+/// [`execute`], calling `on_step(index, step)` (0-based) as each step starts.
+pub fn execute_with<R: Rig + ?Sized>(
+    rig: &mut R,
+    steps: &[Step],
+    on_step: &mut dyn FnMut(usize, &Step),
+) -> Result<Executed, RigError> {
     let t_start = rig.time_s();
     let mut out = Executed::default();
-    let mut freq_hz = f64::NAN;
-    for step in steps {
+    let mut freq_hz = rig.commanded_freq_hz();
+    for (index, step) in steps.iter().enumerate() {
+        on_step(index, step);
         match step {
             Step::Quench(q) => {
                 rig.quench(q)?;
