@@ -1,1 +1,0 @@
-//! Emulated instruments (SR830, SCPI function generator, serial perturber) on pseudo-terminals.
