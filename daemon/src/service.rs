@@ -1,1 +1,0 @@
-//! The tokio service: run queue, control API, recording, journal and watchdog.

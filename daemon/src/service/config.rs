@@ -1,0 +1,374 @@
+//! The daemon's configuration file (`shaker.toml`).
+//!
+//! Every section has defaults, so an empty file runs the simulated backend with a private socket
+//! under the data directory. Unknown keys are refused (a typo must not silently become a default)
+//! and errors name the file, the line and the field.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+/// Errors reading the configuration.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read config {path}: {source}")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}:{line}: {message}")]
+    Parse {
+        path: PathBuf,
+        line: usize,
+        message: String,
+    },
+    #[error("{path}: field `{field}`: {message}")]
+    Invalid {
+        path: PathBuf,
+        field: &'static str,
+        message: String,
+    },
+}
+
+/// The whole configuration file.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// Which instruments the daemon drives.
+    pub backend: BackendConfig,
+    /// Where the control API listens.
+    pub socket: SocketConfig,
+    /// Where recordings (`runs/*.mcap`) and the journal (`journal.jsonl`) go.
+    pub data_dir: PathBuf,
+    /// Safety limits and the watchdog.
+    pub safety: SafetyConfig,
+    /// Recording options.
+    pub recorder: RecorderConfig,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            backend: BackendConfig::default(),
+            socket: SocketConfig::default(),
+            data_dir: PathBuf::from("shaker-data"),
+            safety: SafetyConfig::default(),
+            recorder: RecorderConfig::default(),
+        }
+    }
+}
+
+/// The instrument backend. Tagged by `kind`; the simulated one is the default so the daemon runs
+/// on any machine. A serial backend (real instruments) is added as a further variant.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum BackendConfig {
+    /// The built-in simulator in virtual time.
+    Sim(SimBackendConfig),
+}
+
+impl Default for BackendConfig {
+    fn default() -> Self {
+        BackendConfig::Sim(SimBackendConfig::default())
+    }
+}
+
+/// How fast the simulator's virtual time runs against the wall clock.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum SimSpeed {
+    /// As fast as the CPU allows.
+    Fast,
+    /// Paced so that one virtual second takes one wall second (times `pace_factor`).
+    Realtime,
+}
+
+/// The simulated backend.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimBackendConfig {
+    /// Seed for every random thing in the simulator (noise, drift, layer).
+    pub seed: u64,
+    /// `fast` or `realtime`.
+    pub speed: SimSpeed,
+    /// With `speed = "realtime"`: virtual seconds per wall second (1 = real time).
+    pub pace_factor: f64,
+    /// Scene file for the simulated layer (protocols that observe the layer); none = small
+    /// built-in scene.
+    pub scene: Option<PathBuf>,
+}
+
+impl Default for SimBackendConfig {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            speed: SimSpeed::Fast,
+            pace_factor: 1.0,
+            scene: None,
+        }
+    }
+}
+
+/// The control API's listeners.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct SocketConfig {
+    /// Unix socket path; relative paths are under `data_dir`.
+    pub path: PathBuf,
+    /// File mode of the socket, octal as a string ("0600": only the daemon's user).
+    pub mode: String,
+    /// Optional loopback TCP listener, e.g. "127.0.0.1:7878". Only loopback addresses are
+    /// accepted, since TCP has no peer-uid check.
+    pub tcp: Option<String>,
+}
+
+impl Default for SocketConfig {
+    fn default() -> Self {
+        Self {
+            path: PathBuf::from("shaker.sock"),
+            mode: "0600".into(),
+            tcp: None,
+        }
+    }
+}
+
+/// Safety limits: the watchdog and the interlocks.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct SafetyConfig {
+    /// The control task must deliver an update within this wall time of the previous one
+    /// (paced mode: of its scheduled time), else the watchdog sets the drive to 0.
+    pub watchdog_ms: u64,
+    /// Γ out of band: the measured acceleration may exceed the target by this fraction for
+    /// `gamma_band_updates` updates in a row before the run is aborted.
+    pub gamma_band_fraction: f64,
+    pub gamma_band_updates: u32,
+    /// The shaker's safe maximum Γ in g; requests above are refused.
+    pub max_gamma_g: f64,
+    /// What an interlock does to the run: `abort` or `pause`.
+    pub interlock_action: InterlockAction,
+    /// Accept the `inject_fault` API method (reliability tests only; never on a real rig).
+    pub allow_fault_injection: bool,
+}
+
+impl Default for SafetyConfig {
+    fn default() -> Self {
+        Self {
+            watchdog_ms: 500,
+            gamma_band_fraction: 0.1,
+            gamma_band_updates: 5,
+            max_gamma_g: 3.0,
+            interlock_action: InterlockAction::Abort,
+            allow_fault_injection: false,
+        }
+    }
+}
+
+/// What an interlock does to the current run.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum InterlockAction {
+    Abort,
+    Pause,
+}
+
+/// Recording options.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecorderConfig {
+    /// Target uncompressed chunk size in bytes.
+    pub chunk_bytes: u64,
+    /// `zstd`, `lz4` or `none`.
+    pub compression: String,
+    /// Record every n-th raw accelerometer block (1 = all).
+    pub accel_every: u32,
+    /// Write a 3-D scene update of the simulated layer every this many virtual seconds.
+    pub scene_every_s: f64,
+    /// Finish the open chunk and flush to the file at least this often (wall ms), so a killed
+    /// daemon loses at most this much.
+    pub flush_ms: u64,
+}
+
+impl Default for RecorderConfig {
+    fn default() -> Self {
+        Self {
+            chunk_bytes: 256 * 1024,
+            compression: "zstd".into(),
+            accel_every: 1,
+            scene_every_s: 1.0,
+            flush_ms: 200,
+        }
+    }
+}
+
+impl Config {
+    /// Reads and checks a configuration file.
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        let mut cfg = Self::from_toml_str(&text, path)?;
+        // Relative data dirs are relative to the config file, so the daemon can be started from
+        // anywhere.
+        if cfg.data_dir.is_relative()
+            && let Some(dir) = path.parent()
+        {
+            cfg.data_dir = dir.join(&cfg.data_dir);
+        }
+        Ok(cfg)
+    }
+
+    /// Parses configuration text; `path` only names the source in errors.
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        let cfg: Config = toml::from_str(text).map_err(|e| {
+            let line = e
+                .span()
+                .map(|s| {
+                    text.as_bytes()[..s.start.min(text.len())]
+                        .iter()
+                        .filter(|&&b| b == b'\n')
+                        .count()
+                        + 1
+                })
+                .unwrap_or(0);
+            ConfigError::Parse {
+                path: path.to_owned(),
+                line,
+                message: e.message().to_string(),
+            }
+        })?;
+        cfg.validate(path)?;
+        Ok(cfg)
+    }
+
+    fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        let bad = |field: &'static str, message: String| ConfigError::Invalid {
+            path: path.to_owned(),
+            field,
+            message,
+        };
+        self.socket_mode()
+            .map_err(|m| bad("socket.mode", m.to_string()))?;
+        if let Some(addr) = &self.socket.tcp {
+            let a: std::net::SocketAddr = addr
+                .parse()
+                .map_err(|e| bad("socket.tcp", format!("`{addr}`: {e}")))?;
+            if !a.ip().is_loopback() {
+                return Err(bad(
+                    "socket.tcp",
+                    format!("`{addr}` is not a loopback address"),
+                ));
+            }
+        }
+        let BackendConfig::Sim(sim) = &self.backend;
+        if !(sim.pace_factor.is_finite() && sim.pace_factor > 0.0) {
+            return Err(bad(
+                "backend.pace_factor",
+                format!("must be > 0, got {}", sim.pace_factor),
+            ));
+        }
+        let s = &self.safety;
+        if s.watchdog_ms == 0 {
+            return Err(bad("safety.watchdog_ms", "must be > 0".into()));
+        }
+        if !(s.gamma_band_fraction.is_finite() && s.gamma_band_fraction > 0.0) {
+            return Err(bad("safety.gamma_band_fraction", "must be > 0".into()));
+        }
+        if !(s.max_gamma_g.is_finite() && s.max_gamma_g > 0.0 && s.max_gamma_g <= 10.0) {
+            return Err(bad("safety.max_gamma_g", "must be in (0, 10] g".into()));
+        }
+        let r = &self.recorder;
+        if !["zstd", "lz4", "none"].contains(&r.compression.as_str()) {
+            return Err(bad(
+                "recorder.compression",
+                format!("`{}`: expected zstd, lz4 or none", r.compression),
+            ));
+        }
+        if r.chunk_bytes < 1024 {
+            return Err(bad("recorder.chunk_bytes", "must be ≥ 1024".into()));
+        }
+        if r.accel_every == 0 {
+            return Err(bad("recorder.accel_every", "must be ≥ 1".into()));
+        }
+        if !(r.scene_every_s.is_finite() && r.scene_every_s > 0.0) {
+            return Err(bad("recorder.scene_every_s", "must be > 0".into()));
+        }
+        Ok(())
+    }
+
+    /// The socket file mode, parsed from its octal string.
+    pub fn socket_mode(&self) -> Result<u32, &'static str> {
+        let m = u32::from_str_radix(self.socket.mode.trim_start_matches("0o"), 8)
+            .map_err(|_| "not an octal file mode such as \"0600\"")?;
+        if m > 0o777 {
+            return Err("not a file mode (> 0777)");
+        }
+        if m & 0o600 != 0o600 {
+            return Err("the owner needs read and write (0600)");
+        }
+        Ok(m)
+    }
+
+    /// The unix socket path (relative ones are under `data_dir`).
+    pub fn socket_path(&self) -> PathBuf {
+        if self.socket.path.is_absolute() {
+            self.socket.path.clone()
+        } else {
+            self.data_dir.join(&self.socket.path)
+        }
+    }
+
+    /// The folder MCAP recordings go to.
+    pub fn runs_dir(&self) -> PathBuf {
+        self.data_dir.join("runs")
+    }
+
+    /// The journal file.
+    pub fn journal_path(&self) -> PathBuf {
+        self.data_dir.join("journal.jsonl")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn empty_file_is_the_simulated_backend() {
+        let c = Config::from_toml_str("", Path::new("x.toml")).unwrap();
+        assert_eq!(c.backend, BackendConfig::Sim(SimBackendConfig::default()));
+        assert_eq!(c.socket_mode().unwrap(), 0o600);
+    }
+
+    #[test]
+    fn errors_name_the_line_and_field() {
+        let text = "data_dir = \"d\"\n[backend]\nkind = \"sim\"\nsped = \"fast\"\n";
+        let e = Config::from_toml_str(text, Path::new("s.toml"))
+            .unwrap_err()
+            .to_string();
+        // The backend is a tagged enum: toml reports the error at its table header (line 2).
+        assert!(e.contains("s.toml:2"), "{e}");
+        assert!(e.contains("sped"), "{e}");
+        let e = Config::from_toml_str("[socket]\nmode = \"0644x\"\n", Path::new("s.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("socket.mode"), "{e}");
+        let e = Config::from_toml_str("[socket]\ntcp = \"0.0.0.0:1\"\n", Path::new("s.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("loopback"), "{e}");
+    }
+
+    #[test]
+    fn speed_and_backend_parse() {
+        let c = Config::from_toml_str(
+            "[backend]\nkind = \"sim\"\nspeed = \"realtime\"\npace_factor = 4.0\nseed = 9\n",
+            Path::new("s.toml"),
+        )
+        .unwrap();
+        let BackendConfig::Sim(s) = c.backend;
+        assert_eq!(s.speed, SimSpeed::Realtime);
+        assert_eq!(s.seed, 9);
+    }
+}

@@ -1,0 +1,472 @@
+//! The guard between a run and its instruments: every drive command and every accelerometer block
+//! of a run passes through [`GuardedShaker`].
+//!
+//! The guard is where the service's safety lives, independently of the control law: it counts
+//! control updates (one per accelerometer block), feeds the watchdog, paces virtual time to the
+//! wall clock if asked, demodulates each block itself to watch Γ against its band, records the
+//! block and the update, and acts on abort (drive halved, then 0 on the next update), e-stop and
+//! shutdown (drive 0 at once). After any of these the drive stays at 0 and further blocks return an
+//! interlock error, so whatever loop runs above sees the fault and stops.
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use shaker_drivers::error::BasicError;
+use shaker_drivers::{AccelBlock, Accelerometer, DriveSource, Error as _, ErrorKind};
+
+use super::sink::{RecItem, Sink};
+use super::types::{ControlUpdate, Event};
+use super::watchdog::{Heartbeat, KillSwitch};
+
+/// Requests from the API to the running run, checked at every control update or safe point.
+#[derive(Debug, Default)]
+pub struct RunFlags {
+    pub pause: AtomicBool,
+    pub estop: AtomicBool,
+    pub shutdown: AtomicBool,
+    abort: Mutex<Option<String>>,
+    fault: Mutex<Option<InjectedFault>>,
+}
+
+impl RunFlags {
+    pub fn request_abort(&self, reason: String) {
+        if let Ok(mut a) = self.abort.lock() {
+            a.get_or_insert(reason);
+        }
+    }
+    pub fn abort_reason(&self) -> Option<String> {
+        self.abort.lock().ok().and_then(|a| a.clone())
+    }
+    pub fn inject(&self, f: InjectedFault) {
+        if let Ok(mut g) = self.fault.lock() {
+            *g = Some(f);
+        }
+    }
+    fn take_fault(&self) -> Option<InjectedFault> {
+        self.fault.lock().ok().and_then(|mut g| g.take())
+    }
+    /// Clears everything a previous run left (called at the start of each run).
+    pub fn reset(&self) {
+        self.pause.store(false, Ordering::SeqCst);
+        self.estop.store(false, Ordering::SeqCst);
+        if let Ok(mut a) = self.abort.lock() {
+            *a = None;
+        }
+        if let Ok(mut g) = self.fault.lock() {
+            *g = None;
+        }
+    }
+}
+
+/// Faults that can be injected for reliability tests (only if the config allows it).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum InjectedFault {
+    /// The control task stalls this long before its next update (the watchdog must act).
+    StallControl { ms: u64 },
+    /// The accelerometer stops delivering samples.
+    AccelDropout,
+    /// The accelerometer sensitivity jumps by this factor (Γ leaves its band).
+    AccelGain { factor: f64 },
+}
+
+/// Why the guard stopped the drive.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Stop {
+    Abort(String),
+    Estop,
+    Shutdown,
+    Watchdog(String),
+    Interlock(String),
+}
+
+impl Stop {
+    pub fn reason(&self) -> String {
+        match self {
+            Stop::Abort(r) => format!("abort: {r}"),
+            Stop::Estop => "e-stop".into(),
+            Stop::Shutdown => "daemon shutdown (signal)".into(),
+            Stop::Watchdog(r) => format!("watchdog: {r}"),
+            Stop::Interlock(r) => format!("interlock: {r}"),
+        }
+    }
+}
+
+/// Pacing of virtual time against the wall clock.
+#[derive(Debug, Clone, Copy)]
+pub struct Pacing {
+    /// Virtual seconds per wall second.
+    pub factor: f64,
+}
+
+/// Limits the guard enforces.
+#[derive(Debug, Clone, Copy)]
+pub struct GuardLimits {
+    pub band_fraction: f64,
+    pub band_updates: u32,
+    pub accel_every: u32,
+}
+
+/// Shared, cheap view of what the run is asking for (set by the protocol side).
+#[derive(Debug, Default)]
+pub struct Target {
+    gamma_bits: AtomicU64,
+}
+
+impl Target {
+    pub fn set_gamma_g(&self, g: f64) {
+        self.gamma_bits.store(g.to_bits(), Ordering::Relaxed);
+    }
+    pub fn gamma_g(&self) -> f64 {
+        f64::from_bits(self.gamma_bits.load(Ordering::Relaxed))
+    }
+}
+
+/// Instruments wrapped by the service's safety and recording.
+pub struct GuardedShaker<S> {
+    inner: Arc<Mutex<S>>,
+    flags: Arc<RunFlags>,
+    heartbeat: Arc<Heartbeat>,
+    sink: Sink,
+    target: Arc<Target>,
+    limits: GuardLimits,
+    pacing: Option<(Pacing, Instant, f64)>,
+    freq_hz: f64,
+    drive_volts: f64,
+    output_on: bool,
+    update: u64,
+    last_return: Option<Instant>,
+    abort_stage: u8,
+    over_band: u32,
+    gain_factor: f64,
+    dropout: bool,
+    stopped: Option<Stop>,
+}
+
+impl<S: DriveSource + Accelerometer> GuardedShaker<S> {
+    pub fn new(
+        inner: S,
+        flags: Arc<RunFlags>,
+        heartbeat: Arc<Heartbeat>,
+        sink: Sink,
+        target: Arc<Target>,
+        limits: GuardLimits,
+        pacing: Option<Pacing>,
+    ) -> Self {
+        Self {
+            inner: Arc::new(Mutex::new(inner)),
+            flags,
+            heartbeat,
+            sink,
+            target,
+            limits,
+            pacing: pacing.map(|p| (p, Instant::now(), f64::NAN)),
+            freq_hz: 0.0,
+            drive_volts: 0.0,
+            output_on: false,
+            update: 0,
+            last_return: None,
+            abort_stage: 0,
+            over_band: 0,
+            gain_factor: 1.0,
+            dropout: false,
+            stopped: None,
+        }
+    }
+
+    /// Why the guard stopped the drive, if it did.
+    pub fn stopped(&self) -> Option<&Stop> {
+        self.stopped.as_ref()
+    }
+    /// Runs `f` on the wrapped instruments (bypassing the guard: for reading ground truth).
+    pub fn with_inner<R>(&self, f: impl FnOnce(&mut S) -> R) -> Result<R, BasicError> {
+        let mut g = self
+            .inner
+            .lock()
+            .map_err(|_| BasicError::new(ErrorKind::Other, "instrument lock poisoned"))?;
+        Ok(f(&mut g))
+    }
+
+    /// A kill switch for the watchdog: drive 0 and output off, without waiting for the control
+    /// task (it only needs the instrument lock, which the control task does not hold while it
+    /// computes or stalls).
+    pub fn kill_switch(&self) -> KillSwitch
+    where
+        S: Send + 'static,
+    {
+        let inner = Arc::downgrade(&self.inner);
+        Box::new(move || {
+            let Some(inner) = inner.upgrade() else {
+                return false;
+            };
+            // Bounded wait: the lock is held only for single instrument calls.
+            let deadline = Instant::now() + Duration::from_millis(50);
+            loop {
+                if let Ok(mut s) = inner.try_lock() {
+                    let a = s.set_amplitude_volts(0.0).is_ok();
+                    let b = s.set_output(false).is_ok();
+                    return a && b;
+                }
+                if Instant::now() > deadline {
+                    return false;
+                }
+                std::thread::sleep(Duration::from_micros(200));
+            }
+        })
+    }
+    pub fn target(&self) -> &Arc<Target> {
+        &self.target
+    }
+    pub fn sink(&self) -> &Sink {
+        &self.sink
+    }
+    pub fn updates(&self) -> u64 {
+        self.update
+    }
+
+    /// Drive to 0 and output off on the instrument itself (not through the loop).
+    pub fn force_off(&mut self) {
+        let _ = self.with_inner(|s| {
+            let _ = s.set_amplitude_volts(0.0);
+            let _ = s.set_output(false);
+        });
+        self.drive_volts = 0.0;
+        self.output_on = false;
+        self.heartbeat.set_drive_on(false);
+    }
+
+    fn stop(&mut self, stop: Stop, kind: &str) {
+        self.force_off();
+        self.sink.event(Event::Safety {
+            uid: Some(self.sink.uid().to_owned()),
+            kind: kind.into(),
+            reason: stop.reason(),
+            update: Some(self.update),
+        });
+        self.stopped = Some(stop);
+    }
+
+    fn err(&self) -> BasicError {
+        let reason = self
+            .stopped
+            .as_ref()
+            .map(Stop::reason)
+            .unwrap_or_else(|| "stopped".into());
+        BasicError::new(ErrorKind::Interlock, reason)
+    }
+
+    /// Checks requests from the API; returns true if the drive is (now) stopped.
+    fn check_requests(&mut self) {
+        if self.stopped.is_some() {
+            return;
+        }
+        if self.heartbeat.tripped() {
+            let why = self.heartbeat.trip_reason();
+            self.stop(Stop::Watchdog(why), "watchdog");
+        } else if self.flags.shutdown.load(Ordering::SeqCst) {
+            self.stop(Stop::Shutdown, "shutdown");
+        } else if self.flags.estop.load(Ordering::SeqCst) {
+            self.stop(Stop::Estop, "estop");
+        } else if let Some(reason) = self.flags.abort_reason() {
+            // Ramp down over two updates: half now, zero on the next.
+            if self.abort_stage == 0 && self.drive_volts > 0.0 {
+                self.abort_stage = 1;
+                let half = self.drive_volts * 0.5;
+                let _ = self.with_inner(|s| s.set_amplitude_volts(half));
+                self.drive_volts = half;
+            } else {
+                self.stop(Stop::Abort(reason), "abort");
+            }
+        }
+    }
+
+    /// Sleeps until the block's end is due on the wall clock; returns how late it already was, µs.
+    fn pace(&mut self, t_s: f64) -> f64 {
+        if let Some((p, start, t0)) = &mut self.pacing {
+            if t0.is_nan() {
+                *t0 = t_s;
+                *start = Instant::now();
+            }
+            let due = *start + Duration::from_secs_f64(((t_s - *t0) / p.factor).max(0.0));
+            let now = Instant::now();
+            if due > now {
+                std::thread::sleep(due - now);
+                0.0
+            } else {
+                (now - due).as_secs_f64() * 1e6
+            }
+        } else {
+            0.0
+        }
+    }
+}
+
+/// Fundamental amplitude of `block` at `freq_hz` (lock-in over the block), in g.
+///
+/// The block need not hold whole cycles: the error that brings is of order 1/(cycles in block),
+/// which is fine for watching a ±10 % band but is why the loop does its own demodulation.
+pub fn demod_amplitude_g(block: &AccelBlock, freq_hz: f64) -> f64 {
+    let n = block.samples_g.len();
+    if n == 0 || freq_hz <= 0.0 {
+        return 0.0;
+    }
+    let w = 2.0 * std::f64::consts::PI * freq_hz;
+    let (mut i_sum, mut q_sum) = (0.0, 0.0);
+    for (k, &x) in block.samples_g.iter().enumerate() {
+        let ph = w * block.time_of(k);
+        i_sum += x * ph.sin();
+        q_sum += x * ph.cos();
+    }
+    2.0 / n as f64 * (i_sum * i_sum + q_sum * q_sum).sqrt()
+}
+
+impl<S: DriveSource + Accelerometer> DriveSource for GuardedShaker<S> {
+    type Error = BasicError;
+
+    fn set_frequency_hz(&mut self, freq_hz: f64) -> Result<(), Self::Error> {
+        self.with_inner(|s| s.set_frequency_hz(freq_hz))?
+            .map_err(|e| BasicError::new(e.kind(), e.to_string()))?;
+        self.freq_hz = freq_hz;
+        Ok(())
+    }
+
+    fn set_amplitude_volts(&mut self, drive_volts: f64) -> Result<(), Self::Error> {
+        if self.stopped.is_some() {
+            // After a stop only "0" is accepted, and it is already 0.
+            return if drive_volts == 0.0 {
+                Ok(())
+            } else {
+                Err(self.err())
+            };
+        }
+        // While ramping down for an abort, the loop may not raise the drive again.
+        let v = if self.abort_stage > 0 {
+            drive_volts.min(self.drive_volts)
+        } else {
+            drive_volts
+        };
+        self.with_inner(|s| s.set_amplitude_volts(v))?
+            .map_err(|e| BasicError::new(e.kind(), e.to_string()))?;
+        self.drive_volts = v;
+        Ok(())
+    }
+
+    fn set_output(&mut self, on: bool) -> Result<(), Self::Error> {
+        if on && self.stopped.is_some() {
+            return Err(self.err());
+        }
+        self.with_inner(|s| s.set_output(on))?
+            .map_err(|e| BasicError::new(e.kind(), e.to_string()))?;
+        self.output_on = on;
+        self.heartbeat.set_drive_on(on);
+        Ok(())
+    }
+
+    fn max_amplitude_volts(&self) -> f64 {
+        self.with_inner(|s| s.max_amplitude_volts()).unwrap_or(0.0)
+    }
+}
+
+impl<S: DriveSource + Accelerometer> Accelerometer for GuardedShaker<S> {
+    type Error = BasicError;
+
+    fn read_block(&mut self) -> Result<AccelBlock, Self::Error> {
+        let arrived = Instant::now();
+        let latency_us = self
+            .last_return
+            .map(|t| (arrived - t).as_secs_f64() * 1e6)
+            .unwrap_or(0.0);
+        let was_stopped = self.stopped.is_some();
+        self.check_requests();
+        if was_stopped {
+            return Err(self.err());
+        }
+        match self.flags.take_fault() {
+            Some(InjectedFault::StallControl { ms }) => {
+                std::thread::sleep(Duration::from_millis(ms));
+                self.check_requests();
+            }
+            Some(InjectedFault::AccelDropout) => self.dropout = true,
+            Some(InjectedFault::AccelGain { factor }) => self.gain_factor = factor,
+            None => {}
+        }
+        if self.dropout && self.stopped.is_none() {
+            self.stop(
+                Stop::Interlock("accelerometer fault: no samples (timeout)".into()),
+                "accel_fault",
+            );
+        }
+        let read = self
+            .with_inner(|s| s.read_block().map_err(|e| (e.to_string(), e.kind())))
+            .unwrap_or_else(|e| Err((e.to_string(), e.kind)));
+        let mut block = match read {
+            Ok(b) => b,
+            Err((e, kind)) => {
+                if self.stopped.is_none() {
+                    self.stop(
+                        Stop::Interlock(format!("accelerometer fault: {e} ({kind})")),
+                        "accel_fault",
+                    );
+                }
+                return Err(self.err());
+            }
+        };
+        if self.gain_factor != 1.0 {
+            for s in &mut block.samples_g {
+                *s *= self.gain_factor;
+            }
+        }
+        let late_us = self.pace(block.t0_s + block.duration_s());
+        let measured = demod_amplitude_g(&block, self.freq_hz);
+        let target = self.target.gamma_g();
+        if self.stopped.is_none()
+            && self.output_on
+            && target > 0.0
+            && measured > target * (1.0 + self.limits.band_fraction)
+        {
+            self.over_band += 1;
+            if self.over_band >= self.limits.band_updates {
+                self.stop(
+                    Stop::Interlock(format!(
+                        "Γ out of band: measured {measured:.4} g > target {target:.4} g + {:.0} % for {} updates",
+                        self.limits.band_fraction * 100.0,
+                        self.over_band
+                    )),
+                    "gamma_out_of_band",
+                );
+            }
+        } else {
+            self.over_band = 0;
+        }
+        self.heartbeat.beat();
+        let update = ControlUpdate {
+            update: self.update,
+            t_s: block.t0_s,
+            freq_hz: self.freq_hz,
+            gamma_target_g: target,
+            gamma_measured_g: measured,
+            drive_volts: self.drive_volts,
+            output_on: self.output_on,
+            latency_us,
+            late_us,
+        };
+        self.sink.control(update);
+        if self
+            .update
+            .is_multiple_of(u64::from(self.limits.accel_every))
+        {
+            self.sink.record(RecItem::Accel(block.clone()));
+        }
+        self.update += 1;
+        self.last_return = Some(Instant::now());
+        if self.stopped.is_some() {
+            return Err(self.err());
+        }
+        Ok(block)
+    }
+
+    fn sample_rate_hz(&self) -> f64 {
+        self.with_inner(|s| s.sample_rate_hz()).unwrap_or(0.0)
+    }
+}

@@ -1,0 +1,546 @@
+//! What runs in the queue: protocol files parsed into jobs, and the context a job runs in.
+//!
+//! A job sees the service only through [`RunCtx`]: instruments wrapped by the guard, a safe point
+//! to call between trials (where pauses land and aborts are taken), and `trial_started` /
+//! `trial_finished`, which journal each trial (fsync) before the job moves on, so a restarted
+//! daemon hands the finished trials back and the job redoes none of them.
+//!
+//! Protocol kinds: `hold` (a list of Γ set points, each approached from below through the loop,
+//! held and measured: the daemon's own calibration protocol).
+
+use std::sync::{Arc, Mutex};
+
+use serde::{Deserialize, Serialize};
+use serde_json::{Value, json};
+use shaker_drivers::{Accelerometer, DriveSource};
+
+use super::config::{BackendConfig, Config, SafetyConfig, SimSpeed};
+use super::guard::{GuardLimits, GuardedShaker, Pacing, RunFlags, Stop, Target};
+use super::journal::{Journal, Record};
+use super::sink::Sink;
+use super::types::Event;
+use super::watchdog::Heartbeat;
+
+/// Why a job did not complete.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum JobError {
+    /// The service stopped it (abort, e-stop, shutdown, watchdog, interlock).
+    #[error("{}", .0.reason())]
+    Stopped(Stop),
+    #[error("{0}")]
+    Failed(String),
+}
+
+/// A parsed protocol file.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Protocol {
+    Hold(HoldProtocol),
+}
+
+/// `[hold]`: hold each Γ in turn.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HoldProtocol {
+    pub freq_hz: f64,
+    /// The set points, g, one trial each.
+    pub gamma_g: Vec<f64>,
+    /// How long each set point is held and measured, s.
+    pub hold_s: f64,
+    /// Approach rate from below, g/s.
+    #[serde(default = "default_ramp")]
+    pub ramp_g_per_s: f64,
+    /// Time allowed to settle before measuring, s.
+    #[serde(default = "default_settle")]
+    pub settle_s: f64,
+}
+
+fn default_ramp() -> f64 {
+    2.0
+}
+fn default_settle() -> f64 {
+    0.5
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct HoldFile {
+    hold: HoldProtocol,
+}
+
+impl Protocol {
+    /// Parses a protocol file's text. Errors name the file, the line and the field.
+    pub fn parse(text: &str, path: Option<&str>) -> Result<Self, String> {
+        let name = path.unwrap_or("<submitted>");
+        let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
+            format!("{name}:{}: {}", line_of(text, &e), e.message())
+        })?;
+        if table.contains_key("hold") {
+            let f: HoldFile = toml::from_str(text)
+                .map_err(|e| format!("{name}:{}: {}", line_of(text, &e), e.message()))?;
+            f.hold.validate().map_err(|e| format!("{name}: {e}"))?;
+            return Ok(Protocol::Hold(f.hold));
+        }
+        Err(format!(
+            "{name}: unknown protocol: expected a [hold] table (keys: {})",
+            table.keys().cloned().collect::<Vec<_>>().join(", ")
+        ))
+    }
+
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Protocol::Hold(_) => "hold",
+        }
+    }
+
+    /// Checks the protocol against the shaker's limits before anything moves.
+    pub fn check_limits(&self, safety: &SafetyConfig) -> Result<(), String> {
+        match self {
+            Protocol::Hold(h) => {
+                for (i, g) in h.gamma_g.iter().enumerate() {
+                    if *g > safety.max_gamma_g {
+                        return Err(format!(
+                            "hold.gamma_g[{i}] = {g} g exceeds the shaker's safe maximum {} g",
+                            safety.max_gamma_g
+                        ));
+                    }
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// Number of trials, if known in advance.
+    pub fn total_trials(&self) -> Option<usize> {
+        match self {
+            Protocol::Hold(h) => Some(h.gamma_g.len()),
+        }
+    }
+
+    /// Runs (or resumes) the job; returns its results.
+    pub fn run(&self, ctx: &mut RunCtx) -> Result<Value, JobError> {
+        match self {
+            Protocol::Hold(h) => h.run(ctx),
+        }
+    }
+}
+
+fn line_of(text: &str, e: &toml::de::Error) -> usize {
+    e.span()
+        .map(|s| {
+            text.as_bytes()[..s.start.min(text.len())]
+                .iter()
+                .filter(|&&b| b == b'\n')
+                .count()
+                + 1
+        })
+        .unwrap_or(0)
+}
+
+impl HoldProtocol {
+    fn validate(&self) -> Result<(), String> {
+        if !(self.freq_hz.is_finite() && (10.0..=500.0).contains(&self.freq_hz)) {
+            return Err(format!(
+                "hold.freq_hz = {} Hz is outside 10–500 Hz",
+                self.freq_hz
+            ));
+        }
+        if self.gamma_g.is_empty() {
+            return Err("hold.gamma_g is empty".into());
+        }
+        for (i, g) in self.gamma_g.iter().enumerate() {
+            if !(g.is_finite() && *g > 0.0) {
+                return Err(format!("hold.gamma_g[{i}] = {g}: must be > 0"));
+            }
+        }
+        for (field, v) in [
+            ("hold.hold_s", self.hold_s),
+            ("hold.ramp_g_per_s", self.ramp_g_per_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{field} = {v}: must be > 0"));
+            }
+        }
+        if !(self.settle_s.is_finite() && self.settle_s >= 0.0) {
+            return Err(format!("hold.settle_s = {}: must be ≥ 0", self.settle_s));
+        }
+        Ok(())
+    }
+
+    fn run(&self, ctx: &mut RunCtx) -> Result<Value, JobError> {
+        let mut shaker = ctx.sim_shaker()?;
+        let total = self.gamma_g.len();
+        let start = ctx.finished().len();
+        for (i, &gamma) in self.gamma_g.iter().enumerate().skip(start) {
+            ctx.safe_point()?;
+            ctx.trial_started(i, json!({"freq_hz": self.freq_hz, "gamma_g": gamma}))?;
+            let rec = hold_one(ctx, &mut shaker, i, self, gamma)?;
+            ctx.trial_finished(i, rec, Some(total))?;
+        }
+        Ok(json!({"kind": "hold", "trials": ctx.finished()}))
+    }
+}
+
+/// Approach Γ from below, hold, measure, switch off. The control law here is the daemon's own
+/// minimal one (multiplicative update with a convergence factor, approached from below).
+fn hold_one<S: DriveSource + Accelerometer>(
+    ctx: &mut RunCtx,
+    sh: &mut GuardedShaker<S>,
+    trial: usize,
+    p: &HoldProtocol,
+    gamma: f64,
+) -> Result<Value, JobError> {
+    let io = |sh: &GuardedShaker<S>, e: shaker_drivers::error::BasicError| match sh.stopped() {
+        Some(s) => JobError::Stopped(s.clone()),
+        None => JobError::Failed(e.to_string()),
+    };
+    let target = sh.target().clone();
+    ctx.step("set_gamma", Some(trial));
+    sh.set_frequency_hz(p.freq_hz).map_err(|e| io(sh, e))?;
+    // Low-level loop check: a small drive must give a plausible response.
+    let v0 = 0.02 * sh.max_amplitude_volts();
+    sh.set_amplitude_volts(v0).map_err(|e| io(sh, e))?;
+    sh.set_output(true).map_err(|e| io(sh, e))?;
+    let mut gain = 0.0;
+    for _ in 0..6 {
+        let b = sh.read_block().map_err(|e| io(sh, e))?;
+        gain = super::guard::demod_amplitude_g(&b, p.freq_hz) / v0;
+    }
+    if !(gain.is_finite() && gain > 1e-4) {
+        sh.force_off();
+        return Err(JobError::Failed(format!(
+            "loop check: {v0:.3} V gives {:.5} g; the shaker does not respond",
+            gain * v0
+        )));
+    }
+    let block_s = 0.05;
+    let mut r = 0.0;
+    let mut v = v0;
+    let mut measured = Vec::new();
+    let settle_updates = (p.settle_s / block_s).ceil() as usize;
+    let hold_updates = (p.hold_s / block_s).ceil().max(1.0) as usize;
+    let mut k = 0usize;
+    let mut phase = 0u8; // 0 ramp, 1 settle, 2 hold
+    loop {
+        if phase == 0 {
+            r = (r + p.ramp_g_per_s * block_s).min(gamma);
+        }
+        target.set_gamma_g(r);
+        let b = sh.read_block().map_err(|e| io(sh, e))?;
+        let a = super::guard::demod_amplitude_g(&b, p.freq_hz);
+        // Convergence factor 0.5 on the gain estimate: approaches the set point from below.
+        if a > 1e-6 {
+            let g_now = a / v;
+            gain += 0.5 * (g_now - gain);
+        }
+        v = (r / gain).clamp(0.0, sh.max_amplitude_volts());
+        sh.set_amplitude_volts(v).map_err(|e| io(sh, e))?;
+        match phase {
+            0 if r >= gamma => {
+                phase = 1;
+                k = 0;
+                ctx.step("settle", Some(trial));
+            }
+            1 if k >= settle_updates => {
+                phase = 2;
+                k = 0;
+                ctx.step("hold", Some(trial));
+            }
+            2 => {
+                measured.push(a);
+                if k >= hold_updates {
+                    break;
+                }
+            }
+            _ => {}
+        }
+        k += 1;
+    }
+    ctx.step("drive_off", Some(trial));
+    target.set_gamma_g(0.0);
+    sh.set_amplitude_volts(0.0).map_err(|e| io(sh, e))?;
+    sh.set_output(false).map_err(|e| io(sh, e))?;
+    let n = measured.len() as f64;
+    let mean = measured.iter().sum::<f64>() / n;
+    let rms = (measured.iter().map(|a| (a - gamma).powi(2)).sum::<f64>() / n).sqrt();
+    Ok(json!({
+        "trial": trial, "freq_hz": p.freq_hz, "gamma_target_g": gamma,
+        "gamma_mean_g": mean, "gamma_rms_error_pct": 100.0 * rms / gamma,
+        "updates": measured.len(),
+    }))
+}
+
+/// The context a job runs in (on the control thread).
+pub struct RunCtx {
+    pub uid: String,
+    pub attempt: u32,
+    pub seed: u64,
+    pub config: Arc<Config>,
+    pub sink: Sink,
+    pub flags: Arc<RunFlags>,
+    pub heartbeat: Arc<Heartbeat>,
+    pub journal: Arc<Mutex<Journal>>,
+    pub target: Arc<Target>,
+    finished: Vec<Value>,
+}
+
+impl RunCtx {
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        uid: String,
+        attempt: u32,
+        seed: u64,
+        config: Arc<Config>,
+        sink: Sink,
+        flags: Arc<RunFlags>,
+        heartbeat: Arc<Heartbeat>,
+        journal: Arc<Mutex<Journal>>,
+        finished: Vec<Value>,
+    ) -> Self {
+        Self {
+            uid,
+            attempt,
+            seed,
+            config,
+            sink,
+            flags,
+            heartbeat,
+            journal,
+            target: Arc::new(Target::default()),
+            finished,
+        }
+    }
+
+    /// Trials finished so far (earlier attempts first), in order.
+    pub fn finished(&self) -> &[Value] {
+        &self.finished
+    }
+
+    /// The simulated shaker for this run, wrapped by the guard, with the watchdog armed on it.
+    pub fn sim_shaker(&mut self) -> Result<GuardedShaker<SimInstruments>, JobError> {
+        let BackendConfig::Sim(sim) = &self.config.backend;
+        let inner = sim_instruments(sim.seed ^ self.seed)?;
+        let pacing = (sim.speed == SimSpeed::Realtime).then_some(Pacing {
+            factor: sim.pace_factor,
+        });
+        let g = GuardedShaker::new(
+            inner,
+            self.flags.clone(),
+            self.heartbeat.clone(),
+            self.sink.clone(),
+            self.target.clone(),
+            GuardLimits {
+                band_fraction: self.config.safety.gamma_band_fraction,
+                band_updates: self.config.safety.gamma_band_updates,
+                accel_every: self.config.recorder.accel_every,
+            },
+            pacing,
+        );
+        self.heartbeat.arm(Some(g.kill_switch()));
+        Ok(g)
+    }
+
+    /// Publishes the current step.
+    pub fn step(&self, step: &str, trial: Option<usize>) {
+        self.sink.event(Event::Step {
+            uid: self.uid.clone(),
+            step: step.into(),
+            trial,
+        });
+    }
+
+    fn journal(&self, rec: &Record) -> Result<(), JobError> {
+        self.journal
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .append(rec)
+            .map_err(|e| JobError::Failed(e.to_string()))
+    }
+
+    /// A safe point between trials: stops here on abort/e-stop/shutdown, waits here while
+    /// paused (drive off).
+    pub fn safe_point(&mut self) -> Result<(), JobError> {
+        let check = |f: &RunFlags| -> Option<Stop> {
+            if f.shutdown.load(std::sync::atomic::Ordering::SeqCst) {
+                Some(Stop::Shutdown)
+            } else if f.estop.load(std::sync::atomic::Ordering::SeqCst) {
+                Some(Stop::Estop)
+            } else {
+                f.abort_reason().map(Stop::Abort)
+            }
+        };
+        if let Some(s) = check(&self.flags) {
+            return Err(JobError::Stopped(s));
+        }
+        if self.flags.pause.load(std::sync::atomic::Ordering::SeqCst) {
+            self.heartbeat.kill_now();
+            self.sink.event(Event::Paused {
+                uid: self.uid.clone(),
+                after_trials: self.finished.len(),
+            });
+            while self.flags.pause.load(std::sync::atomic::Ordering::SeqCst) {
+                if let Some(s) = check(&self.flags) {
+                    return Err(JobError::Stopped(s));
+                }
+                std::thread::sleep(std::time::Duration::from_millis(5));
+            }
+            self.sink.event(Event::Resumed {
+                uid: self.uid.clone(),
+            });
+        }
+        Ok(())
+    }
+
+    /// A trial begins (journaled, so a crash names the trial it interrupted).
+    pub fn trial_started(&mut self, trial: usize, spec: Value) -> Result<(), JobError> {
+        self.journal(&Record::TrialStart {
+            uid: self.uid.clone(),
+            trial,
+        })?;
+        self.sink.event(Event::TrialStarted {
+            uid: self.uid.clone(),
+            trial,
+            spec,
+        });
+        Ok(())
+    }
+
+    /// A trial finished: journaled (on disk before this returns), recorded and published.
+    pub fn trial_finished(
+        &mut self,
+        trial: usize,
+        record: Value,
+        total: Option<usize>,
+    ) -> Result<(), JobError> {
+        self.journal(&Record::Trial {
+            uid: self.uid.clone(),
+            trial,
+            record: record.clone(),
+        })?;
+        self.finished.push(record.clone());
+        self.sink.record(super::sink::RecItem::Trial {
+            trial,
+            record: record.clone(),
+        });
+        self.sink.event(Event::TrialFinished {
+            uid: self.uid.clone(),
+            trial,
+            record,
+            total,
+        });
+        Ok(())
+    }
+}
+
+/// The simulated instruments.
+pub type SimInstruments = placeholder::FirstOrderShaker;
+
+fn sim_instruments(seed: u64) -> Result<SimInstruments, JobError> {
+    Ok(placeholder::FirstOrderShaker::new(seed))
+}
+
+mod placeholder {
+    //! A first-order shaker model used until the simulated shaker of the control branch is merged.
+    use shaker_drivers::error::BasicError;
+    use shaker_drivers::{AccelBlock, Accelerometer, DriveSource};
+
+    pub struct FirstOrderShaker {
+        t_s: f64,
+        freq_hz: f64,
+        volts: f64,
+        on: bool,
+        amp_g: f64,
+        seed: u64,
+    }
+    impl FirstOrderShaker {
+        pub fn new(seed: u64) -> Self {
+            Self {
+                t_s: 0.0,
+                freq_hz: 80.0,
+                volts: 0.0,
+                on: false,
+                amp_g: 0.0,
+                seed,
+            }
+        }
+    }
+    impl DriveSource for FirstOrderShaker {
+        type Error = BasicError;
+        fn set_frequency_hz(&mut self, f: f64) -> Result<(), BasicError> {
+            self.freq_hz = f;
+            Ok(())
+        }
+        fn set_amplitude_volts(&mut self, v: f64) -> Result<(), BasicError> {
+            self.volts = v;
+            Ok(())
+        }
+        fn set_output(&mut self, on: bool) -> Result<(), BasicError> {
+            self.on = on;
+            Ok(())
+        }
+        fn max_amplitude_volts(&self) -> f64 {
+            5.0
+        }
+    }
+    impl Accelerometer for FirstOrderShaker {
+        type Error = BasicError;
+        fn read_block(&mut self) -> Result<AccelBlock, BasicError> {
+            let goal = if self.on { 1.0 * self.volts } else { 0.0 };
+            self.amp_g += 0.5 * (goal - self.amp_g);
+            let n = 500;
+            let fs = 10_000.0;
+            let w = 2.0 * std::f64::consts::PI * self.freq_hz;
+            let _ = self.seed;
+            let samples_g = (0..n)
+                .map(|i| self.amp_g * (w * (self.t_s + i as f64 / fs)).sin())
+                .collect();
+            let b = AccelBlock {
+                t0_s: self.t_s,
+                sample_rate_hz: fs,
+                samples_g,
+            };
+            self.t_s += n as f64 / fs;
+            Ok(b)
+        }
+        fn sample_rate_hz(&self) -> f64 {
+            10_000.0
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hold_files_parse_and_errors_name_line_and_field() {
+        let p = Protocol::parse(
+            "[hold]\nfreq_hz = 80.0\ngamma_g = [0.5, 0.9]\nhold_s = 1.0\n",
+            Some("h.toml"),
+        )
+        .unwrap();
+        assert_eq!(p.total_trials(), Some(2));
+        let e = Protocol::parse(
+            "[hold]\nfreq_hz = 80.0\ngamma_g = [0.5]\nhold_s = 1.0\nhodl = 2\n",
+            Some("h.toml"),
+        )
+        .unwrap_err();
+        assert!(e.contains("h.toml:5") && e.contains("hodl"), "{e}");
+        let e = Protocol::parse(
+            "[hold]\nfreq_hz = 80.0\ngamma_g = [0.5, -1]\nhold_s = 1.0\n",
+            Some("h.toml"),
+        )
+        .unwrap_err();
+        assert!(e.contains("gamma_g[1]"), "{e}");
+        assert!(Protocol::parse("x = 1", None).is_err());
+        let p = Protocol::parse(
+            "[hold]\nfreq_hz = 80.0\ngamma_g = [0.5, 4.0]\nhold_s = 1.0\n",
+            None,
+        )
+        .unwrap();
+        let e = p.check_limits(&SafetyConfig::default()).unwrap_err();
+        assert!(
+            e.contains("gamma_g[1]") && e.contains("safe maximum"),
+            "{e}"
+        );
+    }
+}

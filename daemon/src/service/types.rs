@@ -1,0 +1,162 @@
+//! Plain data shared by the service's parts: queue items, history entries, live events.
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+/// One submitted protocol waiting in (or running from) the queue.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct QueueItem {
+    /// Unique id, assigned by the daemon.
+    pub uid: String,
+    /// A name for people (defaults to the file name).
+    pub name: String,
+    /// The protocol file's text, exactly as submitted (recorded as provenance).
+    pub protocol_text: String,
+    /// Where the file came from, if known.
+    #[serde(default)]
+    pub protocol_path: Option<String>,
+    /// Seed for the run's random choices (and the simulator).
+    pub seed: u64,
+    /// Wall time of submission, seconds since the Unix epoch.
+    pub submitted_unix_s: f64,
+    /// Trials already finished by earlier attempts (from the journal); a resumed run skips them.
+    #[serde(default)]
+    pub finished_trials: Vec<Value>,
+    /// Number of attempts started so far.
+    #[serde(default)]
+    pub attempts: u32,
+    /// Set when an attempt was cut off (crash, kill, shutdown): why and at which trial.
+    #[serde(default)]
+    pub interrupted: Option<Interruption>,
+}
+
+/// How an attempt ended without finishing.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Interruption {
+    pub attempt: u32,
+    /// Index of the trial that was running (its data is not used on resume).
+    pub trial: usize,
+    pub reason: String,
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum RunOutcome {
+    Completed,
+    Aborted,
+    Failed,
+    /// Cut off by a shutdown or a crash; the item stays in the queue and resumes.
+    Interrupted,
+}
+
+/// A finished run (or attempt) in the history.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct HistoryEntry {
+    pub uid: String,
+    pub name: String,
+    pub attempt: u32,
+    pub outcome: RunOutcome,
+    pub reason: Option<String>,
+    /// Trials finished over all attempts.
+    pub trials: usize,
+    /// The MCAP file of this attempt.
+    pub recording: Option<String>,
+    pub results: Value,
+    pub ended_unix_s: f64,
+}
+
+/// One control update as seen by the service (not the loop's internals).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct ControlUpdate {
+    /// Update number within the attempt.
+    pub update: u64,
+    /// Time on the rig's clock (virtual for the simulator), s.
+    pub t_s: f64,
+    pub freq_hz: f64,
+    pub gamma_target_g: f64,
+    /// Fundamental amplitude of the accelerometer block, demodulated by the service itself
+    /// (independently of the loop), in g.
+    pub gamma_measured_g: f64,
+    /// Drive amplitude at the end of the update.
+    pub drive_volts: f64,
+    pub output_on: bool,
+    /// Wall time the control task spent between handing out the previous block and asking for
+    /// this one (the loop's own work for one update), µs.
+    pub latency_us: f64,
+    /// Paced mode: how far behind its wall-clock schedule this block was delivered, µs (0 when
+    /// on time or unpaced). A block later than one block period is a missed deadline.
+    pub late_us: f64,
+}
+
+/// Live events published to subscribers (and, most of them, recorded).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum Event {
+    RunStarted {
+        uid: String,
+        attempt: u32,
+        recording: String,
+        resumed_trials: usize,
+    },
+    Control {
+        uid: String,
+        #[serde(flatten)]
+        update: ControlUpdate,
+    },
+    Step {
+        uid: String,
+        step: String,
+        trial: Option<usize>,
+    },
+    TrialStarted {
+        uid: String,
+        trial: usize,
+        spec: Value,
+    },
+    TrialFinished {
+        uid: String,
+        trial: usize,
+        record: Value,
+        total: Option<usize>,
+    },
+    Paused {
+        uid: String,
+        /// Trials finished when the pause landed.
+        after_trials: usize,
+    },
+    Resumed {
+        uid: String,
+    },
+    /// A safety action: watchdog, interlock, abort, e-stop.
+    Safety {
+        uid: Option<String>,
+        kind: String,
+        reason: String,
+        /// The control update at which the action was taken.
+        update: Option<u64>,
+    },
+    RunEnded {
+        uid: String,
+        attempt: u32,
+        outcome: RunOutcome,
+        reason: Option<String>,
+        trials: usize,
+        results: Value,
+    },
+    QueueChanged {
+        queue_counter: u64,
+    },
+    /// The subscriber fell behind and missed this many events.
+    Lagged {
+        missed: u64,
+    },
+}
+
+/// Seconds since the Unix epoch, now.
+pub fn unix_now_s() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
+}
