@@ -42,6 +42,10 @@ pub trait PlateMotion {
     fn accel_m_per_s2(&self, t_s: f64) -> f64 {
         self.state(t_s).a_m_per_s2
     }
+    /// Acceleration and jerk together (one evaluation for plates that share the work).
+    fn accel_jerk(&self, t_s: f64) -> (f64, f64) {
+        (self.accel_m_per_s2(t_s), self.jerk_m_per_s3(t_s))
+    }
 }
 
 /// The paper's plate: z_p = X cos(2π f t), peak acceleration a = X (2π f)².
@@ -91,6 +95,13 @@ impl PlateMotion for CosinePlate {
     }
     fn jerk_bound_m_per_s3(&self) -> f64 {
         (self.amplitude_m * (TAU * self.freq_hz).powi(3)).abs()
+    }
+    #[inline]
+    fn accel_jerk(&self, t_s: f64) -> (f64, f64) {
+        let omega = TAU * self.freq_hz;
+        let (s, c) = (omega * t_s).sin_cos();
+        let x = self.amplitude_m * omega * omega;
+        (-x * c, x * omega * s)
     }
     fn snap_bound_m_per_s4(&self) -> f64 {
         (self.amplitude_m * (TAU * self.freq_hz).powi(4)).abs()

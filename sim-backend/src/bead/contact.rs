@@ -91,8 +91,9 @@ fn not_positive(x: f64) -> bool {
 fn safe_step(h: f64, d: f64, m: f64) -> f64 {
     let disc = d * d + 2.0 * m * h;
     if disc < 0.0 {
-        // Only possible for h < 0: the bound is negative everywhere; nothing is proven.
-        return 0.0;
+        // m > 0, h < 0: the bound is negative everywhere, nothing is proven. m < 0 (a convex
+        // bound), h > 0: the bound never reaches zero.
+        return if m > 0.0 { 0.0 } else { f64::INFINITY };
     }
     let root = disc.sqrt();
     if d <= 0.0 {
@@ -104,10 +105,8 @@ fn safe_step(h: f64, d: f64, m: f64) -> f64 {
         }
     } else if m > 0.0 {
         (d + root) / m
-    } else if h >= 0.0 {
-        f64::INFINITY
     } else {
-        // M = 0, h < 0 < d: h is linear and positive after −h/d and forever.
+        // m ≤ 0 < d: the bound only grows (for h < 0, past the round-off penetration).
         f64::INFINITY
     }
 }
@@ -250,6 +249,148 @@ fn polish<F: Fn(f64) -> (f64, f64)>(
     } else {
         (b, hb, db, evals)
     }
+}
+
+/// [`find_first_root`] with a sharper, *local* bound, for gaps whose second derivative is
+/// known: `h` returns (h, h′, h″), |h‴| ≤ `h3_bound` and |h″| ≤ `h2_bound`. On a window
+/// [t, t + S] the bound h″ ≥ max(h″(t) − J S, −M) gives the quadratic lower bound, so short
+/// flights (chatter) are found in two or three evaluations instead of converging from the global
+/// bound. The window adapts (it grows while the bound proves it root-free and shrinks to twice the
+/// last step). `start`, if given, is (h, h′, h″) at t0, saving one evaluation. Same guarantee as
+/// [`first_root`].
+pub fn find_first_root_local<F: Fn(f64) -> (f64, f64, f64)>(
+    h: F,
+    t0: f64,
+    start: Option<(f64, f64, f64)>,
+    t_max: f64,
+    h2_bound: f64,
+    h3_bound: f64,
+) -> Option<Root> {
+    let m_global = if h2_bound.is_finite() {
+        h2_bound.abs()
+    } else {
+        f64::MAX
+    };
+    let jb = if h3_bound.is_finite() {
+        h3_bound.abs()
+    } else {
+        f64::MAX
+    };
+    let (mut hv, mut d, mut c) = start.unwrap_or_else(|| h(t0));
+    let mut evals = u32::from(start.is_none());
+    let mut t = t0;
+    // The local bound on −h″ over [t, t + w].
+    let m_local = |c: f64, w: f64| (jb * w - c).min(m_global);
+    let mut window = {
+        let s = safe_step(hv, d, m_global);
+        if s.is_finite() && s > 0.0 {
+            2.0 * s
+        } else {
+            t_max - t0
+        }
+    };
+    if not_positive(hv) {
+        if not_positive(d) {
+            return Some(Root {
+                t: t0,
+                h: hv,
+                dh: d,
+                kind: RootKind::Crossing,
+                evals,
+            });
+        }
+        // Leaving a contact: prove the region past the round-off penetration root-free.
+        let mut s = 0.0;
+        for _ in 0..64 {
+            let cand = safe_step(hv, d, m_local(c, window));
+            if cand <= window {
+                s = cand;
+                break;
+            }
+            window *= 4.0;
+            if window >= t_max - t {
+                s = safe_step(hv, d, m_local(c, t_max - t));
+                break;
+            }
+        }
+        if not_positive(s) {
+            return Some(Root {
+                t: t0,
+                h: hv,
+                dh: d,
+                kind: RootKind::Crossing,
+                evals,
+            });
+        }
+        if t_max - t < s {
+            return None;
+        }
+        t += s;
+        window = 2.0 * s;
+        let (h1, d1, c1) = h(t);
+        evals += 1;
+        (hv, d, c) = (h1, d1, c1);
+        if not_positive(hv) {
+            return Some(Root {
+                t,
+                h: hv,
+                dh: d,
+                kind: RootKind::Graze,
+                evals,
+            });
+        }
+    }
+    for _ in 0..MAX_ADVANCE_STEPS {
+        let w = window.min(t_max - t).max(0.0);
+        let s_local = safe_step(hv, d, m_local(c, w));
+        // Either the bound's root lies in the window (a proven step), or the whole window is
+        // proven root-free.
+        let (s, grow) = if s_local <= w {
+            (s_local, false)
+        } else {
+            (w, true)
+        };
+        if grow && w >= t_max - t {
+            return None;
+        }
+        let resolution = 4.0 * f64::EPSILON * t.abs().max(f64::MIN_POSITIVE);
+        if s <= resolution {
+            return Some(Root {
+                t,
+                h: hv,
+                dh: d,
+                kind: RootKind::Graze,
+                evals,
+            });
+        }
+        let t_next = t + s;
+        let (hn, dn, cn) = h(t_next);
+        evals += 1;
+        if not_positive(hn) {
+            let h2 = |x: f64| {
+                let (a, b, _) = h(x);
+                (a, b)
+            };
+            let (root, hr, dr, e) = polish(&h2, t, hv, t_next, hn, dn);
+            return Some(Root {
+                t: root,
+                h: hr,
+                dh: dr,
+                kind: RootKind::Crossing,
+                evals: evals + e,
+            });
+        }
+        window = if grow { 4.0 * w } else { 2.0 * s };
+        t = t_next;
+        (hv, d, c) = (hn, dn, cn);
+    }
+    Some(Root {
+        t,
+        h: hv,
+        dh: d,
+        kind: RootKind::Budget,
+        evals,
+    })
 }
 
 /// First contact time in [t0, t_max] of a ballistic point with a moving plate: the point is at
@@ -400,6 +541,27 @@ mod tests {
             first_root(|t| (-1e-18 - t, -1.0), 0.5, 10.0, 1.0),
             Some(0.5)
         );
+    }
+
+    #[test]
+    fn local_bound_variant_agrees_and_never_skips() {
+        // sin: h″ = −sin, h‴ = −cos, bounds 1 and 1; roots at kπ.
+        let f = |t: f64| (t.sin(), t.cos(), -t.sin());
+        let r = find_first_root_local(f, 0.5, None, 100.0, 1.0, 1.0).unwrap();
+        assert!((r.t - std::f64::consts::PI).abs() < 1e-14, "{}", r.t);
+        // The short dip below zero.
+        let eps = 1e-12;
+        let g = |t: f64| ((t - 1.0).powi(2) - eps, 2.0 * (t - 1.0), 2.0);
+        let r = find_first_root_local(g, 0.0, None, 5.0, 2.0, 0.0).unwrap();
+        assert!((r.t - (1.0 - 1e-6)).abs() < 1e-15, "{}", r.t);
+        let miss = |t: f64| ((t - 1.0).powi(2) + 1e-9, 2.0 * (t - 1.0), 2.0);
+        assert_eq!(find_first_root_local(miss, 0.0, None, 5.0, 2.0, 0.0), None);
+        // Leaving a contact with a short flight: h = u s − g s²/2 from h = 0, root at 2u/g.
+        let (u, gg) = (1e-6, 9.8);
+        let hop = |t: f64| (u * t - 0.5 * gg * t * t, u - gg * t, -gg);
+        let r = find_first_root_local(hop, 0.0, None, 1.0, 20.0, 0.0).unwrap();
+        assert!((r.t - 2.0 * u / gg).abs() < 1e-20, "{}", r.t);
+        assert!(r.evals <= 4, "{} evals", r.evals);
     }
 
     #[test]

@@ -19,7 +19,7 @@
 //! the window, whose error is bounded by Δ₊ (|v_p|max ρu + ½(ρu)² + g u²/(2g₋)) and reported
 //! ([`super::Stats::energy_integral_error_bound`]).
 
-use super::contact::{RootKind, find_first_root};
+use super::contact::{RootKind, find_first_root, find_first_root_local};
 use super::perturb::Perturbations;
 use super::{RunConfig, Stats};
 use crate::plate::PlateMotion;
@@ -54,6 +54,8 @@ pub struct ExactBead<P: PlateMotion> {
     /// Step taken past a degenerate (tangent) take-off point, s.
     tangent_skip_s: f64,
     chatter_summation: bool,
+    /// (gap, gap', gap'') at the current flight's `search_from`, when already known.
+    start_cache: Option<(f64, f64, f64)>,
     t: f64,
     mode: Mode,
     perturb: Perturbations,
@@ -93,6 +95,7 @@ impl<P: PlateMotion> ExactBead<P> {
             can_take_off: a_max >= g,
             tangent_skip_s: 1e-9 / plate.freq_hz(),
             chatter_summation: true,
+            start_cache: None,
             t: 0.0,
             mode,
             perturb: Perturbations::new(
@@ -114,6 +117,7 @@ impl<P: PlateMotion> ExactBead<P> {
     /// current time, and at or above the plate), e.g. to start on a known orbit.
     pub fn set_flight(&mut self, t_s: f64, z_m: f64, v_m_per_s: f64) {
         self.t = t_s;
+        self.start_cache = None;
         self.mode = Mode::Flight {
             t_a: t_s,
             z_a: z_m,
@@ -180,7 +184,10 @@ impl<P: PlateMotion> ExactBead<P> {
         if self.can_take_off {
             let (plate, g) = (&self.plate, self.g);
             // k(t) = a_p + g > 0 while riding; take-off at its first root.
-            let k = |t: f64| (plate.accel_m_per_s2(t) + g, plate.jerk_m_per_s3(t));
+            let k = |t: f64| {
+                let (a, j) = plate.accel_jerk(t);
+                (a + g, j)
+            };
             if let Some(r) = find_first_root(k, t0, horizon, self.snap_bound) {
                 self.stats.add_riding(&self.plate, self.g, t0, r.t);
                 self.t = r.t;
@@ -199,7 +206,10 @@ impl<P: PlateMotion> ExactBead<P> {
     fn take_off(&mut self, horizon: f64) {
         let (plate, g) = (&self.plate, self.g);
         let t = self.t;
-        let minus_k = |s: f64| (-(plate.accel_m_per_s2(s) + g), -plate.jerk_m_per_s3(s));
+        let minus_k = |s: f64| {
+            let (a, j) = plate.accel_jerk(s);
+            (-(a + g), -j)
+        };
         let sep = find_first_root(minus_k, t, horizon, self.snap_bound);
         let search_from = match sep {
             None => horizon,
@@ -217,6 +227,7 @@ impl<P: PlateMotion> ExactBead<P> {
         }
         let p = self.plate.state(t);
         self.stats.takeoffs += 1;
+        self.start_cache = None;
         self.mode = Mode::Flight {
             t_a: t,
             z_a: p.z_m,
@@ -248,9 +259,19 @@ impl<P: PlateMotion> ExactBead<P> {
                 (
                     z_a + tau * (v_a - 0.5 * g * tau) - p.z_m,
                     v_a - g * tau - p.v_m_per_s,
+                    -g - p.a_m_per_s2,
                 )
             };
-            find_first_root(gap, search_from.max(t0), horizon, self.gap_h2_bound)
+            let from = search_from.max(t0);
+            let start = self.start_cache.take().filter(|_| from == search_from);
+            find_first_root_local(
+                gap,
+                from,
+                start,
+                horizon,
+                self.gap_h2_bound,
+                self.jerk_bound,
+            )
         };
         match hit {
             None => {
@@ -315,6 +336,7 @@ impl<P: PlateMotion> ExactBead<P> {
             v_a: p.v_m_per_s + u_out,
             search_from: t,
         };
+        self.start_cache = Some((0.0, u_out, -g_eff));
     }
 
     /// ρ = 2g₊/g₋ − 1 on a window of length w.
@@ -353,10 +375,14 @@ impl<P: PlateMotion> ExactBead<P> {
         let t = self.t;
         let r = self.perturb.take();
         self.stats.perturbations += 1;
-        let (z, v) = self.bead_state(t);
-        let riding = self.mode == Mode::Riding;
-        let v_new = v * self.alpha_bead * r;
         let p = self.plate.state(t);
+        let riding = self.mode == Mode::Riding;
+        let (z, v) = if riding {
+            (p.z_m, p.v_m_per_s)
+        } else {
+            self.bead_state(t)
+        };
+        let v_new = v * self.alpha_bead * r;
         let u = v_new - p.v_m_per_s;
         if riding || z <= p.z_m {
             if u < 0.0 {
@@ -368,6 +394,7 @@ impl<P: PlateMotion> ExactBead<P> {
                     v_a: v_new,
                     search_from: t,
                 };
+                self.start_cache = Some((0.0, u, -self.g - p.a_m_per_s2));
             } else if self.g + p.a_m_per_s2 > 0.0 {
                 self.lock();
             } else {
@@ -380,6 +407,7 @@ impl<P: PlateMotion> ExactBead<P> {
                 v_a: v_new,
                 search_from: t,
             };
+            self.start_cache = Some((z - p.z_m, u, -self.g - p.a_m_per_s2));
         }
     }
 }
