@@ -20,7 +20,7 @@ fn main() {
         let t = std::time::Instant::now();
         let s = run(&cfg).unwrap();
         println!(
-            "{method:?} {:.3}s E/E1={:.4} E0/E1={:.4} impacts={} locks={} pert={} locked={:.3} errb={:.2e}",
+            "{method:?} {:.3}s E/E1={:.4} E0/E1={:.4} impacts={} locks={} pert={} locked={:.3} errb={:.2e} evals={}",
             t.elapsed().as_secs_f64(),
             s.mean_energy / s.e1,
             s.e0 / s.e1,
@@ -28,7 +28,8 @@ fn main() {
             s.chatter_locks,
             s.perturbations,
             s.locked_fraction,
-            s.mean_energy_error_bound
+            s.mean_energy_error_bound,
+            s.root_evals
         );
     }
 }

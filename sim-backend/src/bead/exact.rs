@@ -253,7 +253,9 @@ impl<P: PlateMotion> ExactBead<P> {
             None
         } else {
             let (plate, g) = (&self.plate, self.g);
+            let evals = std::cell::Cell::new(0u64);
             let gap = |t: f64| {
+                evals.set(evals.get() + 1);
                 let tau = t - t_a;
                 let p = plate.state(t);
                 (
@@ -264,14 +266,16 @@ impl<P: PlateMotion> ExactBead<P> {
             };
             let from = search_from.max(t0);
             let start = self.start_cache.take().filter(|_| from == search_from);
-            find_first_root_local(
+            let r = find_first_root_local(
                 gap,
                 from,
                 start,
                 horizon,
                 self.gap_h2_bound,
                 self.jerk_bound,
-            )
+            );
+            self.stats.root_evals += evals.get();
+            r
         };
         match hit {
             None => {

@@ -217,6 +217,8 @@ pub struct Stats {
     pub chatter_locks: u64,
     /// Take-offs from the riding state.
     pub takeoffs: u64,
+    /// Gap/acceleration evaluations spent by the root searches (exact method): the cost measure.
+    pub root_evals: u64,
     pub first_lock_time_s: Option<f64>,
     /// A bound on the error of `energy_integral` from summed chatter (exact method, m²/s).
     pub energy_integral_error_bound: f64,
@@ -288,6 +290,7 @@ pub struct RunSummary {
     pub first_lock_time_s: Option<f64>,
     pub chatter_locks: u64,
     pub takeoffs: u64,
+    pub root_evals: u64,
     /// Bound on |error| of `mean_energy` from summed chatter (exact method; 0 for fixed-step).
     pub mean_energy_error_bound: f64,
     pub impact_times: Vec<f64>,
@@ -308,6 +311,7 @@ impl RunSummary {
             first_lock_time_s: s.first_lock_time_s,
             chatter_locks: s.chatter_locks,
             takeoffs: s.takeoffs,
+            root_evals: s.root_evals,
             mean_energy_error_bound: s.energy_integral_error_bound / window,
             impact_times: s.impact_times_s,
             impact_speeds: s.impact_speeds_m_per_s,

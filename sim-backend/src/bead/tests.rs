@@ -246,3 +246,121 @@ fn log_space_endpoints() {
     assert_eq!(v[24], 8000.0);
     assert!((v[12] - (0.1f64 * 8000.0).sqrt()).abs() < 1e-9);
 }
+
+mod stress {
+    use super::super::exact::{ExactBead, Mode};
+    use super::super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+
+        /// Over the whole parameter box: no NaN, never below the plate beyond 1e-12 m,
+        /// time never decreasing and impacts strictly increasing, and a bounded number of events
+        /// per simulated second (no hang).
+        #[test]
+        fn exact_bead_invariants(
+            accel_g in 0.0f64..5.0,
+            freq_hz in 1.0f64..1000.0,
+            alpha_plate in 0.0f64..=1.0,
+            alpha_bead in 0.0f64..=1.0,
+            rate_per_f in 0.0f64..100.0,
+            gauss in any::<bool>(),
+            drop_periods in 0.0f64..2.0,
+            seed in any::<u64>(),
+        ) {
+            let params = BeadParams {
+                freq_hz,
+                accel_g,
+                alpha_plate,
+                alpha_bead,
+                perturb_rate_hz: rate_per_f * freq_hz,
+                perturb_dist: if gauss { PerturbDist::Gauss } else { PerturbDist::PlusMinus },
+            };
+            let duration = 20.0 / freq_hz;
+            // Drop from up to the height of a flight lasting two periods.
+            let drop = crate::G * (drop_periods / freq_hz).powi(2) / 8.0;
+            let cfg = RunConfig {
+                params,
+                method: Method::Exact,
+                transient_s: 0.0,
+                duration_s: duration,
+                seed,
+                drop_height_m: Some(drop),
+                record_impacts: usize::MAX,
+            };
+            let plate = params.plate();
+            let mut b = ExactBead::new(plate, &cfg);
+            // Generous event budget: per period, 200 + per perturbation 200 impacts (chatter at
+            // α → 1 is followed impact by impact for a while), plus a constant.
+            let budget = (200.0 * (freq_hz + params.perturb_rate_hz) * duration) as u64 + 100_000;
+            let mut events = 0u64;
+            let mut last_t = 0.0;
+            while b.time_s() < duration {
+                let (t0, mode) = (b.time_s(), b.mode());
+                let n_impacts = b.stats().impact_times_s.len();
+                b.step(duration);
+                events += 1;
+                prop_assert!(events <= budget, "more than {budget} events");
+                let t1 = b.time_s();
+                prop_assert!(t1.is_finite() && t1 >= last_t, "time went from {last_t} to {t1}");
+                last_t = t1;
+                if let Mode::Flight { t_a, z_a, v_a, .. } = mode {
+                    // The flight ends at the step's first impact (a step may go on to sum a
+                    // chatter), else at the step's end.
+                    let end = b.stats().impact_times_s.get(n_impacts).copied().unwrap_or(t1);
+                    for k in 0..=4 {
+                        let t = t0 + (end.min(duration) - t0) * k as f64 / 4.0;
+                        let tau = t - t_a;
+                        let z = z_a + tau * (v_a - 0.5 * crate::G * tau);
+                        prop_assert!(z.is_finite());
+                        let gap = z - plate.position_m(t);
+                        prop_assert!(gap >= -1e-12, "gap {gap} m at t = {t} (flight from {t_a})");
+                    }
+                }
+                let (z, v) = b.bead_state(b.time_s());
+                prop_assert!(z.is_finite() && v.is_finite());
+            }
+            let s = b.stats();
+            prop_assert!(s.energy_integral.is_finite());
+            for w in s.impact_times_s.windows(2) {
+                prop_assert!(w[1] > w[0], "impact times {} then {}", w[0], w[1]);
+            }
+        }
+
+        /// The paper's method never produces NaN and sees the same perturbations.
+        #[test]
+        fn fixed_step_is_finite(
+            accel_g in 0.0f64..5.0,
+            freq_hz in 1.0f64..1000.0,
+            alpha_plate in 0.0f64..=1.0,
+            rate_per_f in 0.0f64..100.0,
+            seed in any::<u64>(),
+        ) {
+            let params = BeadParams {
+                freq_hz,
+                accel_g,
+                alpha_plate,
+                perturb_rate_hz: rate_per_f * freq_hz,
+                ..BeadParams::default()
+            };
+            let mk = |method| RunConfig {
+                params,
+                method,
+                transient_s: 0.0,
+                duration_s: 10.0 / freq_hz,
+                seed,
+                drop_height_m: Some(1e-3),
+                record_impacts: 0,
+            };
+            let a = run(&mk(Method::FixedStep { dt_s: 0.004 / freq_hz })).unwrap();
+            prop_assert!(a.mean_energy.is_finite());
+            let b = run(&mk(Method::Exact)).unwrap();
+            prop_assert!(b.mean_energy.is_finite());
+            // Perturbations within the same horizon: fixed-step applies those due by its last
+            // grid point, which is ≥ the end, so it may see at most the few due in one step more.
+            prop_assert!(a.perturbations >= b.perturbations);
+            prop_assert!(a.perturbations <= b.perturbations + 3);
+        }
+    }
+}
