@@ -22,6 +22,7 @@ pub mod contact;
 pub mod exact;
 pub mod fixed_step;
 pub mod perturb;
+pub mod reference;
 
 use crate::plate::{CosinePlate, PlateMotion};
 pub use perturb::PerturbDist;

@@ -364,3 +364,29 @@ mod stress {
         }
     }
 }
+
+#[test]
+fn exact_impacts_agree_with_the_brute_force_reference() {
+    // Γ = 0.4 from a 2 mm drop: the bead settles onto the stable period-1 orbit without
+    // chattering (impact speeds ≥ 0.05 m/s, so a 1 µs scan cannot miss an impact: a miss needs
+    // the gap negative for < 1 µs, i.e. an approach speed < g·1 µs ≈ 1e-5 m/s). Both are
+    // round-off accurate, so they agree to ~1e-15 s; 1e-12 s leaves room for the orbit's mild
+    // amplification of round-off over 80 impacts.
+    let p = unperturbed(0.4);
+    let mut c = cfg(p, Method::Exact, 0.0, 1.0);
+    c.drop_height_m = Some(0.002);
+    c.record_impacts = 1000;
+    let s = run(&c).unwrap();
+    let (rt, rv) = reference::reference_impacts(&p.plate(), p.alpha_plate, 0.002, 1.0, 1e-6, 1e-3);
+    assert_eq!(s.impacts as usize, rt.len());
+    assert!(rt.len() > 50);
+    for i in 0..rt.len() {
+        assert!(
+            (s.impact_times[i] - rt[i]).abs() < 1e-12,
+            "impact {i}: {} vs {}",
+            s.impact_times[i],
+            rt[i]
+        );
+        assert!((s.impact_speeds[i] - rv[i]).abs() < 1e-9, "impact {i}");
+    }
+}
