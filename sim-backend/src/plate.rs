@@ -22,6 +22,9 @@ pub trait PlateMotion {
     fn accel_bound_m_per_s2(&self) -> f64;
     /// The drive (fundamental) frequency in Hz.
     fn freq_hz(&self) -> f64;
+    /// An upper bound on |z_p(t)| over all t, in m: below this height nothing can touch the
+    /// plate, above it nothing can.
+    fn position_bound_m(&self) -> f64;
     /// The jerk z_p'''(t) in m/s³ (the exact bead needs it to find take-off, where the plate's
     /// acceleration crosses −g).
     fn jerk_m_per_s3(&self, t_s: f64) -> f64;
@@ -87,6 +90,9 @@ impl PlateMotion for CosinePlate {
     }
     fn freq_hz(&self) -> f64 {
         self.freq_hz
+    }
+    fn position_bound_m(&self) -> f64 {
+        self.amplitude_m.abs()
     }
     #[inline]
     fn jerk_m_per_s3(&self, t_s: f64) -> f64 {
@@ -206,6 +212,9 @@ impl PlateMotion for HarmonicPlate {
     }
     fn jerk_bound_m_per_s3(&self) -> f64 {
         self.derivative_bound(3)
+    }
+    fn position_bound_m(&self) -> f64 {
+        self.derivative_bound(0)
     }
     fn snap_bound_m_per_s4(&self) -> f64 {
         self.derivative_bound(4)

@@ -50,6 +50,8 @@ pub struct ExactBead<P: PlateMotion> {
     snap_bound: f64,
     plate_speed_bound: f64,
     position_scale_m: f64,
+    /// Highest point the plate reaches, with a margin of a few ulps for round-off.
+    plate_top_m: f64,
     can_take_off: bool,
     /// Step taken past a degenerate (tangent) take-off point, s.
     tangent_skip_s: f64,
@@ -92,6 +94,7 @@ impl<P: PlateMotion> ExactBead<P> {
             snap_bound: plate.snap_bound_m_per_s4(),
             plate_speed_bound: a_max / omega,
             position_scale_m: a_max / (omega * omega),
+            plate_top_m: plate.position_bound_m() * (1.0 + 1e-12),
             can_take_off: a_max >= g,
             tangent_skip_s: 1e-9 / plate.freq_hz(),
             chatter_summation: true,
@@ -249,6 +252,20 @@ impl<P: PlateMotion> ExactBead<P> {
         };
         let energy = 0.5 * v_a * v_a + self.g * z_a;
         let t0 = self.t;
+        // Envelope skip: the gap is ≥ (bead height − max z_p), so no contact is possible while
+        // the bead is above the plate's highest point; jump to where it falls through it (one
+        // square root, no gap evaluations — most of a high flight).
+        let mut search_from = search_from.max(t0);
+        let z_top = self.plate_top_m;
+        let tau_from = search_from - t_a;
+        if z_a + tau_from * (v_a - 0.5 * self.g * tau_from) > z_top {
+            let disc = v_a * v_a + 2.0 * self.g * (z_a - z_top);
+            let tau_down = (v_a + disc.max(0.0).sqrt()) / self.g;
+            if t_a + tau_down > search_from {
+                search_from = t_a + tau_down;
+                self.start_cache = None;
+            }
+        }
         let hit = if search_from >= horizon {
             None
         } else {
@@ -264,8 +281,8 @@ impl<P: PlateMotion> ExactBead<P> {
                     -g - p.a_m_per_s2,
                 )
             };
-            let from = search_from.max(t0);
-            let start = self.start_cache.take().filter(|_| from == search_from);
+            let from = search_from;
+            let start = self.start_cache.take().filter(|_| from == t0);
             let r = find_first_root_local(
                 gap,
                 from,
