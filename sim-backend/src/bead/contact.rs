@@ -200,9 +200,10 @@ pub fn find_first_root<F: Fn(f64) -> (f64, f64)>(
     })
 }
 
-/// Root in the bracket [a, b] with h(a) > 0 ≥ h(b): safeguarded Newton (the step is kept only if
-/// it stays inside the current bracket and shrinks it fast enough), else bisection. Returns the
-/// bracket end with the smaller |h|, its h, h' and the evaluations used.
+/// Root in the bracket [a, b] with h(a) > 0 ≥ h(b): Newton from the bracket end (kept only if
+/// it lands strictly inside the current bracket, and only while the bracket keeps shrinking by
+/// half every two steps), else bisection; it stops when the Newton correction falls below the
+/// float spacing. Returns the bracket end with the smaller |h|, its h, h′ and the evaluations used.
 fn polish<F: Fn(f64) -> (f64, f64)>(
     h: &F,
     mut a: f64,
@@ -213,35 +214,33 @@ fn polish<F: Fn(f64) -> (f64, f64)>(
 ) -> (f64, f64, f64, u32) {
     let mut evals = 0u32;
     let mut da = f64::NAN;
-    let mut x = b;
-    let (mut hx, mut dx) = (hb, db);
-    let mut width_before = (b - a).abs();
+    let (mut x, mut hx, mut dx) = (b, hb, db);
+    let mut widths = [f64::INFINITY, f64::INFINITY];
     for _ in 0..MAX_POLISH_STEPS {
         if hx == 0.0 {
             return (x, hx, dx, evals);
         }
-        let mut next = x - hx / dx;
-        let inside = next > a.min(b) && next < a.max(b);
-        if !inside || !next.is_finite() || (b - a).abs() > 0.5 * width_before {
-            next = 0.5 * (a + b);
-        }
-        width_before = (b - a).abs();
-        if next == a || next == b {
+        let width = (b - a).abs();
+        let newton = x - hx / dx;
+        let stalled = width > 0.5 * widths[1];
+        let inside = newton > a.min(b) && newton < a.max(b);
+        let next = if inside && !stalled {
+            newton
+        } else {
+            0.5 * (a + b)
+        };
+        widths = [width, widths[0]];
+        if next == a || next == b || next == x {
             break;
         }
         x = next;
         let (h1, d1) = h(x);
         evals += 1;
-        hx = h1;
-        dx = d1;
+        (hx, dx) = (h1, d1);
         if hx > 0.0 {
-            a = x;
-            ha = hx;
-            da = dx;
+            (a, ha, da) = (x, hx, dx);
         } else {
-            b = x;
-            hb = hx;
-            db = dx;
+            (b, hb, db) = (x, hx, dx);
         }
     }
     if ha.abs() < hb.abs() && da.is_finite() {

@@ -6,23 +6,34 @@
 //! (from [`super::perturb`]) and chatter locks.
 //!
 //! **Chatter.** After an impact with outgoing plate-frame speed u, the bead feels the effective
-//! gravity g_eff(t) = g + a_p(t) in the plate frame. While g_eff ∈ [g₋, g₊] (with g₋ > 0) each
-//! flight lasts τ ≤ 2u/g₋ and lands with speed ≤ ρu, ρ = 2g₊/g₋ − 1, so the speeds after impact
-//! shrink at least geometrically (ratio αρ < 1) and the infinitely many impacts end by
-//! Δ₊ = 2u/(g₋(1 − αρ)). On a window w around the impact, g₋,₊ = g_eff ∓ J w with J the plate's
-//! jerk bound; if Δ₊ ≤ w the bound is self-consistent and the chatter is summed: the bead locks
-//! at t + Δ₀, Δ₀ = 2u/(g_eff(1 − α)) (the geometric series at constant g_eff), while the true
+//! gravity G(t) = g + a_p(t) in the plate frame, |G'| ≤ J (the plate's jerk bound). On a window
+//! of length w after the impact, G ≥ g₋ = G(t) − J w > 0. Writing G = G_k + δ with |δ(σ)| ≤ Jσ
+//! on the flight starting at s_k with speed u_k, the flight time satisfies
+//! |τ − 2u_k/G_k| ≤ Jτ²/(3G_k) and the landing speed u_k' = ∫G − u_k ≤ u_k + (5/6)Jτ²; with
+//! τ ≤ 2u_k/g₋ this gives u_k' ≤ u_k(1 + κu_k), κ = 10J/(3g₋²). So the speeds after impact fall at
+//! least geometrically, u_k ≤ u βᵏ with β = α(1 + κu) < 1, and the infinitely many impacts end by
+//! Δ₊ = 2u/(g₋(1 − β)). If Δ₊ ≤ w the bound is self-consistent and the chatter is summed: the bead
+//! locks at t + Δ₀, Δ₀ = 2u/(G(t)(1 − α)) (the geometric series at constant G), while the true
 //! locking time lies in [t, t + Δ₊]. The locking time does not propagate: the bead rides until the
-//! plate's acceleration reaches −g, a time fixed by the plate alone and, because g₋ > 0 on the
+//! plate's acceleration reaches −g, a time fixed by the plate alone and, because G > 0 on the
 //! window, after the window. Perturbations are never allowed inside the window (otherwise the
 //! chatter is followed impact by impact). What is approximated is only the energy integral over
-//! the window, whose error is bounded by Δ₊ (|v_p|max ρu + ½(ρu)² + g u²/(2g₋)) and reported
-//! ([`super::Stats::energy_integral_error_bound`]).
+//! the window, whose error is bounded by Δ₊ (|v_p|max ρu + ½(ρu)² + g u²/(2g₋)) with ρ = 1 + κu,
+//! and reported ([`super::Stats::energy_integral_error_bound`]).
 
 use super::contact::{RootKind, find_first_root, find_first_root_local};
 use super::perturb::Perturbations;
 use super::{RunConfig, Stats};
 use crate::plate::PlateMotion;
+
+/// A summable chatter: lock at +Δ₀, true lock time within +Δ₊, with the bound's g₋ and ρ.
+#[derive(Debug, Clone, Copy)]
+struct Chatter {
+    d0: f64,
+    dplus: f64,
+    gm: f64,
+    rho: f64,
+}
 
 /// The bead's state between events.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -331,14 +342,15 @@ impl<P: PlateMotion> ExactBead<P> {
                 return;
             }
             if self.chatter_summation
-                && let Some((d0, dplus)) = self.chatter_window(u_out, g_eff)
+                && let Some(Chatter { d0, dplus, gm, rho }) = self.chatter_window(u_out, g_eff)
                 && t + dplus < self.perturb.next_time_s()
             {
-                let rho_u = u_out * self.chatter_rho(g_eff, 2.0 * d0);
+                // |relative speed| ≤ ρu and relative height ≤ u²/(2g₋) throughout the window.
+                let rho_u = u_out * rho;
                 self.stats.energy_integral_error_bound += dplus
                     * (self.plate_speed_bound * rho_u
                         + 0.5 * rho_u * rho_u
-                        + self.g * u_out * u_out / (2.0 * (g_eff - self.jerk_bound * 2.0 * d0)));
+                        + self.g * u_out * u_out / (2.0 * gm));
                 self.stats.add_riding(&self.plate, self.g, t, t + d0);
                 self.stats.chatter_locks += 1;
                 self.stats.last_chatter_window = Some((t, d0, dplus));
@@ -360,30 +372,32 @@ impl<P: PlateMotion> ExactBead<P> {
         self.start_cache = Some((0.0, u_out, -g_eff));
     }
 
-    /// ρ = 2g₊/g₋ − 1 on a window of length w.
-    fn chatter_rho(&self, g_eff: f64, w: f64) -> f64 {
-        let (gm, gp) = (g_eff - self.jerk_bound * w, g_eff + self.jerk_bound * w);
-        2.0 * gp / gm - 1.0
-    }
-
-    /// (Δ₀, Δ₊) if the chatter starting with outgoing speed u can be summed (module docs).
-    fn chatter_window(&self, u: f64, g_eff: f64) -> Option<(f64, f64)> {
+    /// The summation window of a chatter starting with outgoing plate-frame speed u, if the
+    /// bound of the module docs closes: for window factors c, w = c Δ₀, g₋ = g_eff − J w,
+    /// κ = 10J/(3g₋²), β = α(1 + κu) < 1 and Δ₊ = 2u/(g₋(1 − β)) ≤ w.
+    fn chatter_window(&self, u: f64, g_eff: f64) -> Option<Chatter> {
         let a = self.alpha_plate;
         if a >= 1.0 {
             return None;
         }
         let d0 = 2.0 * u / (g_eff * (1.0 - a));
-        let w = 2.0 * d0;
-        let gm = g_eff - self.jerk_bound * w;
-        if gm <= 0.0 {
-            return None;
+        for c in [1.25, 1.5, 2.0, 3.0] {
+            let w = c * d0;
+            let gm = g_eff - self.jerk_bound * w;
+            if gm <= 0.0 {
+                continue;
+            }
+            let rho = 1.0 + 10.0 * self.jerk_bound * u / (3.0 * gm * gm);
+            let beta = a * rho;
+            if beta >= 1.0 {
+                continue;
+            }
+            let dplus = 2.0 * u / (gm * (1.0 - beta));
+            if dplus <= w {
+                return Some(Chatter { d0, dplus, gm, rho });
+            }
         }
-        let rho = self.chatter_rho(g_eff, w);
-        if a * rho >= 1.0 {
-            return None;
-        }
-        let dplus = 2.0 * u / (gm * (1.0 - a * rho));
-        (dplus <= w).then_some((d0, dplus))
+        None
     }
 
     fn lock(&mut self) {
@@ -396,8 +410,22 @@ impl<P: PlateMotion> ExactBead<P> {
         let t = self.t;
         let r = self.perturb.take();
         self.stats.perturbations += 1;
-        let p = self.plate.state(t);
         let riding = self.mode == Mode::Riding;
+        if !riding {
+            let (z, v) = self.bead_state(t);
+            if z > self.plate_top_m {
+                // Above the plate's highest point: no plate state needed.
+                self.start_cache = None;
+                self.mode = Mode::Flight {
+                    t_a: t,
+                    z_a: z,
+                    v_a: v * self.alpha_bead * r,
+                    search_from: t,
+                };
+                return;
+            }
+        }
+        let p = self.plate.state(t);
         let (z, v) = if riding {
             (p.z_m, p.v_m_per_s)
         } else {
