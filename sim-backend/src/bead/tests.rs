@@ -390,3 +390,53 @@ fn exact_impacts_agree_with_the_brute_force_reference() {
         assert!((s.impact_speeds[i] - rv[i]).abs() < 1e-9, "impact {i}");
     }
 }
+
+/// The 1e8-impact stability run (≈ 5e5 s of simulated time at 0.9 g, f_p = 100 Hz). Ignored in
+/// CI; run it with
+/// `cargo test --release -p shaker-sim --lib bead::tests::hundred_million_impacts -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn hundred_million_impacts_stay_stable() {
+    let params = BeadParams::default();
+    let c = RunConfig {
+        params,
+        transient_s: 0.0,
+        duration_s: 1e7,
+        ..RunConfig::default()
+    };
+    let mut b = ExactBead::new(params.plate(), &c);
+    let start = std::time::Instant::now();
+    let (mut last_e, mut last_t, mut last_impacts) = (0.0, 0.0, 0);
+    let chunk = 5_000.0;
+    while b.stats().impacts < 100_000_000 {
+        let t_next = b.time_s() + chunk;
+        b.advance_to(t_next);
+        let s = b.stats();
+        let e = (s.energy_integral - last_e) / (b.time_s() - last_t);
+        // Every chunk's mean energy stays in the physical range seen at this point of Fig. 7
+        // (≈ 1.4 E1; a chunk of 5000 s averages ≈ 1e6 impacts): a drift or blow-up would leave it.
+        assert!(
+            e.is_finite() && e > params.e0() && e < 3.0 * params.e1(),
+            "chunk energy {e}"
+        );
+        assert!(b.time_s() > last_t);
+        assert!(s.impacts > last_impacts, "no impacts in a chunk");
+        let (z, v) = b.bead_state(b.time_s());
+        assert!(z.is_finite() && v.is_finite());
+        assert!(
+            z - b.plate().position_m(b.time_s()) >= -1e-11,
+            "below the plate"
+        );
+        (last_e, last_t, last_impacts) = (s.energy_integral, b.time_s(), s.impacts);
+    }
+    let s = b.stats();
+    eprintln!(
+        "{} impacts, {} chatter locks, {} perturbations, {:.0} s simulated, E/E1 = {:.4}, {:.1} s wall",
+        s.impacts,
+        s.chatter_locks,
+        s.perturbations,
+        b.time_s(),
+        s.energy_integral / b.time_s() / params.e1(),
+        start.elapsed().as_secs_f64()
+    );
+}
