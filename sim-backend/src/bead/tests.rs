@@ -440,3 +440,37 @@ fn hundred_million_impacts_stay_stable() {
         start.elapsed().as_secs_f64()
     );
 }
+
+#[test]
+fn harmonic_plate_impacts_agree_with_the_reference() {
+    // The simulated shaker's kind of waveform: fundamental plus a 3rd harmonic (5 % of the
+    // acceleration). Same independent cross-check as for the cosine plate.
+    use crate::plate::{Harmonic, HarmonicPlate};
+    let p = unperturbed(0.4);
+    let x1 = p.plate().amplitude_m;
+    let plate = HarmonicPlate {
+        freq_hz: p.freq_hz,
+        harmonics: vec![
+            Harmonic {
+                order: 1,
+                amplitude_m: x1,
+                phase_rad: 0.0,
+            },
+            Harmonic {
+                order: 3,
+                amplitude_m: 0.05 * x1 / 9.0,
+                phase_rad: 0.7,
+            },
+        ],
+    };
+    let mut c = cfg(p, Method::Exact, 0.0, 0.5);
+    c.drop_height_m = Some(0.002);
+    c.record_impacts = 1000;
+    let s = run_on(plate.clone(), &c).unwrap();
+    let (rt, _) = reference::reference_impacts(&plate, p.alpha_plate, 0.002, 0.5, 1e-6, 1e-3);
+    assert_eq!(s.impacts as usize, rt.len());
+    assert!(rt.len() > 20);
+    for (i, (a, b)) in s.impact_times.iter().zip(&rt).enumerate() {
+        assert!((a - b).abs() < 1e-12, "impact {i}: {a} vs {b}");
+    }
+}
