@@ -1,4 +1,4 @@
-//! Work–precision study of the single bead: impact-time error against wall time, exact vs the
+//! Work–precision study of the single bead: impact-time error against CPU time, exact vs the
 //! paper's fixed step, on one workload; then the speed ratio on the paper's own run length.
 //!
 //! `cargo bench -p shaker-sim --bench bead_work_precision`
@@ -51,13 +51,30 @@ fn max_err(a: &[f64], b: &[f64]) -> (f64, usize) {
     (e, n)
 }
 
-/// Median wall time of `reps` runs.
+/// This thread's CPU time (s). The machine is shared (load ≫ cores), so wall time measures
+/// the scheduler as much as the code; thread CPU time is what the run costs (and equals wall time
+/// on an idle core).
+fn thread_cpu_s() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec through a valid pointer.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
+
+/// CPU time per run: the median of `reps` batches, each repeated until it has used ≥ 50 ms.
 fn time_it(reps: usize, f: impl Fn()) -> f64 {
     let mut ts: Vec<f64> = (0..reps)
         .map(|_| {
-            let t = Instant::now();
-            f();
-            t.elapsed().as_secs_f64()
+            let t0 = thread_cpu_s();
+            let mut n = 0u32;
+            while thread_cpu_s() - t0 < 0.05 || n == 0 {
+                f();
+                n += 1;
+            }
+            (thread_cpu_s() - t0) / f64::from(n)
         })
         .collect();
     ts.sort_by(f64::total_cmp);
@@ -69,7 +86,7 @@ fn main() {
     let plate = p.plate();
     let t0 = Instant::now();
     let (ref_t, ref_v) = reference_impacts(&plate, p.alpha_plate, DROP_M, T_END_S, 1e-6, 1e-3);
-    let ref_wall = t0.elapsed().as_secs_f64();
+    let ref_wall = t0.elapsed().as_secs_f64(); // wall: run once
     let (ref2_t, _) = reference_impacts(&plate, p.alpha_plate, DROP_M, T_END_S, 5e-7, 1e-3);
     let (self_err, _) = max_err(&ref_t, &ref2_t);
     let slowest = ref_v.iter().copied().fold(f64::INFINITY, f64::min);
@@ -85,7 +102,7 @@ fn main() {
     );
     println!();
     println!(
-        "| method | δt (s) | impacts (ref {}) | max impact-time error (s) | wall time (s) |",
+        "| method | δt (s) | impacts (ref {}) | max impact-time error (s) | CPU time per run (s) |",
         ref_t.len()
     );
     println!("|---|---|---|---|---|");
@@ -104,7 +121,7 @@ fn main() {
         let m = Method::FixedStep { dt_s: dt };
         let s = run(&config(m)).unwrap();
         let (e, n) = max_err(&s.impact_times, &ref_t);
-        let w = time_it(if dt < 5e-6 { 1 } else { reps }, || {
+        let w = time_it(if dt < 5e-6 { 1 } else { 3 }, || {
             run(&config(m)).unwrap();
         });
         let note = if s.impacts as usize == ref_t.len() {
@@ -122,7 +139,7 @@ fn main() {
     }
     println!();
     println!(
-        "at the paper's δt = 5e-5 s: exact is {:.0}× faster with {:.1e}× smaller impact-time error (one run, shared machine)",
+        "at the paper's δt = 5e-5 s: exact costs {:.0}× less CPU time with {:.1e}× smaller impact-time error (one run, shared machine)",
         paper.1 / w_exact,
         paper.0 / e_exact.max(f64::MIN_POSITIVE)
     );
@@ -143,7 +160,7 @@ fn main() {
         run(&paper_run(Method::FixedStep { dt_s: 5e-5 })).unwrap(),
     );
     println!(
-        "paper run (0.9 g, f_p = 100 Hz, 500 s): exact {we:.3} s (E/E1 = {:.3}), fixed-step 5e-5 {wf:.3} s (E/E1 = {:.3}): ratio {:.1}×",
+        "paper run (0.9 g, f_p = 100 Hz, 500 s, CPU time): exact {we:.3} s (E/E1 = {:.3}), fixed-step 5e-5 {wf:.3} s (E/E1 = {:.3}): ratio {:.1}×",
         se.mean_energy / se.e1,
         sf.mean_energy / sf.e1,
         wf / we

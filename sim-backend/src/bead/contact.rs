@@ -222,6 +222,10 @@ fn polish<F: Fn(f64) -> (f64, f64)>(
         }
         let width = (b - a).abs();
         let newton = x - hx / dx;
+        if newton == x {
+            // The Newton correction is below the float spacing: converged.
+            break;
+        }
         let stalled = width > 0.5 * widths[1];
         let inside = newton > a.min(b) && newton < a.max(b);
         let next = if inside && !stalled {

@@ -264,22 +264,29 @@ impl<P: PlateMotion> ExactBead<P> {
         let energy = 0.5 * v_a * v_a + self.g * z_a;
         let t0 = self.t;
         // Envelope skip: the gap is ≥ (bead height − max z_p), so no contact is possible while
-        // the bead is above the plate's highest point; jump to where it falls through it (one
-        // square root, no gap evaluations — most of a high flight).
-        let mut search_from = search_from.max(t0);
+        // the bead is above the plate's highest point z_top. The parabola is above z_top on
+        // (τ₁, τ₂); a search covers [from, τ₁] (if the bead starts below z_top and rises through
+        // it) and [τ₂, horizon], never the part above (one square root instead of evaluations).
+        let from = search_from.max(t0);
         let z_top = self.plate_top_m;
-        let tau_from = search_from - t_a;
-        if z_a + tau_from * (v_a - 0.5 * self.g * tau_from) > z_top {
-            let disc = v_a * v_a + 2.0 * self.g * (z_a - z_top);
-            let tau_down = (v_a + disc.max(0.0).sqrt()) / self.g;
-            if t_a + tau_down > search_from {
-                search_from = t_a + tau_down;
-                self.start_cache = None;
-            }
-        }
-        let hit = if search_from >= horizon {
-            None
+        let disc = v_a * v_a + 2.0 * self.g * (z_a - z_top);
+        let (above_from, above_to) = if disc > 0.0 {
+            let r = disc.sqrt();
+            (t_a + (v_a - r) / self.g, t_a + (v_a + r) / self.g)
         } else {
+            (f64::INFINITY, f64::INFINITY)
+        };
+        let mut hit = None;
+        let mut cache = self.start_cache.take().filter(|_| from == t0);
+        let mut intervals = [(from, horizon), (f64::INFINITY, f64::INFINITY)];
+        if above_to > from && above_from < horizon {
+            intervals = [(from, above_from.min(horizon)), (above_to, horizon)];
+        }
+        for (a, b) in intervals {
+            if a >= b {
+                cache = None;
+                continue;
+            }
             let (plate, g) = (&self.plate, self.g);
             let evals = std::cell::Cell::new(0u64);
             let gap = |t: f64| {
@@ -292,19 +299,14 @@ impl<P: PlateMotion> ExactBead<P> {
                     -g - p.a_m_per_s2,
                 )
             };
-            let from = search_from;
-            let start = self.start_cache.take().filter(|_| from == t0);
-            let r = find_first_root_local(
-                gap,
-                from,
-                start,
-                horizon,
-                self.gap_h2_bound,
-                self.jerk_bound,
-            );
+            let r =
+                find_first_root_local(gap, a, cache.take(), b, self.gap_h2_bound, self.jerk_bound);
             self.stats.root_evals += evals.get();
-            r
-        };
+            if r.is_some() {
+                hit = r;
+                break;
+            }
+        }
         match hit {
             None => {
                 self.stats.add_flight(t0, horizon, energy);

@@ -370,8 +370,7 @@ fn exact_impacts_agree_with_the_brute_force_reference() {
     // Γ = 0.4 from a 2 mm drop: the bead settles onto the stable period-1 orbit without
     // chattering (impact speeds ≥ 0.05 m/s, so a 1 µs scan cannot miss an impact: a miss needs
     // the gap negative for < 1 µs, i.e. an approach speed < g·1 µs ≈ 1e-5 m/s). Both are
-    // round-off accurate, so they agree to ~1e-15 s; 1e-12 s leaves room for the orbit's mild
-    // amplification of round-off over 80 impacts.
+    // round-off accurate; the tolerance is round-off amplified by the trajectory (measured).
     let p = unperturbed(0.4);
     let mut c = cfg(p, Method::Exact, 0.0, 1.0);
     c.drop_height_m = Some(0.002);
@@ -380,15 +379,45 @@ fn exact_impacts_agree_with_the_brute_force_reference() {
     let (rt, rv) = reference::reference_impacts(&p.plate(), p.alpha_plate, 0.002, 1.0, 1e-6, 1e-3);
     assert_eq!(s.impacts as usize, rt.len());
     assert!(rt.len() > 50);
+    let tol = round_off_tolerance(&p.plate(), p.alpha_plate, 0.002, 1.0, &rt);
     for i in 0..rt.len() {
+        let (a, b) = (s.impact_times[i], rt[i]);
         assert!(
-            (s.impact_times[i] - rt[i]).abs() < 1e-12,
-            "impact {i}: {} vs {}",
-            s.impact_times[i],
-            rt[i]
+            (a - b).abs() < tol[i],
+            "impact {i}: {a} vs {b} (tol {})",
+            tol[i]
         );
         assert!((s.impact_speeds[i] - rv[i]).abs() < 1e-9, "impact {i}");
     }
+}
+
+/// Per-impact tolerance for comparing two round-off-accurate integrators: the trajectory
+/// amplifies any tiny error like an error in the initial condition, so measure that
+/// amplification (impact-time shift per relative change δ = 1e-10 of the drop height, from the
+/// reference itself) and allow a relative error budget of 1e-14 (≈ 50 ulp) through it, plus
+/// 1e-13 s of absolute round-off.
+fn round_off_tolerance<P: crate::plate::PlateMotion>(
+    plate: &P,
+    alpha: f64,
+    drop_m: f64,
+    t_end: f64,
+    rt: &[f64],
+) -> Vec<f64> {
+    let delta = 1e-10;
+    let (rt2, _) =
+        reference::reference_impacts(plate, alpha, drop_m * (1.0 + delta), t_end, 1e-6, 1e-3);
+    let tol: Vec<f64> = rt
+        .iter()
+        .zip(rt2.iter().chain(std::iter::repeat(&f64::INFINITY)))
+        .map(|(a, b)| 1e-13 + (a - b).abs() / delta * 1e-14)
+        .collect();
+    // Keep the comparison meaningful: a chaotic workload would make the tolerance vacuous.
+    let worst = tol.iter().copied().fold(0.0, f64::max);
+    assert!(
+        worst < 1e-10,
+        "workload too sensitive for a round-off comparison: {worst}"
+    );
+    tol
 }
 
 /// The 1e8-impact stability run (≈ 5e5 s of simulated time at 0.9 g, f_p = 100 Hz). Ignored in
@@ -470,7 +499,12 @@ fn harmonic_plate_impacts_agree_with_the_reference() {
     let (rt, _) = reference::reference_impacts(&plate, p.alpha_plate, 0.002, 0.5, 1e-6, 1e-3);
     assert_eq!(s.impacts as usize, rt.len());
     assert!(rt.len() > 20);
+    let tol = round_off_tolerance(&plate, p.alpha_plate, 0.002, 0.5, &rt);
     for (i, (a, b)) in s.impact_times.iter().zip(&rt).enumerate() {
-        assert!((a - b).abs() < 1e-12, "impact {i}: {a} vs {b}");
+        assert!(
+            (a - b).abs() < tol[i],
+            "impact {i}: {a} vs {b} (tol {})",
+            tol[i]
+        );
     }
 }
