@@ -384,6 +384,14 @@ pub fn energy_curve(
     } else {
         threads
     };
+    // Longest first (cost grows with f_p), so no core is left with one long run at the end.
+    let mut order: Vec<usize> = (0..jobs.len()).collect();
+    order.sort_by(|&a, &b| {
+        jobs[b]
+            .params
+            .perturb_rate_hz
+            .total_cmp(&jobs[a].params.perturb_rate_hz)
+    });
     let next = std::sync::atomic::AtomicUsize::new(0);
     let mut results: Vec<Option<Result<RunSummary, BeadError>>> = vec![None; jobs.len()];
     let slots: Vec<std::sync::Mutex<&mut Option<Result<RunSummary, BeadError>>>> =
@@ -394,8 +402,9 @@ pub fn energy_curve(
         for _ in 0..threads.min(jobs.len()).max(1) {
             s.spawn(|| {
                 loop {
-                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                    let Some(job) = jobs.get(i) else { break };
+                    let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(&i) = order.get(k) else { break };
+                    let job = &jobs[i];
                     let r = run(job);
                     if let Ok(mut slot) = slots[i].lock() {
                         **slot = Some(r);
