@@ -6,23 +6,34 @@
 //! (from [`super::perturb`]) and chatter locks.
 //!
 //! **Chatter.** After an impact with outgoing plate-frame speed u, the bead feels the effective
-//! gravity g_eff(t) = g + a_p(t) in the plate frame. While g_eff ∈ [g₋, g₊] (with g₋ > 0) each
-//! flight lasts τ ≤ 2u/g₋ and lands with speed ≤ ρu, ρ = 2g₊/g₋ − 1, so the speeds after impact
-//! shrink at least geometrically (ratio αρ < 1) and the infinitely many impacts end by
-//! Δ₊ = 2u/(g₋(1 − αρ)). On a window w around the impact, g₋,₊ = g_eff ∓ J w with J the plate's
-//! jerk bound; if Δ₊ ≤ w the bound is self-consistent and the chatter is summed: the bead locks
-//! at t + Δ₀, Δ₀ = 2u/(g_eff(1 − α)) (the geometric series at constant g_eff), while the true
+//! gravity G(t) = g + a_p(t) in the plate frame, |G'| ≤ J (the plate's jerk bound). On a window
+//! of length w after the impact, G ≥ g₋ = G(t) − J w > 0. Writing G = G_k + δ with |δ(σ)| ≤ Jσ
+//! on the flight starting at s_k with speed u_k, the flight time satisfies
+//! |τ − 2u_k/G_k| ≤ Jτ²/(3G_k) and the landing speed u_k' = ∫G − u_k ≤ u_k + (5/6)Jτ²; with
+//! τ ≤ 2u_k/g₋ this gives u_k' ≤ u_k(1 + κu_k), κ = 10J/(3g₋²). So the speeds after impact fall at
+//! least geometrically, u_k ≤ u βᵏ with β = α(1 + κu) < 1, and the infinitely many impacts end by
+//! Δ₊ = 2u/(g₋(1 − β)). If Δ₊ ≤ w the bound is self-consistent and the chatter is summed: the bead
+//! locks at t + Δ₀, Δ₀ = 2u/(G(t)(1 − α)) (the geometric series at constant G), while the true
 //! locking time lies in [t, t + Δ₊]. The locking time does not propagate: the bead rides until the
-//! plate's acceleration reaches −g, a time fixed by the plate alone and, because g₋ > 0 on the
+//! plate's acceleration reaches −g, a time fixed by the plate alone and, because G > 0 on the
 //! window, after the window. Perturbations are never allowed inside the window (otherwise the
 //! chatter is followed impact by impact). What is approximated is only the energy integral over
-//! the window, whose error is bounded by Δ₊ (|v_p|max ρu + ½(ρu)² + g u²/(2g₋)) and reported
-//! ([`super::Stats::energy_integral_error_bound`]).
+//! the window, whose error is bounded by Δ₊ (|v_p|max ρu + ½(ρu)² + g u²/(2g₋)) with ρ = 1 + κu,
+//! and reported ([`super::Stats::energy_integral_error_bound`]).
 
-use super::contact::{RootKind, find_first_root};
+use super::contact::{RootKind, find_first_root, find_first_root_local};
 use super::perturb::Perturbations;
 use super::{RunConfig, Stats};
 use crate::plate::PlateMotion;
+
+/// A summable chatter: lock at +Δ₀, true lock time within +Δ₊, with the bound's g₋ and ρ.
+#[derive(Debug, Clone, Copy)]
+struct Chatter {
+    d0: f64,
+    dplus: f64,
+    gm: f64,
+    rho: f64,
+}
 
 /// The bead's state between events.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -50,10 +61,14 @@ pub struct ExactBead<P: PlateMotion> {
     snap_bound: f64,
     plate_speed_bound: f64,
     position_scale_m: f64,
+    /// Highest point the plate reaches, with a margin of a few ulps for round-off.
+    plate_top_m: f64,
     can_take_off: bool,
     /// Step taken past a degenerate (tangent) take-off point, s.
     tangent_skip_s: f64,
     chatter_summation: bool,
+    /// (gap, gap', gap'') at the current flight's `search_from`, when already known.
+    start_cache: Option<(f64, f64, f64)>,
     t: f64,
     mode: Mode,
     perturb: Perturbations,
@@ -90,9 +105,11 @@ impl<P: PlateMotion> ExactBead<P> {
             snap_bound: plate.snap_bound_m_per_s4(),
             plate_speed_bound: a_max / omega,
             position_scale_m: a_max / (omega * omega),
+            plate_top_m: plate.position_bound_m() * (1.0 + 1e-12),
             can_take_off: a_max >= g,
             tangent_skip_s: 1e-9 / plate.freq_hz(),
             chatter_summation: true,
+            start_cache: None,
             t: 0.0,
             mode,
             perturb: Perturbations::new(
@@ -114,6 +131,7 @@ impl<P: PlateMotion> ExactBead<P> {
     /// current time, and at or above the plate), e.g. to start on a known orbit.
     pub fn set_flight(&mut self, t_s: f64, z_m: f64, v_m_per_s: f64) {
         self.t = t_s;
+        self.start_cache = None;
         self.mode = Mode::Flight {
             t_a: t_s,
             z_a: z_m,
@@ -180,7 +198,10 @@ impl<P: PlateMotion> ExactBead<P> {
         if self.can_take_off {
             let (plate, g) = (&self.plate, self.g);
             // k(t) = a_p + g > 0 while riding; take-off at its first root.
-            let k = |t: f64| (plate.accel_m_per_s2(t) + g, plate.jerk_m_per_s3(t));
+            let k = |t: f64| {
+                let (a, j) = plate.accel_jerk(t);
+                (a + g, j)
+            };
             if let Some(r) = find_first_root(k, t0, horizon, self.snap_bound) {
                 self.stats.add_riding(&self.plate, self.g, t0, r.t);
                 self.t = r.t;
@@ -199,7 +220,10 @@ impl<P: PlateMotion> ExactBead<P> {
     fn take_off(&mut self, horizon: f64) {
         let (plate, g) = (&self.plate, self.g);
         let t = self.t;
-        let minus_k = |s: f64| (-(plate.accel_m_per_s2(s) + g), -plate.jerk_m_per_s3(s));
+        let minus_k = |s: f64| {
+            let (a, j) = plate.accel_jerk(s);
+            (-(a + g), -j)
+        };
         let sep = find_first_root(minus_k, t, horizon, self.snap_bound);
         let search_from = match sep {
             None => horizon,
@@ -217,6 +241,7 @@ impl<P: PlateMotion> ExactBead<P> {
         }
         let p = self.plate.state(t);
         self.stats.takeoffs += 1;
+        self.start_cache = None;
         self.mode = Mode::Flight {
             t_a: t,
             z_a: p.z_m,
@@ -238,20 +263,50 @@ impl<P: PlateMotion> ExactBead<P> {
         };
         let energy = 0.5 * v_a * v_a + self.g * z_a;
         let t0 = self.t;
-        let hit = if search_from >= horizon {
-            None
+        // Envelope skip: the gap is ≥ (bead height − max z_p), so no contact is possible while
+        // the bead is above the plate's highest point z_top. The parabola is above z_top on
+        // (τ₁, τ₂); a search covers [from, τ₁] (if the bead starts below z_top and rises through
+        // it) and [τ₂, horizon], never the part above (one square root instead of evaluations).
+        let from = search_from.max(t0);
+        let z_top = self.plate_top_m;
+        let disc = v_a * v_a + 2.0 * self.g * (z_a - z_top);
+        let (above_from, above_to) = if disc > 0.0 {
+            let r = disc.sqrt();
+            (t_a + (v_a - r) / self.g, t_a + (v_a + r) / self.g)
         } else {
+            (f64::INFINITY, f64::INFINITY)
+        };
+        let mut hit = None;
+        let mut cache = self.start_cache.take().filter(|_| from == t0);
+        let mut intervals = [(from, horizon), (f64::INFINITY, f64::INFINITY)];
+        if above_to > from && above_from < horizon {
+            intervals = [(from, above_from.min(horizon)), (above_to, horizon)];
+        }
+        for (a, b) in intervals {
+            if a >= b {
+                cache = None;
+                continue;
+            }
             let (plate, g) = (&self.plate, self.g);
+            let evals = std::cell::Cell::new(0u64);
             let gap = |t: f64| {
+                evals.set(evals.get() + 1);
                 let tau = t - t_a;
                 let p = plate.state(t);
                 (
                     z_a + tau * (v_a - 0.5 * g * tau) - p.z_m,
                     v_a - g * tau - p.v_m_per_s,
+                    -g - p.a_m_per_s2,
                 )
             };
-            find_first_root(gap, search_from.max(t0), horizon, self.gap_h2_bound)
-        };
+            let r =
+                find_first_root_local(gap, a, cache.take(), b, self.gap_h2_bound, self.jerk_bound);
+            self.stats.root_evals += evals.get();
+            if r.is_some() {
+                hit = r;
+                break;
+            }
+        }
         match hit {
             None => {
                 self.stats.add_flight(t0, horizon, energy);
@@ -289,14 +344,15 @@ impl<P: PlateMotion> ExactBead<P> {
                 return;
             }
             if self.chatter_summation
-                && let Some((d0, dplus)) = self.chatter_window(u_out, g_eff)
+                && let Some(Chatter { d0, dplus, gm, rho }) = self.chatter_window(u_out, g_eff)
                 && t + dplus < self.perturb.next_time_s()
             {
-                let rho_u = u_out * self.chatter_rho(g_eff, 2.0 * d0);
+                // |relative speed| ≤ ρu and relative height ≤ u²/(2g₋) throughout the window.
+                let rho_u = u_out * rho;
                 self.stats.energy_integral_error_bound += dplus
                     * (self.plate_speed_bound * rho_u
                         + 0.5 * rho_u * rho_u
-                        + self.g * u_out * u_out / (2.0 * (g_eff - self.jerk_bound * 2.0 * d0)));
+                        + self.g * u_out * u_out / (2.0 * gm));
                 self.stats.add_riding(&self.plate, self.g, t, t + d0);
                 self.stats.chatter_locks += 1;
                 self.stats.last_chatter_window = Some((t, d0, dplus));
@@ -315,32 +371,35 @@ impl<P: PlateMotion> ExactBead<P> {
             v_a: p.v_m_per_s + u_out,
             search_from: t,
         };
+        self.start_cache = Some((0.0, u_out, -g_eff));
     }
 
-    /// ρ = 2g₊/g₋ − 1 on a window of length w.
-    fn chatter_rho(&self, g_eff: f64, w: f64) -> f64 {
-        let (gm, gp) = (g_eff - self.jerk_bound * w, g_eff + self.jerk_bound * w);
-        2.0 * gp / gm - 1.0
-    }
-
-    /// (Δ₀, Δ₊) if the chatter starting with outgoing speed u can be summed (module docs).
-    fn chatter_window(&self, u: f64, g_eff: f64) -> Option<(f64, f64)> {
+    /// The summation window of a chatter starting with outgoing plate-frame speed u, if the
+    /// bound of the module docs closes: for window factors c, w = c Δ₀, g₋ = g_eff − J w,
+    /// κ = 10J/(3g₋²), β = α(1 + κu) < 1 and Δ₊ = 2u/(g₋(1 − β)) ≤ w.
+    fn chatter_window(&self, u: f64, g_eff: f64) -> Option<Chatter> {
         let a = self.alpha_plate;
         if a >= 1.0 {
             return None;
         }
         let d0 = 2.0 * u / (g_eff * (1.0 - a));
-        let w = 2.0 * d0;
-        let gm = g_eff - self.jerk_bound * w;
-        if gm <= 0.0 {
-            return None;
+        for c in [1.25, 1.5, 2.0, 3.0] {
+            let w = c * d0;
+            let gm = g_eff - self.jerk_bound * w;
+            if gm <= 0.0 {
+                continue;
+            }
+            let rho = 1.0 + 10.0 * self.jerk_bound * u / (3.0 * gm * gm);
+            let beta = a * rho;
+            if beta >= 1.0 {
+                continue;
+            }
+            let dplus = 2.0 * u / (gm * (1.0 - beta));
+            if dplus <= w {
+                return Some(Chatter { d0, dplus, gm, rho });
+            }
         }
-        let rho = self.chatter_rho(g_eff, w);
-        if a * rho >= 1.0 {
-            return None;
-        }
-        let dplus = 2.0 * u / (gm * (1.0 - a * rho));
-        (dplus <= w).then_some((d0, dplus))
+        None
     }
 
     fn lock(&mut self) {
@@ -353,10 +412,28 @@ impl<P: PlateMotion> ExactBead<P> {
         let t = self.t;
         let r = self.perturb.take();
         self.stats.perturbations += 1;
-        let (z, v) = self.bead_state(t);
         let riding = self.mode == Mode::Riding;
-        let v_new = v * self.alpha_bead * r;
+        if !riding {
+            let (z, v) = self.bead_state(t);
+            if z > self.plate_top_m {
+                // Above the plate's highest point: no plate state needed.
+                self.start_cache = None;
+                self.mode = Mode::Flight {
+                    t_a: t,
+                    z_a: z,
+                    v_a: v * self.alpha_bead * r,
+                    search_from: t,
+                };
+                return;
+            }
+        }
         let p = self.plate.state(t);
+        let (z, v) = if riding {
+            (p.z_m, p.v_m_per_s)
+        } else {
+            self.bead_state(t)
+        };
+        let v_new = v * self.alpha_bead * r;
         let u = v_new - p.v_m_per_s;
         if riding || z <= p.z_m {
             if u < 0.0 {
@@ -368,6 +445,7 @@ impl<P: PlateMotion> ExactBead<P> {
                     v_a: v_new,
                     search_from: t,
                 };
+                self.start_cache = Some((0.0, u, -self.g - p.a_m_per_s2));
             } else if self.g + p.a_m_per_s2 > 0.0 {
                 self.lock();
             } else {
@@ -380,6 +458,7 @@ impl<P: PlateMotion> ExactBead<P> {
                 v_a: v_new,
                 search_from: t,
             };
+            self.start_cache = Some((z - p.z_m, u, -self.g - p.a_m_per_s2));
         }
     }
 }

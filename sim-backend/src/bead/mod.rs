@@ -22,6 +22,7 @@ pub mod contact;
 pub mod exact;
 pub mod fixed_step;
 pub mod perturb;
+pub mod reference;
 
 use crate::plate::{CosinePlate, PlateMotion};
 pub use perturb::PerturbDist;
@@ -217,6 +218,8 @@ pub struct Stats {
     pub chatter_locks: u64,
     /// Take-offs from the riding state.
     pub takeoffs: u64,
+    /// Gap/acceleration evaluations spent by the root searches (exact method): the cost measure.
+    pub root_evals: u64,
     pub first_lock_time_s: Option<f64>,
     /// A bound on the error of `energy_integral` from summed chatter (exact method, m²/s).
     pub energy_integral_error_bound: f64,
@@ -288,6 +291,7 @@ pub struct RunSummary {
     pub first_lock_time_s: Option<f64>,
     pub chatter_locks: u64,
     pub takeoffs: u64,
+    pub root_evals: u64,
     /// Bound on |error| of `mean_energy` from summed chatter (exact method; 0 for fixed-step).
     pub mean_energy_error_bound: f64,
     pub impact_times: Vec<f64>,
@@ -308,6 +312,7 @@ impl RunSummary {
             first_lock_time_s: s.first_lock_time_s,
             chatter_locks: s.chatter_locks,
             takeoffs: s.takeoffs,
+            root_evals: s.root_evals,
             mean_energy_error_bound: s.energy_integral_error_bound / window,
             impact_times: s.impact_times_s,
             impact_speeds: s.impact_speeds_m_per_s,
@@ -379,6 +384,14 @@ pub fn energy_curve(
     } else {
         threads
     };
+    // Longest first (cost grows with f_p), so no core is left with one long run at the end.
+    let mut order: Vec<usize> = (0..jobs.len()).collect();
+    order.sort_by(|&a, &b| {
+        jobs[b]
+            .params
+            .perturb_rate_hz
+            .total_cmp(&jobs[a].params.perturb_rate_hz)
+    });
     let next = std::sync::atomic::AtomicUsize::new(0);
     let mut results: Vec<Option<Result<RunSummary, BeadError>>> = vec![None; jobs.len()];
     let slots: Vec<std::sync::Mutex<&mut Option<Result<RunSummary, BeadError>>>> =
@@ -389,8 +402,9 @@ pub fn energy_curve(
         for _ in 0..threads.min(jobs.len()).max(1) {
             s.spawn(|| {
                 loop {
-                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                    let Some(job) = jobs.get(i) else { break };
+                    let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(&i) = order.get(k) else { break };
+                    let job = &jobs[i];
                     let r = run(job);
                     if let Ok(mut slot) = slots[i].lock() {
                         **slot = Some(r);

@@ -246,3 +246,265 @@ fn log_space_endpoints() {
     assert_eq!(v[24], 8000.0);
     assert!((v[12] - (0.1f64 * 8000.0).sqrt()).abs() < 1e-9);
 }
+
+mod stress {
+    use super::super::exact::{ExactBead, Mode};
+    use super::super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+
+        /// Over the whole parameter box: no NaN, never below the plate beyond 1e-12 m,
+        /// time never decreasing and impacts strictly increasing, and a bounded number of events
+        /// per simulated second (no hang).
+        #[test]
+        fn exact_bead_invariants(
+            accel_g in 0.0f64..5.0,
+            freq_hz in 1.0f64..1000.0,
+            alpha_plate in 0.0f64..=1.0,
+            alpha_bead in 0.0f64..=1.0,
+            rate_per_f in 0.0f64..100.0,
+            gauss in any::<bool>(),
+            drop_periods in 0.0f64..2.0,
+            seed in any::<u64>(),
+        ) {
+            let params = BeadParams {
+                freq_hz,
+                accel_g,
+                alpha_plate,
+                alpha_bead,
+                perturb_rate_hz: rate_per_f * freq_hz,
+                perturb_dist: if gauss { PerturbDist::Gauss } else { PerturbDist::PlusMinus },
+            };
+            let duration = 20.0 / freq_hz;
+            // Drop from up to the height of a flight lasting two periods.
+            let drop = crate::G * (drop_periods / freq_hz).powi(2) / 8.0;
+            let cfg = RunConfig {
+                params,
+                method: Method::Exact,
+                transient_s: 0.0,
+                duration_s: duration,
+                seed,
+                drop_height_m: Some(drop),
+                record_impacts: usize::MAX,
+            };
+            let plate = params.plate();
+            let mut b = ExactBead::new(plate, &cfg);
+            // Generous event budget: per period, 200 + per perturbation 200 impacts (chatter at
+            // α → 1 is followed impact by impact for a while), plus a constant.
+            let budget = (200.0 * (freq_hz + params.perturb_rate_hz) * duration) as u64 + 100_000;
+            let mut events = 0u64;
+            let mut last_t = 0.0;
+            while b.time_s() < duration {
+                let (t0, mode) = (b.time_s(), b.mode());
+                let n_impacts = b.stats().impact_times_s.len();
+                b.step(duration);
+                events += 1;
+                prop_assert!(events <= budget, "more than {budget} events");
+                let t1 = b.time_s();
+                prop_assert!(t1.is_finite() && t1 >= last_t, "time went from {last_t} to {t1}");
+                last_t = t1;
+                if let Mode::Flight { t_a, z_a, v_a, .. } = mode {
+                    // The flight ends at the step's first impact (a step may go on to sum a
+                    // chatter), else at the step's end.
+                    let end = b.stats().impact_times_s.get(n_impacts).copied().unwrap_or(t1);
+                    for k in 0..=4 {
+                        let t = t0 + (end.min(duration) - t0) * k as f64 / 4.0;
+                        let tau = t - t_a;
+                        let z = z_a + tau * (v_a - 0.5 * crate::G * tau);
+                        prop_assert!(z.is_finite());
+                        let gap = z - plate.position_m(t);
+                        prop_assert!(gap >= -1e-12, "gap {gap} m at t = {t} (flight from {t_a})");
+                    }
+                }
+                let (z, v) = b.bead_state(b.time_s());
+                prop_assert!(z.is_finite() && v.is_finite());
+            }
+            let s = b.stats();
+            prop_assert!(s.energy_integral.is_finite());
+            for w in s.impact_times_s.windows(2) {
+                prop_assert!(w[1] > w[0], "impact times {} then {}", w[0], w[1]);
+            }
+        }
+
+        /// The paper's method never produces NaN and sees the same perturbations.
+        #[test]
+        fn fixed_step_is_finite(
+            accel_g in 0.0f64..5.0,
+            freq_hz in 1.0f64..1000.0,
+            alpha_plate in 0.0f64..=1.0,
+            rate_per_f in 0.0f64..100.0,
+            seed in any::<u64>(),
+        ) {
+            let params = BeadParams {
+                freq_hz,
+                accel_g,
+                alpha_plate,
+                perturb_rate_hz: rate_per_f * freq_hz,
+                ..BeadParams::default()
+            };
+            let mk = |method| RunConfig {
+                params,
+                method,
+                transient_s: 0.0,
+                duration_s: 10.0 / freq_hz,
+                seed,
+                drop_height_m: Some(1e-3),
+                record_impacts: 0,
+            };
+            let a = run(&mk(Method::FixedStep { dt_s: 0.004 / freq_hz })).unwrap();
+            prop_assert!(a.mean_energy.is_finite());
+            let b = run(&mk(Method::Exact)).unwrap();
+            prop_assert!(b.mean_energy.is_finite());
+            // Perturbations within the same horizon: fixed-step applies those due by its last
+            // grid point, which is ≥ the end, so it may see at most the few due in one step more.
+            prop_assert!(a.perturbations >= b.perturbations);
+            prop_assert!(a.perturbations <= b.perturbations + 3);
+        }
+    }
+}
+
+#[test]
+fn exact_impacts_agree_with_the_brute_force_reference() {
+    // Γ = 0.4 from a 2 mm drop: the bead settles onto the stable period-1 orbit without
+    // chattering (impact speeds ≥ 0.05 m/s, so a 1 µs scan cannot miss an impact: a miss needs
+    // the gap negative for < 1 µs, i.e. an approach speed < g·1 µs ≈ 1e-5 m/s). Both are
+    // round-off accurate; the tolerance is round-off amplified by the trajectory (measured).
+    let p = unperturbed(0.4);
+    let mut c = cfg(p, Method::Exact, 0.0, 1.0);
+    c.drop_height_m = Some(0.002);
+    c.record_impacts = 1000;
+    let s = run(&c).unwrap();
+    let (rt, rv) = reference::reference_impacts(&p.plate(), p.alpha_plate, 0.002, 1.0, 1e-6, 1e-3);
+    assert_eq!(s.impacts as usize, rt.len());
+    assert!(rt.len() > 50);
+    let tol = round_off_tolerance(&p.plate(), p.alpha_plate, 0.002, 1.0, &rt);
+    for i in 0..rt.len() {
+        let (a, b) = (s.impact_times[i], rt[i]);
+        assert!(
+            (a - b).abs() < tol[i],
+            "impact {i}: {a} vs {b} (tol {})",
+            tol[i]
+        );
+        assert!((s.impact_speeds[i] - rv[i]).abs() < 1e-9, "impact {i}");
+    }
+}
+
+/// Per-impact tolerance for comparing two round-off-accurate integrators: the trajectory
+/// amplifies any tiny error like an error in the initial condition, so measure that
+/// amplification (impact-time shift per relative change δ = 1e-10 of the drop height, from the
+/// reference itself) and allow a relative error budget of 1e-14 (≈ 50 ulp) through it, plus
+/// 1e-13 s of absolute round-off.
+fn round_off_tolerance<P: crate::plate::PlateMotion>(
+    plate: &P,
+    alpha: f64,
+    drop_m: f64,
+    t_end: f64,
+    rt: &[f64],
+) -> Vec<f64> {
+    let delta = 1e-10;
+    let (rt2, _) =
+        reference::reference_impacts(plate, alpha, drop_m * (1.0 + delta), t_end, 1e-6, 1e-3);
+    let tol: Vec<f64> = rt
+        .iter()
+        .zip(rt2.iter().chain(std::iter::repeat(&f64::INFINITY)))
+        .map(|(a, b)| 1e-13 + (a - b).abs() / delta * 1e-14)
+        .collect();
+    // Keep the comparison meaningful: a chaotic workload would make the tolerance vacuous.
+    let worst = tol.iter().copied().fold(0.0, f64::max);
+    assert!(
+        worst < 1e-10,
+        "workload too sensitive for a round-off comparison: {worst}"
+    );
+    tol
+}
+
+/// The 1e8-impact stability run (≈ 5e5 s of simulated time at 0.9 g, f_p = 100 Hz). Ignored in
+/// CI; run it with
+/// `cargo test --release -p shaker-sim --lib bead::tests::hundred_million_impacts -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn hundred_million_impacts_stay_stable() {
+    let params = BeadParams::default();
+    let c = RunConfig {
+        params,
+        transient_s: 0.0,
+        duration_s: 1e7,
+        ..RunConfig::default()
+    };
+    let mut b = ExactBead::new(params.plate(), &c);
+    let start = std::time::Instant::now();
+    let (mut last_e, mut last_t, mut last_impacts) = (0.0, 0.0, 0);
+    let chunk = 5_000.0;
+    while b.stats().impacts < 100_000_000 {
+        let t_next = b.time_s() + chunk;
+        b.advance_to(t_next);
+        let s = b.stats();
+        let e = (s.energy_integral - last_e) / (b.time_s() - last_t);
+        // Every chunk's mean energy stays in the physical range seen at this point of Fig. 7
+        // (≈ 1.4 E1; a chunk of 5000 s averages ≈ 1e6 impacts): a drift or blow-up would leave it.
+        assert!(
+            e.is_finite() && e > params.e0() && e < 3.0 * params.e1(),
+            "chunk energy {e}"
+        );
+        assert!(b.time_s() > last_t);
+        assert!(s.impacts > last_impacts, "no impacts in a chunk");
+        let (z, v) = b.bead_state(b.time_s());
+        assert!(z.is_finite() && v.is_finite());
+        assert!(
+            z - b.plate().position_m(b.time_s()) >= -1e-11,
+            "below the plate"
+        );
+        (last_e, last_t, last_impacts) = (s.energy_integral, b.time_s(), s.impacts);
+    }
+    let s = b.stats();
+    eprintln!(
+        "{} impacts, {} chatter locks, {} perturbations, {:.0} s simulated, E/E1 = {:.4}, {:.1} s wall",
+        s.impacts,
+        s.chatter_locks,
+        s.perturbations,
+        b.time_s(),
+        s.energy_integral / b.time_s() / params.e1(),
+        start.elapsed().as_secs_f64()
+    );
+}
+
+#[test]
+fn harmonic_plate_impacts_agree_with_the_reference() {
+    // The simulated shaker's kind of waveform: fundamental plus a 3rd harmonic (5 % of the
+    // acceleration). Same independent cross-check as for the cosine plate.
+    use crate::plate::{Harmonic, HarmonicPlate};
+    let p = unperturbed(0.4);
+    let x1 = p.plate().amplitude_m;
+    let plate = HarmonicPlate {
+        freq_hz: p.freq_hz,
+        harmonics: vec![
+            Harmonic {
+                order: 1,
+                amplitude_m: x1,
+                phase_rad: 0.0,
+            },
+            Harmonic {
+                order: 3,
+                amplitude_m: 0.05 * x1 / 9.0,
+                phase_rad: 0.7,
+            },
+        ],
+    };
+    let mut c = cfg(p, Method::Exact, 0.0, 0.5);
+    c.drop_height_m = Some(0.002);
+    c.record_impacts = 1000;
+    let s = run_on(plate.clone(), &c).unwrap();
+    let (rt, _) = reference::reference_impacts(&plate, p.alpha_plate, 0.002, 0.5, 1e-6, 1e-3);
+    assert_eq!(s.impacts as usize, rt.len());
+    assert!(rt.len() > 20);
+    let tol = round_off_tolerance(&plate, p.alpha_plate, 0.002, 0.5, &rt);
+    for (i, (a, b)) in s.impact_times.iter().zip(&rt).enumerate() {
+        assert!(
+            (a - b).abs() < tol[i],
+            "impact {i}: {a} vs {b} (tol {})",
+            tol[i]
+        );
+    }
+}
