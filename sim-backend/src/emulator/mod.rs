@@ -208,8 +208,14 @@ impl Bench {
         let mut budget = 5_000_000usize;
         while self.plant.time_s() < target && budget > 0 {
             budget -= 1;
-            let dt = (target - self.plant.time_s()).min(max_dt);
+            let before = self.plant.time_s();
+            let dt = (target - before).min(max_dt);
             self.plant.advance(dt);
+            let dt = self.plant.time_s() - before;
+            if dt <= 0.0 {
+                // The plant steps in whole samples: the remainder waits for the next sync.
+                break;
+            }
             let (a_g, phase) = self.plant.fundamental();
             let vrms = if locked {
                 a_g * self.cfg.accel_v_per_g / SQRT_2
@@ -543,7 +549,9 @@ impl EmulatorSet {
                     .ok_or_else(|| format!("bad gain factor `{f}`"))?;
                 let mut b = self.bench();
                 b.sync();
-                b.plant_mut().scale_gain(f);
+                if !b.plant_mut().scale_gain(f) {
+                    return Err("this plant cannot step its gain".into());
+                }
                 Ok(format!("plant gain scaled by {f}"))
             }
             ["perturber", "interlock", state @ ("on" | "off")] => {

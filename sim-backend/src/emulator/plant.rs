@@ -18,7 +18,36 @@ pub trait Plant: Send {
     /// Virtual time in s.
     fn time_s(&self) -> f64;
     /// Scales the plant's gain by `factor` at once (fault injection: an amplifier gain step).
-    fn scale_gain(&mut self, factor: f64);
+    /// Returns false if this plant cannot do that.
+    fn scale_gain(&mut self, factor: f64) -> bool;
+}
+
+/// The full simulated shaker (two-mass plant, drift, harmonics) behind the emulated instruments.
+/// The lock-in sees its true fundamental; the accelerometer's noise is added by the emulated
+/// SR830 in its filter bandwidth.
+impl Plant for crate::shaker::SimShaker {
+    fn set_drive(&mut self, freq_hz: f64, drive_volts: f64) {
+        use shaker_drivers::DriveSource;
+        // Setting the frequency restarts the simulator's cycle fit: only on a real change.
+        if (self.freq_hz() - freq_hz).abs() > 1e-9 && self.set_frequency_hz(freq_hz).is_err() {
+            tracing::warn!(freq_hz, "simulated shaker refused the drive frequency");
+        }
+        let v = drive_volts.clamp(0.0, self.max_amplitude_volts());
+        let _ = self.set_amplitude_volts(v);
+        let _ = self.set_output(v > 0.0);
+    }
+    fn advance(&mut self, dt_s: f64) {
+        crate::shaker::SimShaker::advance(self, dt_s);
+    }
+    fn fundamental(&self) -> (f64, f64) {
+        (self.true_fundamental_g(), self.true_phase_rad())
+    }
+    fn time_s(&self) -> f64 {
+        crate::shaker::SimShaker::time_s(self)
+    }
+    fn scale_gain(&mut self, _factor: f64) -> bool {
+        false
+    }
 }
 
 /// Parameters of [`LinearPlant`].
@@ -116,10 +145,11 @@ impl Plant for LinearPlant {
         self.time_s
     }
 
-    fn scale_gain(&mut self, factor: f64) {
+    fn scale_gain(&mut self, factor: f64) -> bool {
         if factor.is_finite() && factor > 0.0 {
             self.gain_factor *= factor;
         }
+        true
     }
 }
 
