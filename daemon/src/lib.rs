@@ -9,4 +9,5 @@
 pub mod cli;
 pub mod control;
 pub mod rig;
+pub mod serial_rig;
 pub mod service;

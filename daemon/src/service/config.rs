@@ -65,6 +65,8 @@ impl Default for Config {
 pub enum BackendConfig {
     /// The built-in simulator in virtual time.
     Sim(SimBackendConfig),
+    /// Real instruments over serial ports (SR830, function generator, perturber).
+    Serial(Box<crate::serial_rig::SerialBackendConfig>),
 }
 
 impl Default for BackendConfig {
@@ -261,12 +263,16 @@ impl Config {
                 ));
             }
         }
-        let BackendConfig::Sim(sim) = &self.backend;
-        if !(sim.pace_factor.is_finite() && sim.pace_factor > 0.0) {
+        if let BackendConfig::Sim(sim) = &self.backend
+            && !(sim.pace_factor.is_finite() && sim.pace_factor > 0.0)
+        {
             return Err(bad(
                 "backend.pace_factor",
                 format!("must be > 0, got {}", sim.pace_factor),
             ));
+        }
+        if let BackendConfig::Serial(serial) = &self.backend {
+            serial.validate().map_err(|m| bad("backend", m))?;
         }
         let s = &self.safety;
         if s.watchdog_ms == 0 {
@@ -367,7 +373,9 @@ mod tests {
             Path::new("s.toml"),
         )
         .unwrap();
-        let BackendConfig::Sim(s) = c.backend;
+        let BackendConfig::Sim(s) = c.backend else {
+            panic!("not the sim backend")
+        };
         assert_eq!(s.speed, SimSpeed::Realtime);
         assert_eq!(s.seed, 9);
     }

@@ -35,6 +35,8 @@ pub enum JobError {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Protocol {
     Hold(HoldProtocol),
+    /// `[steps]`: quench / set Γ / wait / perturb on the serial instrument rig.
+    Steps(crate::serial_rig::StepsProtocol),
 }
 
 /// `[hold]`: hold each Γ in turn.
@@ -80,6 +82,16 @@ impl Protocol {
             f.hold.validate().map_err(|e| format!("{name}: {e}"))?;
             return Ok(Protocol::Hold(f.hold));
         }
+        if table.contains_key("steps") {
+            #[derive(Deserialize)]
+            #[serde(deny_unknown_fields)]
+            struct StepsFile {
+                steps: crate::serial_rig::StepsProtocol,
+            }
+            let f: StepsFile = toml::from_str(text)
+                .map_err(|e| format!("{name}:{}: {}", line_of(text, &e), e.message()))?;
+            return Ok(Protocol::Steps(f.steps));
+        }
         Err(format!(
             "{name}: unknown protocol: expected a [hold] table (keys: {})",
             table.keys().cloned().collect::<Vec<_>>().join(", ")
@@ -89,6 +101,7 @@ impl Protocol {
     pub fn kind(&self) -> &'static str {
         match self {
             Protocol::Hold(_) => "hold",
+            Protocol::Steps(_) => "steps",
         }
     }
 
@@ -106,6 +119,7 @@ impl Protocol {
                 }
                 Ok(())
             }
+            Protocol::Steps(s) => s.check_limits(safety.max_gamma_g),
         }
     }
 
@@ -113,6 +127,7 @@ impl Protocol {
     pub fn total_trials(&self) -> Option<usize> {
         match self {
             Protocol::Hold(h) => Some(h.gamma_g.len()),
+            Protocol::Steps(s) => Some(s.trials),
         }
     }
 
@@ -120,6 +135,7 @@ impl Protocol {
     pub fn run(&self, ctx: &mut RunCtx) -> Result<Value, JobError> {
         match self {
             Protocol::Hold(h) => h.run(ctx),
+            Protocol::Steps(s) => s.run(ctx),
         }
     }
 }
@@ -167,13 +183,25 @@ impl HoldProtocol {
     }
 
     fn run(&self, ctx: &mut RunCtx) -> Result<Value, JobError> {
+        if let BackendConfig::Serial(cfg) = ctx.config.backend.clone() {
+            let mut shaker = crate::serial_rig::serial_shaker(ctx, &cfg)?;
+            return self.run_on(ctx, &mut shaker);
+        }
         let mut shaker = ctx.sim_shaker()?;
+        self.run_on(ctx, &mut shaker)
+    }
+
+    fn run_on<S: DriveSource + Accelerometer>(
+        &self,
+        ctx: &mut RunCtx,
+        shaker: &mut GuardedShaker<S>,
+    ) -> Result<Value, JobError> {
         let total = self.gamma_g.len();
         let start = ctx.finished().len();
         for (i, &gamma) in self.gamma_g.iter().enumerate().skip(start) {
             ctx.safe_point()?;
             ctx.trial_started(i, json!({"freq_hz": self.freq_hz, "gamma_g": gamma}))?;
-            let rec = hold_one(ctx, &mut shaker, i, self, gamma)?;
+            let rec = hold_one(ctx, shaker, i, self, gamma)?;
             ctx.trial_finished(i, rec, Some(total))?;
         }
         Ok(json!({"kind": "hold", "trials": ctx.finished()}))
@@ -317,7 +345,9 @@ impl RunCtx {
 
     /// The simulated shaker for this run, wrapped by the guard, with the watchdog armed on it.
     pub fn sim_shaker(&mut self) -> Result<GuardedShaker<SimInstruments>, JobError> {
-        let BackendConfig::Sim(sim) = &self.config.backend;
+        let BackendConfig::Sim(sim) = &self.config.backend else {
+            return Err(JobError::Failed("not the simulated backend".into()));
+        };
         let inner = sim_instruments(sim.seed ^ self.seed)?;
         let pacing = (sim.speed == SimSpeed::Realtime).then_some(Pacing {
             factor: sim.pace_factor,

@@ -52,6 +52,7 @@ pub struct RunnerCtx {
 pub fn force_drive_off(config: &Config) -> Result<(), String> {
     match &config.backend {
         BackendConfig::Sim(_) => Ok(()),
+        BackendConfig::Serial(s) => crate::serial_rig::force_drive_off(s),
     }
 }
 
