@@ -80,7 +80,7 @@ impl Default for SerialBackendConfig {
             fgen: FunctionGeneratorConfig::default(),
             perturber: None,
             convergence: 0.6,
-            max_step_up: 0.5,
+            max_step_up: 1.0,
             off_retry_s: 3.0,
         }
     }
@@ -413,8 +413,8 @@ pub struct SerialRig {
     drive_volts: f64,
     gain_g_per_v: Option<f64>,
     started: Instant,
-    /// Measured amplitude at each update while the target was steady: (target, measured).
-    pub holds: Vec<(f64, f64)>,
+    /// Every update with a target: (target, measured, updates since the target last changed).
+    pub holds: Vec<(f64, f64, u32)>,
     steady_updates: u32,
     pub kicks: u32,
 }
@@ -490,9 +490,7 @@ impl SerialRig {
             let g = self.gain_g_per_v.get_or_insert(g_now);
             *g += self.cfg.convergence * (g_now - *g);
         }
-        if self.steady_updates >= 3 {
-            self.holds.push((self.target_g, a));
-        }
+        self.holds.push((self.target_g, a, self.steady_updates));
         self.steady_updates += 1;
         let gain = self.gain_g_per_v.unwrap_or(1.0);
         let want = (self.target_g / gain).clamp(0.0, self.sh.max_amplitude_volts());
@@ -691,8 +689,19 @@ impl StepsProtocol {
     }
 }
 
+/// Updates at a set point before its hold statistics start (0.5 s at the default interval).
+const SETTLE_UPDATES: u32 = 5;
+
+/// The trial's record: how well the last set point of the trial was held (measured by the
+/// lock-in, after `SETTLE_UPDATES`), the kicks, and what the serial links had to do.
 fn trial_record(trial: usize, rig: &SerialRig, duration_s: f64, kicks: u32) -> Value {
-    let errs: Vec<f64> = rig.holds.iter().map(|(t, a)| (a - t) / t).collect();
+    let last = rig.holds.last().map_or(0.0, |h| h.0);
+    let errs: Vec<f64> = rig
+        .holds
+        .iter()
+        .filter(|(t, _, k)| *t == last && *k >= SETTLE_UPDATES)
+        .map(|(t, a, _)| (a - t) / t)
+        .collect();
     let n = errs.len().max(1) as f64;
     let rms = (errs.iter().map(|e| e * e).sum::<f64>() / n).sqrt();
     let max = errs.iter().fold(0.0f64, |m, e| m.max(e.abs()));
@@ -700,7 +709,8 @@ fn trial_record(trial: usize, rig: &SerialRig, duration_s: f64, kicks: u32) -> V
         "trial": trial,
         "duration_s": duration_s,
         "kicks": kicks,
-        "hold_updates": rig.holds.len(),
+        "hold_gamma_g": last,
+        "hold_updates": errs.len(),
         "gamma_rms_error_pct": 100.0 * rms,
         "gamma_max_error_pct": 100.0 * max,
         "links": rig.link_stats(),

@@ -1,0 +1,317 @@
+//! End to end, hardware-in-the-loop against emulated instruments: `shaker sim instruments` serves
+//! an SR830, a 33220A-class function generator and a perturber on pseudo-terminals (backed by the
+//! simulated shaker); `shaker daemon` is configured with `[backend] kind = "serial"` on those
+//! paths, and runs protocols submitted with `shaker submit`. Faults are injected through the
+//! emulators' stdin while runs are going; every run must end completed (a bounded retry
+//! recovered) or with the drive at 0 — checked on the emulated instrument itself — a recorded
+//! reason, and its finished trials kept.
+
+use std::io::{BufRead, BufReader, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::mpsc::{Receiver, channel};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+const BIN: &str = env!("CARGO_BIN_EXE_shaker");
+
+fn temp_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("shaker-e2e-serial-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The emulators, with a line channel on their stdout.
+struct Emulators {
+    child: Child,
+    stdin: ChildStdin,
+    lines: Receiver<String>,
+    paths: Value,
+}
+
+impl Emulators {
+    fn start(dir: &Path) -> Self {
+        let mut child = Command::new(BIN)
+            .args(["sim", "instruments", "--json", "--seed", "3", "--dir"])
+            .arg(dir.join("dev"))
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(std::fs::File::create(dir.join("emulators.log")).unwrap())
+            .spawn()
+            .unwrap();
+        let stdin = child.stdin.take().unwrap();
+        let stdout = child.stdout.take().unwrap();
+        let (tx, lines) = channel();
+        std::thread::spawn(move || {
+            for l in BufReader::new(stdout).lines() {
+                let Ok(l) = l else { break };
+                if tx.send(l).is_err() {
+                    break;
+                }
+            }
+        });
+        let first = lines.recv_timeout(Duration::from_secs(10)).unwrap();
+        let paths: Value = serde_json::from_str(&first).unwrap();
+        Self {
+            child,
+            stdin,
+            lines,
+            paths,
+        }
+    }
+
+    fn path(&self, name: &str) -> String {
+        self.paths[name].as_str().unwrap().to_string()
+    }
+
+    fn send(&mut self, cmd: &str) -> Value {
+        writeln!(self.stdin, "{cmd}").unwrap();
+        let line = self.lines.recv_timeout(Duration::from_secs(5)).unwrap();
+        serde_json::from_str(&line).unwrap()
+    }
+
+    fn status(&mut self) -> Value {
+        self.send("status")
+    }
+
+    /// Waits until the plate is driven near `g` (true fundamental), up to `timeout`.
+    fn wait_driven(&mut self, g: f64, timeout: Duration) {
+        let end = Instant::now() + timeout;
+        while Instant::now() < end {
+            let s = self.status();
+            if s["fgen"]["output_on"] == true && s["fundamental_g"].as_f64().unwrap() > 0.9 * g {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(30));
+        }
+        panic!("the plate never reached {g} g");
+    }
+}
+
+impl Drop for Emulators {
+    fn drop(&mut self) {
+        let _ = writeln!(self.stdin, "quit");
+        let end = Instant::now() + Duration::from_secs(3);
+        while Instant::now() < end {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+struct Daemon {
+    child: Child,
+    socket: PathBuf,
+    dir: PathBuf,
+}
+
+impl Daemon {
+    fn start(dir: &Path, emu: &Emulators) -> Self {
+        let link = |p: String| {
+            format!("path = \"{p}\"\ntimeout_ms = 100\nretries = 2\nreconnect_ms = 1000\n")
+        };
+        let config = format!(
+            "data_dir = \"{data}\"\n\
+             [safety]\nwatchdog_ms = 5000\n\
+             [backend]\nkind = \"serial\"\ndrive = \"fgen\"\nupdate_interval_s = 0.1\noff_retry_s = 3.0\n\
+             [backend.sr830]\naccel_v_per_g = 0.1\ntime_constant_s = 0.01\nsensitivity_v = 0.2\n\
+             [backend.sr830.link]\n{sr830}\
+             [backend.fgen.link]\n{fgen}\
+             [backend.perturber.link]\n{pert}",
+            data = dir.join("data").display(),
+            sr830 = link(emu.path("sr830")),
+            fgen = link(emu.path("fgen")),
+            pert = link(emu.path("perturber")),
+        );
+        let cfg = dir.join("shaker.toml");
+        std::fs::write(&cfg, config).unwrap();
+        let child = Command::new(BIN)
+            .args(["daemon", "--config"])
+            .arg(&cfg)
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(dir.join("daemon.log")).unwrap())
+            .spawn()
+            .unwrap();
+        let socket = dir.join("data").join("shaker.sock");
+        let end = Instant::now() + Duration::from_secs(10);
+        while !socket.exists() {
+            assert!(Instant::now() < end, "daemon did not come up: {}", log(dir));
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        Self {
+            child,
+            socket,
+            dir: dir.to_path_buf(),
+        }
+    }
+
+    fn client(&self, args: &[&str]) -> Value {
+        let out = Command::new(BIN)
+            .args(args)
+            .arg("--socket")
+            .arg(&self.socket)
+            .arg("--json")
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{args:?}: {}\n{}",
+            String::from_utf8_lossy(&out.stderr),
+            log(&self.dir)
+        );
+        serde_json::from_slice(&out.stdout).unwrap()
+    }
+
+    fn submit(&self, name: &str, protocol: &str) -> String {
+        let f = self.dir.join(format!("{name}.toml"));
+        std::fs::write(&f, protocol).unwrap();
+        let r = self.client(&["submit", f.to_str().unwrap(), "--start", "--name", name]);
+        r["item"]["uid"].as_str().unwrap().to_string()
+    }
+
+    /// Waits for the run `uid` to end; returns its history entry.
+    fn wait_ended(&self, uid: &str, timeout: Duration) -> Value {
+        let end = Instant::now() + timeout;
+        loop {
+            let h = self.client(&["history"]);
+            if let Some(e) = h["items"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|e| e["uid"] == uid)
+            {
+                return e.clone();
+            }
+            assert!(
+                Instant::now() < end,
+                "run {uid} did not end: {}",
+                log(&self.dir)
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = Command::new("kill")
+            .arg(self.child.id().to_string())
+            .status();
+        let end = Instant::now() + Duration::from_secs(5);
+        while Instant::now() < end {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn log(dir: &Path) -> String {
+    let d = std::fs::read_to_string(dir.join("daemon.log")).unwrap_or_default();
+    let tail: Vec<&str> = d.lines().rev().take(30).collect();
+    tail.into_iter().rev().collect::<Vec<_>>().join("\n")
+}
+
+const HOLD: &str =
+    "[hold]\nfreq_hz = 80.0\ngamma_g = [0.9]\nhold_s = 1.5\nramp_g_per_s = 2.0\nsettle_s = 1.0\n";
+
+fn steps(trials: usize, wait_s: f64) -> String {
+    format!(
+        "[steps]\ntrials = {trials}\n\
+         [[steps.sequence]]\nstep = \"quench\"\nfreq_hz = 80.0\naccel_g = 2.0\nduration_s = 0.8\nsettle_max_s = 0.2\n\
+         [[steps.sequence]]\nstep = \"set_accel\"\nfreq_hz = 80.0\naccel_g = 0.9\napproach_rate_g_per_s = 3.0\n\
+         [[steps.sequence]]\nstep = \"wait\"\nduration_s = {wait_s}\n\
+         [[steps.sequence]]\nstep = \"perturb\"\nx_cm = 1.0\ny_cm = 0.5\nspeed_m_per_s = 0.3\n\
+         [[steps.sequence]]\nstep = \"wait\"\nduration_s = 0.3\n\
+         [[steps.sequence]]\nstep = \"drive_off\"\n"
+    )
+}
+
+#[test]
+fn daemon_holds_gamma_on_emulated_instruments_and_runs_quench_perturb() {
+    let dir = temp_dir("hold");
+    let mut emu = Emulators::start(&dir);
+    let daemon = Daemon::start(&dir, &emu);
+    // The drive was forced off at start.
+    assert_eq!(emu.status()["fgen"]["output_on"], false);
+
+    let uid = daemon.submit("hold", HOLD);
+    // Ground truth from the emulated plant while the run goes: (t, true fundamental, drive on).
+    let mut truth: Vec<(f64, f64, bool)> = Vec::new();
+    let t0 = Instant::now();
+    let entry = loop {
+        let s = emu.status();
+        truth.push((
+            t0.elapsed().as_secs_f64(),
+            s["fundamental_g"].as_f64().unwrap(),
+            s["fgen"]["output_on"] == true,
+        ));
+        let h = daemon.client(&["history"]);
+        if let Some(e) = h["items"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|e| e["uid"] == uid)
+        {
+            break e.clone();
+        }
+        assert!(t0.elapsed() < Duration::from_secs(30), "{}", log(&dir));
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert_eq!(entry["outcome"], "completed", "{entry}\n{}", log(&dir));
+    let trial = &entry["results"]["trials"][0];
+    eprintln!("hold trial: {trial}");
+    // What the daemon measured through the SR830 during the hold.
+    assert!(
+        trial["gamma_rms_error_pct"].as_f64().unwrap() < 0.2,
+        "{trial}"
+    );
+    // What the plate really did: the last 1 s of drive-on (the hold) within 0.2 % of 0.9 g.
+    // 0.2 % is the issue's requirement; the lock-in noise in its 7.8 Hz bandwidth is ~0.05 %
+    // of 0.9 g, and the simulated amplifier drifts 1 %/min.
+    let last_on = truth.iter().rposition(|s| s.2).unwrap();
+    let t_end = truth[last_on].0;
+    let hold: Vec<f64> = truth
+        .iter()
+        .filter(|s| s.2 && s.0 > t_end - 1.0 && s.0 < t_end - 0.15)
+        .map(|s| s.1)
+        .collect();
+    assert!(hold.len() >= 5, "{truth:?}");
+    for a in &hold {
+        assert!(
+            (a / 0.9 - 1.0).abs() < 2e-3,
+            "true Γ {a} g vs 0.9 g: {hold:?}"
+        );
+    }
+    let s = emu.status();
+    assert_eq!(s["fgen"]["output_on"], false);
+
+    // A short quench/perturb protocol, two trials.
+    let uid = daemon.submit("quench-perturb", &steps(2, 1.0));
+    let entry = daemon.wait_ended(&uid, Duration::from_secs(40));
+    assert_eq!(entry["outcome"], "completed", "{entry}\n{}", log(&dir));
+    let trials = entry["results"]["trials"].as_array().unwrap();
+    assert_eq!(trials.len(), 2);
+    for t in trials {
+        eprintln!("steps trial: {t}");
+        assert_eq!(t["kicks"], 1);
+        assert!(t["gamma_max_error_pct"].as_f64().unwrap() < 0.5, "{t}");
+        assert!(t["gamma_rms_error_pct"].as_f64().unwrap() < 0.2, "{t}");
+    }
+    let s = emu.status();
+    assert_eq!(s["kicks"].as_array().unwrap().len(), 2);
+    assert_eq!(s["fgen"]["output_on"], false);
+    // Recorded: an MCAP file per run.
+    let rec = entry["recording"].as_str().unwrap();
+    assert!(std::fs::metadata(rec).unwrap().len() > 0);
+}
