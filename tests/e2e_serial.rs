@@ -315,3 +315,157 @@ fn daemon_holds_gamma_on_emulated_instruments_and_runs_quench_perturb() {
     let rec = entry["recording"].as_str().unwrap();
     assert!(std::fs::metadata(rec).unwrap().len() > 0);
 }
+
+/// Waits until the emulated perturber has made `n` kicks.
+fn wait_kicks(emu: &mut Emulators, n: usize, timeout: Duration) {
+    let end = Instant::now() + timeout;
+    while emu.status()["kicks"].as_array().unwrap().len() < n {
+        assert!(Instant::now() < end, "no kick {n}");
+        std::thread::sleep(Duration::from_millis(30));
+    }
+}
+
+fn assert_drive_off(emu: &mut Emulators, what: &str) {
+    let s = emu.status();
+    assert_eq!(
+        s["fgen"]["output_on"], false,
+        "{what}: output still on: {s}"
+    );
+    assert_eq!(s["drive_volts"], 0.0, "{what}: drive not 0: {s}");
+}
+
+/// Every fault of the table in docs/reliability.md ("Serial instruments"), through the daemon.
+#[test]
+fn injected_faults_end_with_drive_off_a_reason_and_no_lost_data() {
+    let dir = temp_dir("faults");
+    let mut emu = Emulators::start(&dir);
+    let daemon = Daemon::start(&dir, &emu);
+
+    // 1. Recoverable faults during one hold: garbage, late replies, dropped bytes, a short
+    //    unplug. Bounded retries recover; the run completes and Γ is still held.
+    // Spaced 900 ms apart, longer than the worst recovery (3 attempts × 100 ms + draining), so
+    // each fault is met within its own retry budget; faults closer together than that are a
+    // longer fault (case 5 below).
+    let uid = daemon.submit("recover", &steps(1, 8.0));
+    emu.wait_driven(0.9, Duration::from_secs(10));
+    for f in [
+        "sr830 garbage 2",
+        "sr830 delay 150 2",
+        "sr830 drop 2",
+        "fgen garbage 2",
+        "fgen drop 2",
+        "fgen delay 150 1",
+        "fgen disconnect 300",
+        "sr830 disconnect 300",
+    ] {
+        assert!(emu.send(f)["ok"].is_string(), "{f}");
+        std::thread::sleep(Duration::from_millis(900));
+    }
+    let e = daemon.wait_ended(&uid, Duration::from_secs(30));
+    assert_eq!(e["outcome"], "completed", "{e}\n{}", log(&dir));
+    let t = &e["results"]["trials"][0];
+    eprintln!("recovered: {t}");
+    let links = &t["links"];
+    assert!(
+        links["sr830"]["invalid_replies"].as_u64().unwrap() >= 1,
+        "{links}"
+    );
+    assert!(links["sr830"]["timeouts"].as_u64().unwrap() >= 1, "{links}");
+    assert!(
+        links["sr830"]["reconnects"].as_u64().unwrap() >= 1,
+        "{links}"
+    );
+    assert!(
+        links["fgen"]["reconnects"].as_u64().unwrap() >= 1,
+        "{links}"
+    );
+    assert!(links["fgen"]["retries"].as_u64().unwrap() >= 1, "{links}");
+    assert!(t["gamma_rms_error_pct"].as_f64().unwrap() < 0.2, "{t}");
+    assert_drive_off(&mut emu, "after the recovered run");
+
+    // 2. The lock-in stuck (no replies for 3 s) in the second trial: the loop cannot measure,
+    //    so the drive goes off through the function generator; trial 0 is kept.
+    let uid = daemon.submit("sr830-stuck", &steps(2, 1.0));
+    wait_kicks(&mut emu, 2, Duration::from_secs(15));
+    // Trial 0 ends 0.3 s after its kick (then drive off); trial 1 starts with its quench.
+    std::thread::sleep(Duration::from_millis(800));
+    emu.wait_driven(0.9, Duration::from_secs(10));
+    emu.send("sr830 stuck 3000");
+    let e = daemon.wait_ended(&uid, Duration::from_secs(20));
+    eprintln!("sr830 stuck: {} {}", e["outcome"], e["reason"]);
+    assert_ne!(e["outcome"], "completed");
+    let reason = e["reason"].as_str().unwrap();
+    assert!(
+        reason.contains("SR830") && reason.contains("drive switched off"),
+        "{reason}"
+    );
+    assert_eq!(e["trials"], 1, "the finished trial is kept: {e}");
+    assert!(
+        std::fs::metadata(e["recording"].as_str().unwrap())
+            .unwrap()
+            .len()
+            > 0
+    );
+    assert_drive_off(&mut emu, "lock-in stuck");
+    std::thread::sleep(Duration::from_millis(2500));
+
+    // 3. The function generator stuck for 1.5 s while the loop sets the amplitude: the set
+    //    times out, the off is retried until the generator answers again, then confirmed.
+    let uid = daemon.submit("fgen-stuck", &steps(1, 2.0));
+    emu.wait_driven(0.9, Duration::from_secs(10));
+    emu.send("fgen stuck 1500");
+    let e = daemon.wait_ended(&uid, Duration::from_secs(20));
+    eprintln!("fgen stuck: {} {}", e["outcome"], e["reason"]);
+    assert_ne!(e["outcome"], "completed");
+    let reason = e["reason"].as_str().unwrap();
+    assert!(
+        reason.contains("function generator") && reason.contains("drive switched off"),
+        "{reason}"
+    );
+    assert_drive_off(&mut emu, "function generator stuck");
+
+    // 4. The perturber's interlock opens while Γ is held: the kick is refused, the drive goes
+    //    off. (With the interlock already open, opening the instruments fails before anything
+    //    moves.)
+    let uid = daemon.submit("interlock", &steps(1, 1.0));
+    emu.wait_driven(0.9, Duration::from_secs(10));
+    emu.send("perturber interlock on");
+    let e = daemon.wait_ended(&uid, Duration::from_secs(20));
+    eprintln!("interlock: {} {}", e["outcome"], e["reason"]);
+    assert_ne!(e["outcome"], "completed");
+    assert!(e["reason"].as_str().unwrap().contains("interlock"), "{e}");
+    assert_drive_off(&mut emu, "perturber interlock");
+    emu.send("perturber interlock off");
+
+    // 5. Garbage on more consecutive replies than the retry budget (3 > 1 + 2 retries): the
+    //    reading is refused, not believed, and the drive goes off.
+    let uid = daemon.submit("sr830-garbage", &steps(1, 2.0));
+    emu.wait_driven(0.9, Duration::from_secs(10));
+    emu.send("sr830 garbage 3");
+    let e = daemon.wait_ended(&uid, Duration::from_secs(20));
+    eprintln!("sr830 garbage: {} {}", e["outcome"], e["reason"]);
+    assert_ne!(e["outcome"], "completed");
+    let reason = e["reason"].as_str().unwrap();
+    assert!(
+        reason.contains("invalid reply") && reason.contains("drive switched off"),
+        "{reason}"
+    );
+    assert_drive_off(&mut emu, "lock-in garbage");
+
+    // 6. The lock-in unplugged for longer than the reconnect budget: Disconnected, drive off.
+    let uid = daemon.submit("sr830-unplugged", &steps(1, 2.0));
+    emu.wait_driven(0.9, Duration::from_secs(10));
+    emu.send("sr830 disconnect 4000");
+    let e = daemon.wait_ended(&uid, Duration::from_secs(20));
+    eprintln!("sr830 unplugged: {} {}", e["outcome"], e["reason"]);
+    assert_ne!(e["outcome"], "completed");
+    let reason = e["reason"].as_str().unwrap();
+    assert!(
+        reason.contains("disconnected") && reason.contains("drive switched off"),
+        "{reason}"
+    );
+    assert_drive_off(&mut emu, "lock-in unplugged");
+    // Every run above is in the history with its recording.
+    let h = daemon.client(&["history"]);
+    assert_eq!(h["items"].as_array().unwrap().len(), 6, "{h}");
+}

@@ -140,6 +140,8 @@ pub struct SerialInstruments {
     freq_hz: f64,
     next_due: Option<Instant>,
     opened: Instant,
+    /// The last reading needed a retry (timeout, invalid reply, reconnect).
+    last_read_retried: bool,
 }
 
 impl SerialInstruments {
@@ -170,6 +172,7 @@ impl SerialInstruments {
             freq_hz: 0.0,
             next_due: None,
             opened: Instant::now(),
+            last_read_retried: false,
         };
         me.drive_mut().set_output(false)?;
         Ok(me)
@@ -213,6 +216,12 @@ impl SerialInstruments {
             source,
             off: Some(off),
         }
+    }
+
+    /// Whether the last reading needed a retry: the rig then holds the drive rather than act on
+    /// it (a retried reading may be older than the last drive change).
+    pub fn last_read_retried(&self) -> bool {
+        self.last_read_retried
     }
 
     pub fn link_stats(&self) -> Value {
@@ -302,7 +311,10 @@ impl Accelerometer for SerialInstruments {
             std::thread::sleep(due - now);
         }
         self.next_due = Some(due.max(now) + interval);
-        let r = match self.lockin.read_fundamental() {
+        let retries_before = self.lockin.link().stats().retries;
+        let r = self.lockin.read_fundamental();
+        self.last_read_retried = self.lockin.link().stats().retries != retries_before;
+        let r = match r {
             Ok(r) => r,
             Err(e) => return Err(self.fail_safe(e)),
         };
@@ -483,6 +495,15 @@ impl SerialRig {
         let b = self.sh.read_block().map_err(|e| self.err(e))?;
         let a = demod_amplitude_g(&b, self.freq_hz);
         if self.target_g <= 0.0 {
+            return Ok(());
+        }
+        let retried = self
+            .sh
+            .with_inner(|s| s.last_read_retried())
+            .unwrap_or(true);
+        if retried {
+            // Hold the drive: this reading may predate the last drive change.
+            tracing::warn!("lock-in reading needed a retry; drive held for this update");
             return Ok(());
         }
         if self.drive_volts > 0.0 && a > 1e-6 {
@@ -710,6 +731,12 @@ fn trial_record(trial: usize, rig: &SerialRig, duration_s: f64, kicks: u32) -> V
         "duration_s": duration_s,
         "kicks": kicks,
         "hold_gamma_g": last,
+        "hold_measured_g": rig
+            .holds
+            .iter()
+            .filter(|(t, _, k)| *t == last && *k >= SETTLE_UPDATES)
+            .map(|h| h.1)
+            .collect::<Vec<_>>(),
         "hold_updates": errs.len(),
         "gamma_rms_error_pct": 100.0 * rms,
         "gamma_max_error_pct": 100.0 * max,

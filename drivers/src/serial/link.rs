@@ -145,6 +145,28 @@ impl SerialLink {
         }
     }
 
+    /// Reads and discards until nothing has arrived for one timeout (at most three timeouts).
+    fn drain_until_quiet(&mut self) {
+        let quiet = self.timeout();
+        let give_up = Instant::now() + 3 * quiet;
+        let mut last_byte = Instant::now();
+        while let Some(port) = self.port.as_mut() {
+            let now = Instant::now();
+            if now >= give_up || now - last_byte >= quiet {
+                break;
+            }
+            let _ = port.set_timeout((quiet - (now - last_byte)).max(Duration::from_millis(1)));
+            let mut buf = [0u8; 256];
+            match port.read(&mut buf) {
+                Ok(n) if n > 0 => last_byte = Instant::now(),
+                Ok(_) => break,
+                Err(e) if e.kind() == IoKind::TimedOut || e.kind() == IoKind::Interrupted => {}
+                Err(_) => break,
+            }
+        }
+        self.rx.clear();
+    }
+
     fn write_line(&mut self, command: &str) -> Result<(), Attempt> {
         let Some(port) = self.port.as_mut() else {
             return Err(Attempt::Disconnected("port not open".into()));
@@ -260,6 +282,9 @@ impl SerialLink {
             Err(Attempt::Timeout) => {
                 self.stats.timeouts += 1;
                 tracing::warn!(device = %self.device, command, "timeout");
+                // A late reply may still be on its way: wait for the line to go quiet and throw
+                // away what came, so a retry cannot take the old reply for its own.
+                self.drain_until_quiet();
                 Err(SerialError::Timeout {
                     device: self.device.clone(),
                     command: command.to_string(),
