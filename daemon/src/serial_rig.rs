@@ -261,6 +261,7 @@ impl DriveSource for SerialInstruments {
         match self.drive_mut().set_frequency_hz(freq_hz) {
             Ok(()) => {
                 self.freq_hz = freq_hz;
+                self.lockin.expect_reference_hz(Some(freq_hz));
                 Ok(())
             }
             Err(e) if e.kind() == ErrorKind::OutOfRange => Err(e.into()),
@@ -747,4 +748,31 @@ fn trial_record(trial: usize, rig: &SerialRig, duration_s: f64, kicks: u32) -> V
 /// Peak volts from a reading of R in V rms, for tests and tools.
 pub fn peak_from_rms(v_rms: f64) -> f64 {
     v_rms * SQRT_2
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::service::config::{BackendConfig, Config};
+
+    #[test]
+    fn serial_backend_parses_from_the_config_file() {
+        let text = "[backend]\nkind = \"serial\"\nupdate_interval_s = 0.2\n\
+                    [backend.sr830.link]\npath = \"/dev/ttyUSB0\"\n\
+                    [backend.fgen.link]\npath = \"/dev/ttyUSB1\"\ntimeout_ms = 300\n\
+                    [backend.perturber.link]\npath = \"/dev/ttyUSB2\"\n";
+        let c: Config = toml::from_str(text).unwrap();
+        let BackendConfig::Serial(s) = c.backend else {
+            panic!("not serial")
+        };
+        assert_eq!(s.fgen.link.timeout_ms, 300);
+        assert_eq!(s.perturber.as_ref().unwrap().link.path, "/dev/ttyUSB2");
+        assert!(s.validate().is_ok());
+        let bad = toml::from_str::<Config>("[backend]\nkind = \"serial\"\nupdate_intervl_s = 1\n");
+        assert!(bad.is_err());
+        let mut s = super::SerialBackendConfig::default();
+        s.sr830.link.path = "x".into();
+        s.fgen.link.path = "y".into();
+        s.update_interval_s = 0.001;
+        assert!(s.validate().unwrap_err().contains("update_interval_s"));
+    }
 }

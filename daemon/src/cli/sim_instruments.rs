@@ -126,7 +126,11 @@ pub fn run(args: InstrumentsArgs) -> anyhow::Result<()> {
         fgen: path("fgen"),
         perturber: path("perturber"),
         dir: dir.display().to_string(),
-        plant: format!("{:?}", args.plant).to_lowercase(),
+        plant: match args.plant {
+            PlantChoice::SimShaker => "sim-shaker",
+            PlantChoice::Linear => "linear",
+        }
+        .into(),
         wiring,
         pid: std::process::id(),
     };

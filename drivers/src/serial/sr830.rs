@@ -97,6 +97,7 @@ pub struct Sr830 {
     sens: u8,
     oflt: u8,
     opened: Instant,
+    expected_ref_hz: Option<f64>,
 }
 
 const DEVICE: &str = "SR830";
@@ -144,6 +145,7 @@ impl Sr830 {
             oflt: smallest_index_at_least(cfg.time_constant_s, MAX_OFLT, time_constant_s),
             cfg,
             opened: Instant::now(),
+            expected_ref_hz: None,
         };
         me.link.send("*CLS")?;
         let fmod = u8::from(me.cfg.internal_reference);
@@ -163,6 +165,13 @@ impl Sr830 {
     }
     pub fn sensitivity_index(&self) -> u8 {
         self.sens
+    }
+
+    /// The reference frequency the rig drives at. A `FREQ?` reply more than 0.1 % away is
+    /// treated as an invalid reply (and re-read within the retry budget): a dropped digit must not
+    /// pass for an unlocked reference, and a real mismatch still fails after the retries.
+    pub fn expect_reference_hz(&mut self, freq_hz: Option<f64>) {
+        self.expected_ref_hz = freq_hz;
     }
 
     /// Sends `NAME i` and reads `NAME?` back until it says `i` (bounded by the link's retries).
@@ -307,7 +316,16 @@ impl LockIn for Sr830 {
                     detail: "reference unlocked (no reference signal?)".into(),
                 });
             }
-            let ref_freq_hz = self.link.query("FREQ?", parse::parse_f64_reply)?;
+            let expected = self.expected_ref_hz;
+            let ref_freq_hz = self.link.query("FREQ?", |b| {
+                let f = parse::parse_f64_reply(b)?;
+                match expected {
+                    Some(e) if !close(f, e, 1e-3, 0.0) => Err(ParseError::Unexpected(format!(
+                        "reference {f} Hz, expected {e} Hz"
+                    ))),
+                    _ => Ok(f),
+                }
+            })?;
             let reading = LockInReading {
                 t_s: self.opened.elapsed().as_secs_f64(),
                 amplitude_g: r * SQRT_2 / self.cfg.accel_v_per_g,

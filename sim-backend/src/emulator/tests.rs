@@ -207,3 +207,32 @@ fn sr830_auto_ranges_on_overload() {
     assert!(r.sensitivity_v >= 0.1, "{r:?}");
     assert!((r.amplitude_g - 0.814).abs() < 0.01, "{r:?}");
 }
+
+mod fuzz {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        // The emulators' command interpreters take whatever a driver (or line noise) sends.
+        #[test]
+        fn interpreters_never_panic(line in "[ -~]{0,40}", raw in proptest::collection::vec(any::<u8>(), 0..40)) {
+            let mut bench = Bench::new(
+                BenchConfig::default(),
+                Box::new(LinearPlant::new(LinearPlantConfig::default())),
+            );
+            let mut models: Vec<Box<dyn Instrument>> = vec![
+                Box::new(sr830::Sr830Emulator),
+                Box::new(fgen::FgenEmulator),
+                Box::new(perturber::PerturberEmulator::default()),
+            ];
+            let lossy = String::from_utf8_lossy(&raw).into_owned();
+            for m in &mut models {
+                for l in [line.as_str(), lossy.as_str()] {
+                    for r in m.handle(l, &mut bench) {
+                        prop_assert!(!r.contains('\n') && !r.contains('\r'));
+                    }
+                }
+            }
+        }
+    }
+}
