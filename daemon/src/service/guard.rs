@@ -142,6 +142,8 @@ pub struct GuardedShaker<S> {
     gain_factor: f64,
     dropout: bool,
     stopped: Option<Stop>,
+    stop_note: Option<Arc<Mutex<Option<Stop>>>>,
+    block_s: f64,
 }
 
 impl<S: DriveSource + Accelerometer> GuardedShaker<S> {
@@ -172,7 +174,16 @@ impl<S: DriveSource + Accelerometer> GuardedShaker<S> {
             gain_factor: 1.0,
             dropout: false,
             stopped: None,
+            stop_note: None,
+            block_s: 0.05,
         }
+    }
+
+    /// Also writes why the drive was stopped into `note` (for code that only sees the rig's
+    /// error, not the guard).
+    pub fn with_stop_note(mut self, note: Arc<Mutex<Option<Stop>>>) -> Self {
+        self.stop_note = Some(note);
+        self
     }
 
     /// Why the guard stopped the drive, if it did.
@@ -221,6 +232,11 @@ impl<S: DriveSource + Accelerometer> GuardedShaker<S> {
     pub fn sink(&self) -> &Sink {
         &self.sink
     }
+    /// Virtual (or instrument) time covered by one block, s, from the last block seen (0.05 s
+    /// before the first).
+    pub fn block_duration_s(&self) -> f64 {
+        self.block_s
+    }
     pub fn updates(&self) -> u64 {
         self.update
     }
@@ -244,6 +260,11 @@ impl<S: DriveSource + Accelerometer> GuardedShaker<S> {
             reason: stop.reason(),
             update: Some(self.update),
         });
+        if let Some(n) = &self.stop_note
+            && let Ok(mut n) = n.lock()
+        {
+            n.get_or_insert(stop.clone());
+        }
         self.stopped = Some(stop);
     }
 
@@ -417,6 +438,7 @@ impl<S: DriveSource + Accelerometer> Accelerometer for GuardedShaker<S> {
                 *s *= self.gain_factor;
             }
         }
+        self.block_s = block.duration_s();
         let late_us = self.pace(block.t0_s + block.duration_s());
         let measured = demod_amplitude_g(&block, self.freq_hz);
         let target = self.target.gamma_g();

@@ -5,8 +5,9 @@
 //! `trial_finished`, which journal each trial (fsync) before the job moves on, so a restarted
 //! daemon hands the finished trials back and the job redoes none of them.
 //!
-//! Protocol kinds: `hold` (a list of Γ set points, each approached from below through the loop,
-//! held and measured: the daemon's own calibration protocol).
+//! Protocol kinds: scans (the protocols crate's scan files, run by [`super::scan_job`]) and
+//! `hold` (a list of Γ set points, each approached from below, held and measured: the daemon's
+//! own calibration protocol).
 
 use std::sync::{Arc, Mutex};
 
@@ -17,6 +18,7 @@ use shaker_drivers::{Accelerometer, DriveSource};
 use super::config::{BackendConfig, Config, SafetyConfig, SimSpeed};
 use super::guard::{GuardLimits, GuardedShaker, Pacing, RunFlags, Stop, Target};
 use super::journal::{Journal, Record};
+use super::law::{LawError, SetpointLaw};
 use super::sink::Sink;
 use super::types::Event;
 use super::watchdog::Heartbeat;
@@ -35,6 +37,8 @@ pub enum JobError {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Protocol {
     Hold(HoldProtocol),
+    /// A hysteresis scan file (the protocols crate's format, e.g. examples/hysteresis.toml).
+    Scan(Box<super::scan_job::ScanProtocol>),
 }
 
 /// `[hold]`: hold each Γ in turn.
@@ -80,8 +84,13 @@ impl Protocol {
             f.hold.validate().map_err(|e| format!("{name}: {e}"))?;
             return Ok(Protocol::Hold(f.hold));
         }
+        if table.contains_key("frequencies_hz") {
+            return super::scan_job::ScanProtocol::parse(text, name)
+                .map(|p| Protocol::Scan(Box::new(p)));
+        }
         Err(format!(
-            "{name}: unknown protocol: expected a [hold] table (keys: {})",
+            "{name}: unknown protocol: expected a scan file (`frequencies_hz`, ...) or a [hold] \
+             table (keys found: {})",
             table.keys().cloned().collect::<Vec<_>>().join(", ")
         ))
     }
@@ -89,6 +98,7 @@ impl Protocol {
     pub fn kind(&self) -> &'static str {
         match self {
             Protocol::Hold(_) => "hold",
+            Protocol::Scan(_) => "scan",
         }
     }
 
@@ -106,6 +116,7 @@ impl Protocol {
                 }
                 Ok(())
             }
+            Protocol::Scan(p) => p.check(safety.max_gamma_g),
         }
     }
 
@@ -113,6 +124,7 @@ impl Protocol {
     pub fn total_trials(&self) -> Option<usize> {
         match self {
             Protocol::Hold(h) => Some(h.gamma_g.len()),
+            Protocol::Scan(_) => None,
         }
     }
 
@@ -120,6 +132,7 @@ impl Protocol {
     pub fn run(&self, ctx: &mut RunCtx) -> Result<Value, JobError> {
         match self {
             Protocol::Hold(h) => h.run(ctx),
+            Protocol::Scan(p) => p.run(ctx),
         }
     }
 }
@@ -180,8 +193,7 @@ impl HoldProtocol {
     }
 }
 
-/// Approach Γ from below, hold, measure, switch off. The control law here is the daemon's own
-/// minimal one (multiplicative update with a convergence factor, approached from below).
+/// Approach Γ from below, hold, measure, switch off.
 fn hold_one<S: DriveSource + Accelerometer>(
     ctx: &mut RunCtx,
     sh: &mut GuardedShaker<S>,
@@ -189,76 +201,32 @@ fn hold_one<S: DriveSource + Accelerometer>(
     p: &HoldProtocol,
     gamma: f64,
 ) -> Result<Value, JobError> {
-    let io = |sh: &GuardedShaker<S>, e: shaker_drivers::error::BasicError| match sh.stopped() {
+    let err = |sh: &GuardedShaker<S>, e: LawError| match sh.stopped() {
         Some(s) => JobError::Stopped(s.clone()),
         None => JobError::Failed(e.to_string()),
     };
-    let target = sh.target().clone();
+    let mut law = SetpointLaw::default();
     ctx.step("set_gamma", Some(trial));
-    sh.set_frequency_hz(p.freq_hz).map_err(|e| io(sh, e))?;
-    // Low-level loop check: a small drive must give a plausible response.
-    let v0 = 0.02 * sh.max_amplitude_volts();
-    sh.set_amplitude_volts(v0).map_err(|e| io(sh, e))?;
-    sh.set_output(true).map_err(|e| io(sh, e))?;
-    let mut gain = 0.0;
-    for _ in 0..6 {
-        let b = sh.read_block().map_err(|e| io(sh, e))?;
-        gain = super::guard::demod_amplitude_g(&b, p.freq_hz) / v0;
+    let block_s = sh.block_duration_s();
+    let mut r = (p.ramp_g_per_s * block_s).min(gamma);
+    law.set_target(sh, p.freq_hz, r).map_err(|e| err(sh, e))?;
+    while r < gamma {
+        law.update(sh).map_err(|e| err(sh, e))?;
+        r = (r + p.ramp_g_per_s * block_s).min(gamma);
+        law.set_target(sh, p.freq_hz, r).map_err(|e| err(sh, e))?;
     }
-    if !(gain.is_finite() && gain > 1e-4) {
-        sh.force_off();
-        return Err(JobError::Failed(format!(
-            "loop check: {v0:.3} V gives {:.5} g; the shaker does not respond",
-            gain * v0
-        )));
+    ctx.step("settle", Some(trial));
+    for _ in 0..(p.settle_s / block_s).ceil() as usize {
+        law.update(sh).map_err(|e| err(sh, e))?;
     }
-    let block_s = 0.05;
-    let mut r = 0.0;
-    let mut v = v0;
-    let mut measured = Vec::new();
-    let settle_updates = (p.settle_s / block_s).ceil() as usize;
-    let hold_updates = (p.hold_s / block_s).ceil().max(1.0) as usize;
-    let mut k = 0usize;
-    let mut phase = 0u8; // 0 ramp, 1 settle, 2 hold
-    loop {
-        if phase == 0 {
-            r = (r + p.ramp_g_per_s * block_s).min(gamma);
-        }
-        target.set_gamma_g(r);
-        let b = sh.read_block().map_err(|e| io(sh, e))?;
-        let a = super::guard::demod_amplitude_g(&b, p.freq_hz);
-        // Convergence factor 0.5 on the gain estimate: approaches the set point from below.
-        if a > 1e-6 {
-            let g_now = a / v;
-            gain += 0.5 * (g_now - gain);
-        }
-        v = (r / gain).clamp(0.0, sh.max_amplitude_volts());
-        sh.set_amplitude_volts(v).map_err(|e| io(sh, e))?;
-        match phase {
-            0 if r >= gamma => {
-                phase = 1;
-                k = 0;
-                ctx.step("settle", Some(trial));
-            }
-            1 if k >= settle_updates => {
-                phase = 2;
-                k = 0;
-                ctx.step("hold", Some(trial));
-            }
-            2 => {
-                measured.push(a);
-                if k >= hold_updates {
-                    break;
-                }
-            }
-            _ => {}
-        }
-        k += 1;
+    ctx.step("hold", Some(trial));
+    let n_hold = (p.hold_s / block_s).ceil().max(1.0) as usize;
+    let mut measured = Vec::with_capacity(n_hold);
+    for _ in 0..n_hold {
+        measured.push(law.update(sh).map_err(|e| err(sh, e))?);
     }
     ctx.step("drive_off", Some(trial));
-    target.set_gamma_g(0.0);
-    sh.set_amplitude_volts(0.0).map_err(|e| io(sh, e))?;
-    sh.set_output(false).map_err(|e| io(sh, e))?;
+    law.set_target(sh, p.freq_hz, 0.0).map_err(|e| err(sh, e))?;
     let n = measured.len() as f64;
     let mean = measured.iter().sum::<f64>() / n;
     let rms = (measured.iter().map(|a| (a - gamma).powi(2)).sum::<f64>() / n).sqrt();
@@ -280,6 +248,7 @@ pub struct RunCtx {
     pub heartbeat: Arc<Heartbeat>,
     pub journal: Arc<Mutex<Journal>>,
     pub target: Arc<Target>,
+    last_stop: Arc<Mutex<Option<Stop>>>,
     finished: Vec<Value>,
 }
 
@@ -306,6 +275,7 @@ impl RunCtx {
             heartbeat,
             journal,
             target: Arc::new(Target::default()),
+            last_stop: Arc::new(Mutex::new(None)),
             finished,
         }
     }
@@ -317,26 +287,20 @@ impl RunCtx {
 
     /// The simulated shaker for this run, wrapped by the guard, with the watchdog armed on it.
     pub fn sim_shaker(&mut self) -> Result<GuardedShaker<SimInstruments>, JobError> {
-        let BackendConfig::Sim(sim) = &self.config.backend;
-        let inner = sim_instruments(sim.seed ^ self.seed)?;
-        let pacing = (sim.speed == SimSpeed::Realtime).then_some(Pacing {
-            factor: sim.pace_factor,
-        });
-        let g = GuardedShaker::new(
-            inner,
-            self.flags.clone(),
-            self.heartbeat.clone(),
-            self.sink.clone(),
-            self.target.clone(),
-            GuardLimits {
-                band_fraction: self.config.safety.gamma_band_fraction,
-                band_updates: self.config.safety.gamma_band_updates,
-                accel_every: self.config.recorder.accel_every,
-            },
-            pacing,
-        );
-        self.heartbeat.arm(Some(g.kill_switch()));
-        Ok(g)
+        self.sim_maker().make()
+    }
+
+    /// Something that makes guarded simulated shakers for this run (one per scan rig).
+    pub fn sim_maker(&self) -> SimMaker {
+        SimMaker {
+            config: self.config.clone(),
+            seed: self.seed,
+            flags: self.flags.clone(),
+            heartbeat: self.heartbeat.clone(),
+            sink: self.sink.clone(),
+            target: self.target.clone(),
+            last_stop: self.last_stop.clone(),
+        }
     }
 
     /// Publishes the current step.
@@ -431,80 +395,59 @@ impl RunCtx {
     }
 }
 
-/// The simulated instruments.
-pub type SimInstruments = placeholder::FirstOrderShaker;
-
-fn sim_instruments(seed: u64) -> Result<SimInstruments, JobError> {
-    Ok(placeholder::FirstOrderShaker::new(seed))
+/// Makes guarded simulated shakers for one run.
+#[derive(Clone)]
+pub struct SimMaker {
+    config: Arc<Config>,
+    seed: u64,
+    flags: Arc<RunFlags>,
+    heartbeat: Arc<Heartbeat>,
+    sink: Sink,
+    target: Arc<Target>,
+    last_stop: Arc<Mutex<Option<Stop>>>,
 }
 
-mod placeholder {
-    //! A first-order shaker model used until the simulated shaker of the control branch is merged.
-    use shaker_drivers::error::BasicError;
-    use shaker_drivers::{AccelBlock, Accelerometer, DriveSource};
+impl SimMaker {
+    pub fn sink(&self) -> &Sink {
+        &self.sink
+    }
 
-    pub struct FirstOrderShaker {
-        t_s: f64,
-        freq_hz: f64,
-        volts: f64,
-        on: bool,
-        amp_g: f64,
-        seed: u64,
+    /// Why a shaker made here stopped its drive, if one did.
+    pub fn stopped(&self) -> Option<Stop> {
+        self.last_stop.lock().ok().and_then(|s| s.clone())
     }
-    impl FirstOrderShaker {
-        pub fn new(seed: u64) -> Self {
-            Self {
-                t_s: 0.0,
-                freq_hz: 80.0,
-                volts: 0.0,
-                on: false,
-                amp_g: 0.0,
-                seed,
-            }
-        }
+
+    pub fn make(&self) -> Result<GuardedShaker<SimInstruments>, JobError> {
+        let BackendConfig::Sim(sim) = &self.config.backend;
+        let inner = sim_instruments(sim.seed ^ self.seed)?;
+        let pacing = (sim.speed == SimSpeed::Realtime).then_some(Pacing {
+            factor: sim.pace_factor,
+        });
+        let g = GuardedShaker::new(
+            inner,
+            self.flags.clone(),
+            self.heartbeat.clone(),
+            self.sink.clone(),
+            self.target.clone(),
+            GuardLimits {
+                band_fraction: self.config.safety.gamma_band_fraction,
+                band_updates: self.config.safety.gamma_band_updates,
+                accel_every: self.config.recorder.accel_every,
+            },
+            pacing,
+        );
+        self.heartbeat.arm(Some(g.kill_switch()));
+        Ok(g.with_stop_note(self.last_stop.clone()))
     }
-    impl DriveSource for FirstOrderShaker {
-        type Error = BasicError;
-        fn set_frequency_hz(&mut self, f: f64) -> Result<(), BasicError> {
-            self.freq_hz = f;
-            Ok(())
-        }
-        fn set_amplitude_volts(&mut self, v: f64) -> Result<(), BasicError> {
-            self.volts = v;
-            Ok(())
-        }
-        fn set_output(&mut self, on: bool) -> Result<(), BasicError> {
-            self.on = on;
-            Ok(())
-        }
-        fn max_amplitude_volts(&self) -> f64 {
-            5.0
-        }
-    }
-    impl Accelerometer for FirstOrderShaker {
-        type Error = BasicError;
-        fn read_block(&mut self) -> Result<AccelBlock, BasicError> {
-            let goal = if self.on { 1.0 * self.volts } else { 0.0 };
-            self.amp_g += 0.5 * (goal - self.amp_g);
-            let n = 500;
-            let fs = 10_000.0;
-            let w = 2.0 * std::f64::consts::PI * self.freq_hz;
-            let _ = self.seed;
-            let samples_g = (0..n)
-                .map(|i| self.amp_g * (w * (self.t_s + i as f64 / fs)).sin())
-                .collect();
-            let b = AccelBlock {
-                t0_s: self.t_s,
-                sample_rate_hz: fs,
-                samples_g,
-            };
-            self.t_s += n as f64 / fs;
-            Ok(b)
-        }
-        fn sample_rate_hz(&self) -> f64 {
-            10_000.0
-        }
-    }
+}
+
+/// The simulated instruments: the control branch's simulated shaker (default parameters: 10 kS/s,
+/// 500-sample blocks, i.e. one control update per 50 ms of virtual time).
+pub type SimInstruments = shaker_sim::shaker::SimShaker;
+
+fn sim_instruments(seed: u64) -> Result<SimInstruments, JobError> {
+    shaker_sim::shaker::SimShaker::new(shaker_sim::shaker::ShakerParams::default(), seed)
+        .map_err(|e| JobError::Failed(e.to_string()))
 }
 
 #[cfg(test)]
