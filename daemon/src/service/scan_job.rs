@@ -234,9 +234,10 @@ impl<L: Rig> Rig for ShakerRig<L> {
     }
     fn set_drive(&mut self, freq_hz: f64, accel_g: f64) -> Result<(), RigError> {
         let l = self.limits;
-        if !(accel_g.is_finite() && (0.0..=l.max_accel_g).contains(&accel_g))
-            || !(l.min_freq_hz..=l.max_freq_hz).contains(&freq_hz)
-        {
+        let ok = accel_g.is_finite()
+            && (0.0..=l.max_accel_g).contains(&accel_g)
+            && (l.min_freq_hz..=l.max_freq_hz).contains(&freq_hz);
+        if !ok {
             return Err(RigError::Interlock(format!(
                 "refused drive {accel_g} g at {freq_hz} Hz (limits {} g, {}–{} Hz)",
                 l.max_accel_g, l.min_freq_hz, l.max_freq_hz
