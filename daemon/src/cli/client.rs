@@ -151,9 +151,15 @@ impl Client {
         }
         let mut line = serde_json::to_vec(&req)?;
         line.push(b'\n');
-        self.writer.write_all(&line)?;
-        self.next_line()?
-            .context("the daemon closed the connection without replying")
+        // A daemon that refuses us replies and closes at once: read its reply even if the
+        // request could not be written.
+        let written = self.writer.write_all(&line);
+        match (self.next_line(), written) {
+            (Ok(Some(v)), _) => Ok(v),
+            (_, Err(e)) => Err(e.into()),
+            (Ok(None), Ok(())) => bail!("the daemon closed the connection without replying"),
+            (Err(e), Ok(())) => Err(e),
+        }
     }
 
     /// Reads the next JSON line (None at end of stream).

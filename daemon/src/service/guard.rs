@@ -296,6 +296,12 @@ impl<S: DriveSource + Accelerometer> GuardedShaker<S> {
                 let half = self.drive_volts * 0.5;
                 let _ = self.with_inner(|s| s.set_amplitude_volts(half));
                 self.drive_volts = half;
+                self.sink.event(Event::Safety {
+                    uid: Some(self.sink.uid().to_owned()),
+                    kind: "abort_ramp".into(),
+                    reason: format!("abort ({reason}): drive halved, 0 at the next update"),
+                    update: Some(self.update),
+                });
             } else {
                 self.stop(Stop::Abort(reason), "abort");
             }
@@ -398,15 +404,12 @@ impl<S: DriveSource + Accelerometer> Accelerometer for GuardedShaker<S> {
             .last_return
             .map(|t| (arrived - t).as_secs_f64() * 1e6)
             .unwrap_or(0.0);
-        let was_stopped = self.stopped.is_some();
-        self.check_requests();
-        if was_stopped {
+        if self.stopped.is_some() {
             return Err(self.err());
         }
         match self.flags.take_fault() {
             Some(InjectedFault::StallControl { ms }) => {
                 std::thread::sleep(Duration::from_millis(ms));
-                self.check_requests();
             }
             Some(InjectedFault::AccelDropout) => self.dropout = true,
             Some(InjectedFault::AccelGain { factor }) => self.gain_factor = factor,
@@ -439,7 +442,10 @@ impl<S: DriveSource + Accelerometer> Accelerometer for GuardedShaker<S> {
             }
         }
         self.block_s = block.duration_s();
+        // Wait for the block's time to come (paced mode), then act on requests that arrived
+        // meanwhile: the drive set in this update already honours them.
         let late_us = self.pace(block.t0_s + block.duration_s());
+        self.check_requests();
         let measured = demod_amplitude_g(&block, self.freq_hz);
         let target = self.target.gamma_g();
         if self.stopped.is_none()

@@ -215,6 +215,9 @@ fn hold_one<S: DriveSource + Accelerometer>(
         r = (r + p.ramp_g_per_s * block_s).min(gamma);
         law.set_target(sh, p.freq_hz, r).map_err(|e| err(sh, e))?;
     }
+    while !law.at_target() {
+        law.update(sh).map_err(|e| err(sh, e))?;
+    }
     ctx.step("settle", Some(trial));
     for _ in 0..(p.settle_s / block_s).ceil() as usize {
         law.update(sh).map_err(|e| err(sh, e))?;

@@ -64,6 +64,10 @@ impl SetpointLaw {
     pub fn freq_hz(&self) -> f64 {
         self.freq_hz
     }
+    /// The drive aims at the full target (the slew from below is over).
+    pub fn at_target(&self) -> bool {
+        self.effective_g >= self.target_g
+    }
 
     /// Sets the target (0 = off). A new frequency redoes the loop check.
     pub fn set_target<S: DriveSource + Accelerometer>(
@@ -80,8 +84,8 @@ impl SetpointLaw {
             self.drive_volts = 0.0;
         }
         self.target_g = target_g;
-        sh.target().set_gamma_g(target_g);
         if target_g <= 0.0 {
+            sh.target().set_gamma_g(0.0);
             sh.set_amplitude_volts(0.0)?;
             sh.set_output(false)?;
             self.drive_volts = 0.0;
@@ -107,7 +111,10 @@ impl SetpointLaw {
         &mut self,
         sh: &mut GuardedShaker<S>,
     ) -> Result<(), LawError> {
-        let v0 = 0.02 * sh.max_amplitude_volts();
+        // Small enough to stay below any Γ a protocol asks for (a few hundredths of a g).
+        let v0 = 0.005 * sh.max_amplitude_volts();
+        // No band check while the loop is being checked.
+        sh.target().set_gamma_g(0.0);
         sh.set_amplitude_volts(v0)?;
         sh.set_output(true)?;
         let mut gain = 0.0;
@@ -153,6 +160,8 @@ impl SetpointLaw {
         self.gain_g_per_volt = Some(gain);
         self.effective_g = (self.effective_g + self.slew_g).min(self.target_g);
         self.drive_volts = (self.effective_g / gain).clamp(0.0, sh.max_amplitude_volts());
+        // The guard watches Γ against what the drive now aims at.
+        sh.target().set_gamma_g(self.effective_g);
         sh.set_amplitude_volts(self.drive_volts)?;
         Ok(a)
     }

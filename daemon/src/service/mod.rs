@@ -270,7 +270,8 @@ impl Shared {
             "gamma_target_g": live.map(|l| l.gamma_target_g),
             "gamma_measured_g": live.map(|l| l.gamma_measured_g),
             "drive_volts": live.map(|l| l.drive_volts).unwrap_or(0.0),
-            "output_on": live.map(|l| l.output_on).unwrap_or(false),
+            // The guard's record of the output switch (updated on every switch, not per update).
+            "output_on": self.heartbeat.drive_on(),
             "t_s": live.map(|l| l.t_s),
             "control_updates": self.control_updates.load(Ordering::Relaxed),
             "watchdog_trips": self.heartbeat.trips(),

@@ -65,6 +65,11 @@ impl Heartbeat {
         self.drive_on.store(on, Ordering::Release);
     }
 
+    /// Is the drive output on (as last switched through the guard)?
+    pub fn drive_on(&self) -> bool {
+        self.drive_on.load(Ordering::Acquire)
+    }
+
     pub fn tripped(&self) -> bool {
         self.tripped.load(Ordering::Acquire)
     }

@@ -1,0 +1,479 @@
+//! End-to-end tests of `shaker daemon`: each starts the real binary on a temp dir with the
+//! simulated backend, drives it over its socket (and with the `shaker` client commands), and
+//! checks the recordings and the journal it leaves.
+
+#[path = "e2e_daemon_support.rs"]
+mod support;
+
+use std::collections::BTreeSet;
+use std::time::Duration;
+
+use serde_json::{Value, json};
+use support::*;
+
+const LONG: Duration = Duration::from_secs(60);
+
+#[test]
+fn a_small_scan_completes_and_its_mcap_has_every_channel_and_the_provenance() {
+    let d = Daemon::start("[recorder]\nchunk_bytes = 16384\n");
+    let scan = d.dir.path().join("small.toml");
+    std::fs::write(&scan, SMALL_SCAN).unwrap();
+    // The client commands, as a user types them.
+    let sock = d.socket();
+    let out = shaker()
+        .args(["submit", scan.to_str().unwrap(), "--seed", "3", "--socket"])
+        .arg(&sock)
+        .args(["--start", "--json"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let reply: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let uid = reply["item"]["uid"].as_str().unwrap().to_string();
+    let watch = shaker()
+        .args(["watch", "--until-run-end", "--timeout-s", "60", "--socket"])
+        .arg(&sock)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&watch.stdout);
+    assert!(text.contains("completed after"), "watch output:\n{text}");
+    assert!(
+        text.contains("trial 0 →"),
+        "watch shows trial outcomes:\n{text}"
+    );
+
+    let h = d.wait_history(&uid, LONG);
+    assert_eq!(h["outcome"], "completed", "{h}");
+    let results = &h["results"]["results"];
+    assert_eq!(results[0]["freq_hz"], 80.0);
+    for k in ["a_l", "a_c"] {
+        let ci = results[0][k]["ci95"].as_array().unwrap();
+        let est = results[0][k]["estimate"].as_f64().unwrap();
+        assert!(ci[0].as_f64().unwrap() <= est && est <= ci[1].as_f64().unwrap());
+        assert_eq!(results[0][k]["trials"], 3);
+    }
+    let n_trials = h["trials"].as_u64().unwrap() as usize;
+    assert_eq!(n_trials, 6, "3 a_c + 3 a_l trials");
+
+    let status = shaker()
+        .args(["status", "--json", "--socket"])
+        .arg(&sock)
+        .output()
+        .unwrap();
+    let st: Value = serde_json::from_slice(&status.stdout).unwrap();
+    assert_eq!(st["manager_state"], "idle");
+    assert_eq!(st["watchdog_trips"], 0);
+
+    let m = read_mcap(std::path::Path::new(h["recording"].as_str().unwrap()));
+    assert!(m.chunks > 1, "chunked: {} chunks", m.chunks);
+    // Every channel is declared with its schema.
+    for (topic, schema) in [
+        ("/control", "shaker.ControlUpdate"),
+        ("/accel", "shaker.AccelBlock"),
+        ("/protocol/events", "shaker.ProtocolEvent"),
+        ("/protocol/trials", "shaker.TrialOutcome"),
+        ("/camera/image", "foxglove.RawImage"),
+        ("/camera/phase", "shaker.PhaseMeasurement"),
+        ("/scan/results", "shaker.ScanResult"),
+        ("/layer/scene", "foxglove.SceneUpdate"),
+        ("/safety", "shaker.SafetyEvent"),
+    ] {
+        assert_eq!(
+            m.schemas.get(topic).map(String::as_str),
+            Some(schema),
+            "{topic}"
+        );
+    }
+    // Control updates: one per 50 ms block of virtual time, in order, Γ held at the quench.
+    let control = &m.topics["/control"];
+    assert!(control.len() > 1000, "{} control updates", control.len());
+    for w in control.windows(2) {
+        assert_eq!(
+            w[1].1["update"].as_u64(),
+            w[0].1["update"].as_u64().map(|u| u + 1)
+        );
+        assert!(w[1].0 >= w[0].0, "log times monotonic");
+    }
+    let at_quench: Vec<f64> = control
+        .iter()
+        .filter(|(_, v)| v["gamma_target_g"] == 2.0)
+        .map(|(_, v)| v["gamma_measured_g"].as_f64().unwrap())
+        .collect();
+    let settled = &at_quench[at_quench.len() / 2..];
+    let mean = settled.iter().sum::<f64>() / settled.len() as f64;
+    // The law holds 2 g to well within the ±10 % interlock band (measured by block lock-in).
+    assert!((mean - 2.0).abs() < 0.02, "quench Γ {mean}");
+    // Raw blocks: 500 samples at 10 kS/s, as many as control updates.
+    let accel = &m.topics["/accel"];
+    assert_eq!(accel.len(), control.len());
+    assert_eq!(accel[0].1["samples_g"].as_array().unwrap().len(), 500);
+    assert_eq!(accel[0].1["sample_rate_hz"], 10_000.0);
+    // Trials: all of them, in order, matching the history.
+    let trials = &m.topics["/protocol/trials"];
+    assert_eq!(trials.len(), n_trials);
+    for (i, (_, t)) in trials.iter().enumerate() {
+        assert_eq!(t["trial"], i);
+        assert!(t["record"]["positive"].is_boolean());
+    }
+    let kinds: BTreeSet<&str> = m.topics["/protocol/events"]
+        .iter()
+        .filter_map(|(_, e)| e["event"].as_str())
+        .collect();
+    for k in ["run_started", "step", "trial_started", "trial_finished"] {
+        assert!(kinds.contains(k), "event {k} recorded: {kinds:?}");
+    }
+    let steps: BTreeSet<&str> = m.topics["/protocol/events"]
+        .iter()
+        .filter_map(|(_, e)| e["step"].as_str())
+        .collect();
+    for s in ["quench", "set_accel", "observe", "perturb", "drive_off"] {
+        assert!(steps.contains(s), "step {s} recorded: {steps:?}");
+    }
+    // Phase measurements (the layer model's observations) and the scan result.
+    assert!(!m.topics["/camera/phase"].is_empty());
+    assert!(m.topics["/camera/phase"][0].1["value"]["moving_fraction"].is_number());
+    let res = &m.topics["/scan/results"];
+    assert!(res.iter().any(|(_, v)| v["results"][0]["freq_hz"] == 80.0));
+    // A clean run has no safety actions. The synthetic layer has no picture: no camera frames,
+    // no 3-D scene (both channels are declared; they fill on a backend with a bead layer).
+    assert!(m.topics["/safety"].is_empty());
+    assert!(m.topics["/camera/image"].is_empty());
+    assert!(m.topics["/layer/scene"].is_empty());
+    // Provenance.
+    assert_eq!(m.provenance["seed"], "3");
+    assert_eq!(m.provenance["protocol"], SMALL_SCAN);
+    assert!(m.provenance["config"].contains("chunk_bytes = 16384"));
+    assert_eq!(m.provenance["shaker_version"], env!("CARGO_PKG_VERSION"));
+    assert_eq!(m.provenance["run_uid"], uid);
+    assert_eq!(m.end["outcome"], "completed");
+}
+
+#[test]
+fn after_sigkill_the_mcap_reads_back_and_the_restarted_daemon_resumes_without_redoing_trials() {
+    // Paced at 40× real time so the kill lands mid-run; chunks flushed every 50 ms.
+    let cfg = "[backend]\nkind = \"sim\"\nspeed = \"realtime\"\npace_factor = 40.0\n\
+               [recorder]\nchunk_bytes = 8192\nflush_ms = 50\n";
+    let mut d = Daemon::start(cfg);
+    let uid = d.submit(SMALL_SCAN, 5);
+    let mut ev = Events::subscribe(&d);
+    assert_eq!(d.call("queue_start", Value::Null)["success"], true);
+    ev.until(LONG, |e| e["event"] == "trial_finished" && e["trial"] == 1);
+    std::thread::sleep(Duration::from_millis(300));
+    d.kill9();
+
+    let first = d.data().join("runs").join(format!("{uid}-a1.mcap"));
+    let bytes = std::fs::read(&first).unwrap();
+    let torn = check_torn_mcap(&bytes);
+    assert!(torn.chunks >= 2, "{} chunks before the tear", torn.chunks);
+    assert!(
+        torn.trials >= 2,
+        "the two finished trials are in intact chunks"
+    );
+    // The recover-style reader (no end magic required) reads every message up to the tear.
+    let n = mcap::sans_io::LinearReaderOptions::default().with_skip_end_magic(true);
+    let reader = mcap::io::MessageReader::new_with_options(std::io::Cursor::new(&bytes), n);
+    let readable = reader.take_while(|m| m.is_ok()).count();
+    assert_eq!(readable, torn.messages);
+
+    let finished_before: usize = journal(&d)
+        .iter()
+        .filter(|r| r["rec"] == "trial" && r["uid"] == uid.as_str())
+        .count();
+    assert!(finished_before >= 2);
+
+    d.extra = "[recorder]\nchunk_bytes = 8192\n".into();
+    d.spawn();
+    let q = d.call("queue_get", Value::Null);
+    let item = &q["items"][0];
+    assert_eq!(item["uid"], uid.as_str());
+    assert_eq!(
+        item["finished_trials"].as_array().unwrap().len(),
+        finished_before
+    );
+    assert_eq!(item["interrupted"]["attempt"], 1);
+    assert_eq!(item["interrupted"]["trial"], finished_before);
+    let h = d.call("history_get", Value::Null);
+    assert_eq!(h["items"][0]["outcome"], "interrupted");
+    // On restart nothing moves until the queue is started.
+    let st = d.call("status", Value::Null);
+    assert_eq!(st["manager_state"], "idle");
+    assert_eq!(st["queue_started"], false);
+
+    assert_eq!(d.call("queue_start", Value::Null)["success"], true);
+    let e = d.wait_history_attempt(&uid, 2, LONG);
+    assert_eq!(e["outcome"], "completed", "{e}");
+    // Every trial journaled once, indices 0..n in order: none redone.
+    let idx: Vec<u64> = journal(&d)
+        .iter()
+        .filter(|r| r["rec"] == "trial" && r["uid"] == uid.as_str())
+        .map(|r| r["trial"].as_u64().unwrap())
+        .collect();
+    assert_eq!(idx, (0..idx.len() as u64).collect::<Vec<_>>());
+    assert_eq!(idx.len(), 6);
+    // The second attempt's recording starts where the first stopped.
+    let m = read_mcap(std::path::Path::new(e["recording"].as_str().unwrap()));
+    assert_eq!(m.provenance["resumed_trials"], finished_before.to_string());
+    assert!(m.provenance["resumes_after"].contains("interrupted"));
+    let t: Vec<u64> = m.topics["/protocol/trials"]
+        .iter()
+        .map(|(_, v)| v["trial"].as_u64().unwrap())
+        .collect();
+    assert_eq!(t.first().copied(), Some(finished_before as u64));
+    assert_eq!(t.len(), 6 - finished_before);
+    assert!(d.terminate());
+}
+
+struct Torn {
+    chunks: usize,
+    messages: usize,
+    trials: usize,
+}
+
+/// Walks a (possibly torn) MCAP record by record: every complete record must parse, every
+/// complete chunk must decompress and yield its messages; only the last record may be cut off.
+fn check_torn_mcap(bytes: &[u8]) -> Torn {
+    assert_eq!(&bytes[..8], mcap::MAGIC);
+    let mut pos = 8;
+    let mut out = Torn {
+        chunks: 0,
+        messages: 0,
+        trials: 0,
+    };
+    let mut trial_channel = None;
+    while pos + 9 <= bytes.len() {
+        let op = bytes[pos];
+        let len = u64::from_le_bytes(bytes[pos + 1..pos + 9].try_into().unwrap()) as usize;
+        // A chunk being written when the process died still has its placeholder length.
+        let Some(end) = (pos + 9).checked_add(len).filter(|&e| e <= bytes.len()) else {
+            break; // the torn tail
+        };
+        let rec = mcap::parse_record(op, &bytes[pos + 9..end]).expect("complete record parses");
+        match rec {
+            mcap::records::Record::Channel(c) if c.topic == "/protocol/trials" => {
+                trial_channel = Some(c.id)
+            }
+            mcap::records::Record::Chunk { header, data } => {
+                out.chunks += 1;
+                for r in mcap::read::ChunkReader::new(header, &data).expect("chunk opens") {
+                    match r.expect("chunk record decodes") {
+                        mcap::records::Record::Message { header, .. } => {
+                            out.messages += 1;
+                            if Some(header.channel_id) == trial_channel {
+                                out.trials += 1;
+                            }
+                        }
+                        mcap::records::Record::Channel(c) if c.topic == "/protocol/trials" => {
+                            trial_channel = Some(c.id)
+                        }
+                        _ => {}
+                    }
+                }
+            }
+            _ => {}
+        }
+        pos = end;
+    }
+    out
+}
+
+/// Runs a hold protocol paced to real time and returns (events seen, history entry).
+fn start_paced_hold(extra: &str, n: usize, hold_s: f64) -> (Daemon, String, Events) {
+    let cfg = format!("[backend]\nkind = \"sim\"\nspeed = \"realtime\"\n{extra}");
+    let d = Daemon::start(&cfg);
+    let uid = d.submit(&hold_protocol(n, hold_s), 1);
+    let ev = Events::subscribe(&d);
+    assert_eq!(d.call("queue_start", Value::Null)["success"], true);
+    (d, uid, ev)
+}
+
+#[test]
+fn pause_lands_between_trials_and_resume_finishes_the_run() {
+    let (d, uid, mut ev) = start_paced_hold("pace_factor = 8.0\n", 3, 1.0);
+    // Ask for the pause in the middle of trial 0's hold.
+    ev.until(LONG, |e| {
+        e["event"] == "step" && e["step"] == "hold" && e["trial"] == 0
+    });
+    let r = d.call("re_pause", Value::Null);
+    assert_eq!(r["success"], true, "{r}");
+    assert_eq!(d.call("status", Value::Null)["manager_state"], "pausing");
+    let paused = ev.until(LONG, |e| e["event"] == "paused");
+    assert_eq!(
+        paused["after_trials"], 1,
+        "trial 0 finished before the pause"
+    );
+    // Trial 0 ran to its end (drive off) before the pause; no trial 1 began.
+    let i_paused = ev.seen.len() - 1;
+    assert!(
+        ev.seen[..i_paused]
+            .iter()
+            .any(|e| e["event"] == "trial_finished" && e["trial"] == 0)
+    );
+    assert!(
+        !ev.seen
+            .iter()
+            .any(|e| e["event"] == "trial_started" && e["trial"] == 1)
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    let st = d.call("status", Value::Null);
+    assert_eq!(st["manager_state"], "paused");
+    assert_eq!(st["run"]["trials_done"], 1);
+    assert_eq!(st["output_on"], false);
+    assert_eq!(d.call("re_resume", Value::Null)["success"], true);
+    let e = d.wait_history(&uid, LONG);
+    assert_eq!(e["outcome"], "completed");
+    assert_eq!(e["trials"], 3);
+    let i_resumed = ev.until(LONG, |e| e["event"] == "run_ended").to_string();
+    assert!(!i_resumed.is_empty());
+    let order: Vec<String> = ev
+        .seen
+        .iter()
+        .filter_map(|e| match e["event"].as_str()? {
+            k @ ("paused" | "resumed" | "trial_started") => Some(format!("{k}{}", e["trial"])),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(
+        order,
+        [
+            "trial_started0",
+            "pausednull",
+            "resumednull",
+            "trial_started1",
+            "trial_started2"
+        ]
+    );
+}
+
+/// Control updates of the stream, from index `from`.
+fn control_after(ev: &Events, from: usize) -> Vec<Value> {
+    ev.seen[from..]
+        .iter()
+        .filter(|e| e["event"] == "control")
+        .cloned()
+        .collect()
+}
+
+#[test]
+fn abort_and_estop_take_the_drive_to_zero_within_two_control_updates() {
+    for (method, params, kind) in [
+        (
+            "re_abort",
+            json!({"reason": "camera needs adjusting"}),
+            "abort",
+        ),
+        ("estop", Value::Null, "estop"),
+    ] {
+        let (d, uid, mut ev) = start_paced_hold("pace_factor = 1.0\n", 1, 5.0);
+        ev.until(LONG, |e| e["event"] == "step" && e["step"] == "hold");
+        // The last update the client saw before asking; the daemon may be one further on.
+        let last = ev.until(LONG, |e| e["event"] == "control");
+        let last_update = last["update"].as_u64().unwrap();
+        assert!(last["drive_volts"].as_f64().unwrap() > 0.1);
+        let mark = ev.seen.len();
+        let r = d.call(method, params.clone());
+        assert_eq!(r["success"], true, "{r}");
+        let stop = ev.until(LONG, |e| e["event"] == "safety" && e["kind"] == kind);
+        let stop_update = stop["update"].as_u64().unwrap();
+        // The update that stopped the drive is published right after the safety event.
+        ev.until(LONG, |e| {
+            e["event"] == "control" && e["update"] == stop_update
+        });
+        let updates = control_after(&ev, mark);
+        let zero = updates
+            .iter()
+            .find(|u| u["drive_volts"] == 0.0)
+            .expect("a control update with the drive at 0");
+        let zero_update = zero["update"].as_u64().unwrap();
+        assert_eq!(zero_update, stop_update);
+        // The request arrived during update last+1 at the latest; 0 V by the second update.
+        assert!(
+            zero_update <= last_update + 2,
+            "{method}: drive 0 at update {zero_update}, request after update {last_update}"
+        );
+        if kind == "abort" {
+            // Ramp down: halved first, then 0.
+            let ramp: Vec<&Value> = updates
+                .iter()
+                .filter(|u| u["update"].as_u64().unwrap() < zero_update)
+                .collect();
+            let before = ramp.last().expect("one halved update before 0");
+            let prev = updates
+                .iter()
+                .chain(std::iter::once(&last))
+                .find(|u| u["update"].as_u64() == Some(before["update"].as_u64().unwrap() - 1))
+                .unwrap_or(&last);
+            // Half of the drive then commanded; the record of the update before shows the drive
+            // one law step earlier, which differs by well under 1 % at a steady hold.
+            let ratio =
+                before["drive_volts"].as_f64().unwrap() / prev["drive_volts"].as_f64().unwrap();
+            assert!((0.49..=0.51).contains(&ratio), "ramp-down ratio {ratio}");
+        }
+        let e = d.wait_history(&uid, LONG);
+        assert_eq!(e["outcome"], "aborted");
+        let reason = e["reason"].as_str().unwrap();
+        if kind == "abort" {
+            assert!(reason.contains("camera needs adjusting"), "{reason}");
+        } else {
+            assert!(reason.contains("e-stop"), "{reason}");
+            assert_eq!(d.call("status", Value::Null)["queue_started"], false);
+        }
+        // Recorded too.
+        let m = read_mcap(std::path::Path::new(e["recording"].as_str().unwrap()));
+        assert!(m.topics["/safety"].iter().any(|(_, v)| v["kind"] == kind));
+        let last_rec = &m.topics["/control"].last().unwrap().1;
+        assert_eq!(last_rec["drive_volts"], 0.0);
+        assert_eq!(last_rec["output_on"], false);
+    }
+}
+
+#[test]
+fn the_socket_is_private_and_other_users_are_refused() {
+    use std::os::unix::fs::PermissionsExt;
+    use std::os::unix::process::CommandExt;
+    let mut d = Daemon::start("");
+    let mode = std::fs::metadata(d.socket()).unwrap().permissions().mode() & 0o777;
+    assert_eq!(mode, 0o600);
+    let own = rustix::process::getuid().as_raw();
+    if own != 0 {
+        eprintln!("not root: cannot run a client as another user; mode check only");
+        return;
+    }
+    // Let another user reach the socket: open the directories, then a world-writable socket,
+    // so that only the daemon's peer-uid check stands between them.
+    for p in [d.dir.path().to_path_buf(), d.data()] {
+        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o755)).unwrap();
+    }
+    let nobody = 65534;
+    let as_nobody = |sock: &std::path::Path| {
+        shaker()
+            .args(["status", "--socket"])
+            .arg(sock)
+            .uid(nobody)
+            .gid(nobody)
+            .output()
+            .unwrap()
+    };
+    // Mode 0600: the kernel refuses the connection.
+    let out = as_nobody(&d.socket());
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("cannot reach the daemon"), "{err}");
+    assert!(d.terminate());
+    d.extra = "[socket]\nmode = \"0666\"\n".into();
+    d.spawn();
+    let mode = std::fs::metadata(d.socket()).unwrap().permissions().mode() & 0o777;
+    assert_eq!(mode, 0o666);
+    let out = as_nobody(&d.socket());
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains(&format!("refused: peer uid {nobody}")),
+        "{err}"
+    );
+    // The owner still gets in.
+    assert_eq!(d.call("status", Value::Null)["success"], true);
+    assert!(d.terminate());
+}
