@@ -477,3 +477,119 @@ fn the_socket_is_private_and_other_users_are_refused() {
     assert_eq!(d.call("status", Value::Null)["success"], true);
     assert!(d.terminate());
 }
+
+/// Waits for the hold step, injects `fault`, and returns the run's history entry.
+fn inject_during_hold(d: &Daemon, ev: &mut Events, uid: &str, fault: Value) -> Value {
+    ev.until(LONG, |e| {
+        e["event"] == "step" && e["step"] == "hold" && e["uid"] == uid
+    });
+    let r = d.call("inject_fault", json!({ "fault": fault }));
+    assert_eq!(r["success"], true, "{r}");
+    d.wait_history(uid, LONG)
+}
+
+#[test]
+fn watchdog_and_interlocks_stop_the_drive_with_a_recorded_reason() {
+    let cfg = "[backend]\nkind = \"sim\"\nspeed = \"realtime\"\npace_factor = 4.0\n\
+               [safety]\nwatchdog_ms = 150\nallow_fault_injection = true\n";
+    let mut d = Daemon::start(cfg);
+    let mut ev = Events::subscribe(&d);
+    for (fault, kind, reason) in [
+        (
+            json!({"kind": "stall_control", "ms": 600}),
+            "watchdog",
+            "missed its deadline",
+        ),
+        (
+            json!({"kind": "accel_dropout"}),
+            "accel_fault",
+            "accelerometer fault",
+        ),
+        (
+            json!({"kind": "drive_stuck", "factor": 1.5}),
+            "gamma_out_of_band",
+            "Γ out of band",
+        ),
+    ] {
+        let uid = d.submit(&hold_protocol(1, 3.0), 1);
+        assert_eq!(d.call("queue_start", Value::Null)["success"], true);
+        let e = inject_during_hold(&d, &mut ev, &uid, fault);
+        assert_eq!(e["outcome"], "aborted", "{e}");
+        let why = e["reason"].as_str().unwrap();
+        assert!(why.contains(reason), "{kind}: {why}");
+        let m = read_mcap(std::path::Path::new(e["recording"].as_str().unwrap()));
+        assert!(
+            m.topics["/safety"].iter().any(|(_, v)| v["kind"] == kind),
+            "{kind} recorded"
+        );
+        let last = &m.topics["/control"].last().unwrap().1;
+        assert_eq!(last["drive_volts"], 0.0, "{kind}: drive at 0");
+        assert_eq!(last["output_on"], false);
+        // Nothing starts unattended after a fault.
+        assert_eq!(d.call("status", Value::Null)["queue_started"], false);
+    }
+    assert_eq!(d.call("status", Value::Null)["watchdog_trips"], 1);
+
+    // SIGTERM mid-run: drive to 0, recording finalised, the item kept for resume.
+    let uid = d.submit(&hold_protocol(2, 3.0), 1);
+    assert_eq!(d.call("queue_start", Value::Null)["success"], true);
+    ev.until(LONG, |e| {
+        e["event"] == "step" && e["step"] == "hold" && e["uid"] == uid.as_str()
+    });
+    assert!(d.terminate(), "clean exit on SIGTERM:\n{}", d.log());
+    let rec = d.data().join("runs").join(format!("{uid}-a1.mcap"));
+    let m = read_mcap(&rec);
+    assert_eq!(m.end["outcome"], "interrupted");
+    assert_eq!(m.topics["/control"].last().unwrap().1["drive_volts"], 0.0);
+    d.spawn();
+    let q = d.call("queue_get", Value::Null);
+    assert_eq!(q["items"][0]["uid"], uid.as_str());
+    assert!(
+        q["items"][0]["interrupted"]["reason"]
+            .as_str()
+            .unwrap()
+            .contains("shutdown")
+    );
+    assert!(d.terminate());
+}
+
+#[test]
+fn an_interlock_can_pause_the_run_which_then_redoes_only_the_cut_trial() {
+    let cfg = "[backend]\nkind = \"sim\"\nspeed = \"realtime\"\npace_factor = 4.0\n\
+               [safety]\nallow_fault_injection = true\ninterlock_action = \"pause\"\n";
+    let d = Daemon::start(cfg);
+    let mut ev = Events::subscribe(&d);
+    let uid = d.submit(&hold_protocol(2, 2.0), 1);
+    assert_eq!(d.call("queue_start", Value::Null)["success"], true);
+    ev.until(LONG, |e| e["event"] == "trial_finished" && e["trial"] == 0);
+    ev.until(LONG, |e| {
+        e["event"] == "step" && e["step"] == "hold" && e["trial"] == 1
+    });
+    let r = d.call(
+        "inject_fault",
+        json!({"fault": {"kind": "drive_stuck", "factor": 1.5}}),
+    );
+    assert_eq!(r["success"], true);
+    ev.until(LONG, |e| {
+        e["event"] == "safety" && e["kind"] == "gamma_out_of_band"
+    });
+    let p = ev.until(LONG, |e| e["event"] == "paused");
+    assert_eq!(p["after_trials"], 1);
+    assert_eq!(d.call("status", Value::Null)["manager_state"], "paused");
+    assert_eq!(d.call("re_resume", Value::Null)["success"], true);
+    let e = d.wait_history(&uid, LONG);
+    assert_eq!(e["outcome"], "completed", "{e}");
+    let j = journal(&d);
+    let starts: Vec<u64> = j
+        .iter()
+        .filter(|r| r["rec"] == "trial_start")
+        .map(|r| r["trial"].as_u64().unwrap())
+        .collect();
+    let done: Vec<u64> = j
+        .iter()
+        .filter(|r| r["rec"] == "trial")
+        .map(|r| r["trial"].as_u64().unwrap())
+        .collect();
+    assert_eq!(starts, [0, 1, 1], "trial 1 cut and redone, trial 0 not");
+    assert_eq!(done, [0, 1]);
+}

@@ -76,8 +76,7 @@ fn malformed(r: &mut StdRng) -> Vec<u8> {
 }
 
 #[test]
-fn fuzzed_messages_and_100_concurrent_clients_leave_the_daemon_running_and_the_run_unaffected()
-{
+fn fuzzed_messages_and_100_concurrent_clients_leave_the_daemon_running_and_the_run_unaffected() {
     // Paced (4× real time) so the load overlaps the run; the recorder kept busy with small
     // chunks flushed often.
     let cfg = "[backend]\nkind = \"sim\"\nspeed = \"realtime\"\npace_factor = 4.0\n\
@@ -94,7 +93,9 @@ fn fuzzed_messages_and_100_concurrent_clients_leave_the_daemon_running_and_the_r
     let b = d.submit(&protocol, 7);
     let mut ev = Events::subscribe(&d);
     assert_eq!(d.call("queue_start", Value::Null)["success"], true);
-    ev.until(LONG, |e| e["event"] == "run_started" && e["uid"] == b.as_str());
+    ev.until(LONG, |e| {
+        e["event"] == "run_started" && e["uid"] == b.as_str()
+    });
     let sock = d.socket();
 
     // 1,000 malformed messages over 4 connections, seeded; each must get one error reply and
@@ -163,7 +164,10 @@ fn fuzzed_messages_and_100_concurrent_clients_leave_the_daemon_running_and_the_r
     // trial's measured Γ is bit-for-bit the reference run's.
     let trials = |e: &Value| -> Vec<Value> {
         let m = read_mcap(std::path::Path::new(e["recording"].as_str().unwrap()));
-        m.topics["/protocol/trials"].iter().map(|(_, v)| v.clone()).collect()
+        m.topics["/protocol/trials"]
+            .iter()
+            .map(|(_, v)| v.clone())
+            .collect()
     };
     assert_eq!(trials(&b_entry), trials(&ref_entry));
     assert_eq!(trials(&b_entry).len(), 3);

@@ -67,8 +67,12 @@ pub enum InjectedFault {
     StallControl { ms: u64 },
     /// The accelerometer stops delivering samples.
     AccelDropout,
-    /// The accelerometer sensitivity jumps by this factor (Γ leaves its band).
+    /// The accelerometer sensitivity jumps by this factor (a loop absorbs it: the measured Γ
+    /// stays at the target while the true one moves).
     AccelGain { factor: f64 },
+    /// The amplifier sticks: its output jumps to `factor` × the drive and ignores further
+    /// amplitude commands (Γ leaves its band; the output switch still works).
+    DriveStuck { factor: f64 },
 }
 
 /// Why the guard stopped the drive.
@@ -141,6 +145,7 @@ pub struct GuardedShaker<S> {
     over_band: u32,
     gain_factor: f64,
     dropout: bool,
+    drive_stuck: bool,
     stopped: Option<Stop>,
     stop_note: Option<Arc<Mutex<Option<Stop>>>>,
     block_s: f64,
@@ -173,6 +178,7 @@ impl<S: DriveSource + Accelerometer> GuardedShaker<S> {
             over_band: 0,
             gain_factor: 1.0,
             dropout: false,
+            drive_stuck: false,
             stopped: None,
             stop_note: None,
             block_s: 0.05,
@@ -373,8 +379,10 @@ impl<S: DriveSource + Accelerometer> DriveSource for GuardedShaker<S> {
         } else {
             drive_volts
         };
-        self.with_inner(|s| s.set_amplitude_volts(v))?
-            .map_err(|e| BasicError::new(e.kind(), e.to_string()))?;
+        if !self.drive_stuck {
+            self.with_inner(|s| s.set_amplitude_volts(v))?
+                .map_err(|e| BasicError::new(e.kind(), e.to_string()))?;
+        }
         self.drive_volts = v;
         Ok(())
     }
@@ -413,6 +421,11 @@ impl<S: DriveSource + Accelerometer> Accelerometer for GuardedShaker<S> {
             }
             Some(InjectedFault::AccelDropout) => self.dropout = true,
             Some(InjectedFault::AccelGain { factor }) => self.gain_factor = factor,
+            Some(InjectedFault::DriveStuck { factor }) => {
+                let v = (self.drive_volts * factor).min(self.max_amplitude_volts());
+                let _ = self.with_inner(|s| s.set_amplitude_volts(v));
+                self.drive_stuck = true;
+            }
             None => {}
         }
         if self.dropout && self.stopped.is_none() {
