@@ -38,8 +38,11 @@ pub struct Observation {
     pub moving_fraction: f64,
     /// Area of the gaseous region, if the rig measures it.
     pub gas_area_cm2: Option<f64>,
-    /// Nothing moves and nothing can start to move without a kick (the simulator's layer fully
-    /// asleep). A physical rig never knows this and always says `false`.
+    /// Every bead is at rest: an excitation started by a perturbation has died out. (The
+    /// simulator knows this exactly; a camera-based rig reports a zero moving fraction.)
+    pub all_asleep: bool,
+    /// At rest and nothing can start it moving without a kick from outside (no spontaneous
+    /// perturbations at this drive). A physical rig never knows this and says `false`.
     pub settled: bool,
 }
 
@@ -82,7 +85,7 @@ pub trait Rig {
         let t0 = self.time_s();
         while self.time_s() - t0 < q.settle_max_s {
             self.advance(0.5_f64.min(q.settle_max_s - (self.time_s() - t0)))?;
-            if self.observe(Observable::GroundTruth)?.settled {
+            if self.observe(Observable::GroundTruth)?.all_asleep {
                 break;
             }
         }
@@ -305,6 +308,7 @@ pub mod synthetic {
                 moving_fraction: moving,
                 gas_area_cm2: None,
                 // A layer at rest that nothing will wake (no melt scheduled).
+                all_asleep: !self.gas && self.melt_at_s.is_none_or(|t| t.is_infinite()),
                 settled: !self.gas && self.melt_at_s.is_none_or(|t| t.is_infinite()),
             })
         }

@@ -53,6 +53,21 @@ pub trait ThresholdSearch {
     fn trials(&self) -> &[Trial];
 }
 
+impl<T: ThresholdSearch + ?Sized> ThresholdSearch for Box<T> {
+    fn next_accel_g(&self) -> Option<f64> {
+        (**self).next_accel_g()
+    }
+    fn record(&mut self, trial: Trial) {
+        (**self).record(trial)
+    }
+    fn estimate(&self) -> ThresholdEstimate {
+        (**self).estimate()
+    }
+    fn trials(&self) -> &[Trial] {
+        (**self).trials()
+    }
+}
+
 /// Invalid search settings.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SearchError {

@@ -521,9 +521,9 @@ pub fn execute_with<R: Rig + ?Sized>(
     Ok(out)
 }
 
-/// Watches the layer until `rule` decides. Early stops: a settled layer (nothing moves and
-/// nothing can start moving without a kick; only a simulator knows this for sure) is
-/// negative; a layer at ≥ `gas_fraction` is gas, hence positive.
+/// Watches the layer until `rule` decides. Early stops: a layer at ≥ `gas_fraction` is gas,
+/// hence positive; after a perturbation a layer fully at rest is negative (the excitation
+/// died); without one, only a layer that nothing can wake is negative early.
 fn observe<R: Rig + ?Sized>(
     rig: &mut R,
     what: Observable,
@@ -558,7 +558,13 @@ fn observe<R: Rig + ?Sized>(
         if obs.moving_fraction >= gas_fraction {
             return Ok(verdict(&obs, true, rig.time_s() - t0 < window_s - 1e-9));
         }
-        if obs.settled {
+        // After a kick, a layer fully at rest means its excitation died: negative. Without
+        // one, rest decides only if nothing can wake it (spontaneous kicks may come later).
+        let dead = match rule {
+            OutcomeRule::GasPersists { .. } => obs.all_asleep,
+            OutcomeRule::SpontaneousMelt { .. } => obs.settled,
+        };
+        if dead {
             return Ok(verdict(&obs, false, rig.time_s() - t0 < window_s - 1e-9));
         }
         if rig.time_s() - t0 >= window_s - 1e-9 {
