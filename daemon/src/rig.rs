@@ -1,1 +1,0 @@
-//! Rigs: the control loop joined to instruments or to the simulator, as protocols see them.

@@ -1,0 +1,614 @@
+//! The simulated rig: control loop + simulated shaker + bead layer, in virtual time.
+//!
+//! Γ is set the way the lab sets it: the loop ([`ControlLoop`]) starts with its loop check and
+//! ramps the setpoint up from below; after every control update (one demodulation window, ~50
+//! ms) the layer is advanced to the shaker's clock and, when the true fundamental has moved by
+//! more than [`PLATE_RESEND_REL`], handed the shaker's true plate motion (harmonics included).
+//! Switching off is abrupt: drive 0 V, output off.
+//!
+//! **The quench is the simulator's shortcut.** In the lab every trial begins with a real quench
+//! (> 20 s at ≥ 2 g, off, free cooling). Here the first `snapshots` quenches at a frequency are
+//! simulated in full on fresh layers (seeds differ), and every later quench restores a copy of
+//! one of those quenched layers in turn (`Layer: Clone`); the rig's clock still advances by
+//! the quench's duration, so reported rig time is lab time. Trials from one snapshot differ by
+//! where the perturbation lands (jittered by up to [`SimRigConfig::perturb_jitter_beads`] bead
+//! diameters, as a hand-made perturbation would be), by the shaker's noise, and by a random
+//! idle of up to 1 s after the quench that shifts the drive phase the layer meets.
+
+use std::f64::consts::TAU;
+use std::sync::Arc;
+
+use rand::{RngExt, SeedableRng, rngs::StdRng};
+use shaker_protocols::rig::{Observation, Rig, RigError};
+use shaker_protocols::scan::RigFactory;
+use shaker_protocols::steps::{Limits, Observable, PerturbKick, Quench};
+use shaker_sim::G;
+use shaker_sim::plate::HarmonicPlate;
+use shaker_sim::shaker::{ShakerParams, SimShaker};
+
+use crate::control::{ControlConfig, ControlLoop, LoopState, driver};
+
+/// Resend the plate motion to the layer when the fundamental changed by more than this.
+pub const PLATE_RESEND_REL: f64 = 2e-3;
+
+/// What the simulated rig needs from a bead layer (implemented by `shaker_sim::layer::Layer`).
+pub trait SimLayer: Clone + Send {
+    /// Drives the plate with an explicit waveform (times on the layer's own clock).
+    fn set_plate_motion(&mut self, plate: HarmonicPlate);
+    /// Ideal drive (the scene's own non-idealities); 0 g = off.
+    fn set_drive(&mut self, freq_hz: f64, accel_g: f64);
+    fn advance(&mut self, dt_s: f64);
+    fn time_s(&self) -> f64;
+    fn perturb_near(&mut self, x_cm: f64, y_cm: f64, speed_m_per_s: f64);
+    fn len(&self) -> usize;
+    fn moving_count(&self) -> usize;
+    fn bead_diameter_m(&self) -> f64;
+}
+
+/// Settings of a [`SimRig`].
+#[derive(Debug, Clone)]
+pub struct SimRigConfig {
+    pub shaker: ShakerParams,
+    /// The loop's settings (frequency and target are set per drive).
+    pub control: ControlConfig,
+    pub limits: Limits,
+    /// Quenched snapshots per (frequency, quench) the trials cycle through.
+    pub snapshots: usize,
+    /// Perturbation position jitter, bead diameters.
+    pub perturb_jitter_beads: f64,
+    /// Longest free cooling after a simulated quench, s.
+    pub max_cooling_s: f64,
+}
+
+impl Default for SimRigConfig {
+    fn default() -> Self {
+        let mut limits = Limits::lab();
+        let control = ControlConfig::default();
+        limits.max_accel_g = limits.max_accel_g.min(control.max_target_g);
+        Self {
+            shaker: ShakerParams::default(),
+            control,
+            limits,
+            snapshots: 2,
+            perturb_jitter_beads: 1.0,
+            max_cooling_s: 60.0,
+        }
+    }
+}
+
+/// Counters of what the rig simulated (for benchmarks and logs).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SimRigStats {
+    pub quenches_simulated: usize,
+    pub snapshot_restores: usize,
+    pub perturbations: usize,
+}
+
+type LayerMaker<L> = Arc<dyn Fn(u64) -> L + Send + Sync>;
+
+/// The simulated rig (see the module docs).
+pub struct SimRig<L: SimLayer> {
+    cfg: SimRigConfig,
+    seed: u64,
+    shaker: SimShaker,
+    lp: Option<ControlLoop>,
+    make_layer: LayerMaker<L>,
+    /// Quenched layers, keyed by the quench they came from.
+    snapshots: Vec<(Quench, L)>,
+    next_snapshot: usize,
+    layer: L,
+    /// shaker time − layer time.
+    offset_s: f64,
+    rng: StdRng,
+    freq_hz: f64,
+    accel_g: f64,
+    plate_g_sent: f64,
+    stats: SimRigStats,
+}
+
+fn interlock(e: impl std::fmt::Display) -> RigError {
+    RigError::Interlock(e.to_string())
+}
+
+fn fundamental_g(p: &HarmonicPlate) -> f64 {
+    let w = TAU * p.freq_hz;
+    p.harmonics
+        .iter()
+        .filter(|h| h.order == 1)
+        .map(|h| h.amplitude_m.abs())
+        .sum::<f64>()
+        * w
+        * w
+        / G
+}
+
+/// The same motion on a clock running `offset_s` behind: z(t_L) = z_shaker(t_L + offset).
+fn shifted(mut p: HarmonicPlate, offset_s: f64) -> HarmonicPlate {
+    let w = TAU * p.freq_hz;
+    for h in &mut p.harmonics {
+        h.phase_rad = (h.phase_rad + h.order as f64 * w * offset_s).rem_euclid(TAU);
+    }
+    p
+}
+
+impl<L: SimLayer> SimRig<L> {
+    /// A rig whose layers come from `make_layer(seed)`.
+    pub fn new(
+        make_layer: impl Fn(u64) -> L + Send + Sync + 'static,
+        cfg: SimRigConfig,
+        seed: u64,
+    ) -> Result<Self, RigError> {
+        Self::with_maker(Arc::new(make_layer), cfg, seed)
+    }
+
+    fn with_maker(
+        make_layer: LayerMaker<L>,
+        cfg: SimRigConfig,
+        seed: u64,
+    ) -> Result<Self, RigError> {
+        let mut shaker = SimShaker::new(cfg.shaker.clone(), seed)
+            .map_err(|e| RigError::Simulation(format!("shaker `{}`: {}", e.field, e.message)))?;
+        driver::make_safe(&mut shaker).map_err(interlock)?;
+        let layer = make_layer(seed);
+        let offset_s = shaker.time_s() - layer.time_s();
+        Ok(Self {
+            rng: StdRng::seed_from_u64(seed ^ 0x5eed_0f_7a1a15),
+            cfg,
+            seed,
+            shaker,
+            lp: None,
+            make_layer,
+            snapshots: Vec::new(),
+            next_snapshot: 0,
+            layer,
+            offset_s,
+            freq_hz: 80.0,
+            accel_g: 0.0,
+            plate_g_sent: 0.0,
+            stats: SimRigStats::default(),
+        })
+    }
+
+    pub fn stats(&self) -> SimRigStats {
+        self.stats
+    }
+
+    /// The layer as it is now (for observables beyond the moving fraction).
+    pub fn layer(&self) -> &L {
+        &self.layer
+    }
+
+    /// The shaker's true fundamental now, g.
+    pub fn true_fundamental_g(&self) -> f64 {
+        self.shaker.true_fundamental_g()
+    }
+
+    fn loop_running(&self) -> bool {
+        self.lp.as_ref().is_some_and(|l| l.is_running())
+    }
+
+    fn switch_off(&mut self) -> Result<(), RigError> {
+        self.lp = None;
+        driver::make_safe(&mut self.shaker).map_err(interlock)?;
+        self.layer.set_drive(self.freq_hz, 0.0);
+        self.plate_g_sent = 0.0;
+        self.accel_g = 0.0;
+        Ok(())
+    }
+
+    /// A full quench simulated on a fresh layer (the snapshot maker).
+    fn simulate_quench(&mut self, q: &Quench) -> L {
+        let k = self.snapshots.iter().filter(|(k, _)| k == q).count() as u64;
+        let mut l = (self.make_layer)(self.seed.wrapping_add(1 + k).wrapping_mul(0x9e37_79b9));
+        l.set_drive(q.freq_hz, q.accel_g);
+        l.advance(q.duration_s);
+        l.set_drive(q.freq_hz, 0.0);
+        let t0 = l.time_s();
+        let cap = self.cfg.max_cooling_s.min(q.settle_max_s.max(1.0));
+        while l.moving_count() > 0 && l.time_s() - t0 < cap {
+            l.advance(0.25);
+        }
+        self.stats.quenches_simulated += 1;
+        l
+    }
+}
+
+impl<L: SimLayer> Drop for SimRig<L> {
+    fn drop(&mut self) {
+        // Drive → 0 whatever happens to the rig.
+        let _ = driver::make_safe(&mut self.shaker);
+    }
+}
+
+impl<L: SimLayer> Rig for SimRig<L> {
+    fn limits(&self) -> Limits {
+        self.cfg.limits
+    }
+
+    fn time_s(&self) -> f64 {
+        self.shaker.time_s()
+    }
+
+    fn commanded_accel_g(&self) -> f64 {
+        self.accel_g
+    }
+
+    fn commanded_freq_hz(&self) -> f64 {
+        self.freq_hz
+    }
+
+    fn set_drive(&mut self, freq_hz: f64, accel_g: f64) -> Result<(), RigError> {
+        let lim = self.cfg.limits;
+        if !(accel_g.is_finite() && (0.0..=lim.max_accel_g).contains(&accel_g))
+            || !(lim.min_freq_hz..=lim.max_freq_hz).contains(&freq_hz)
+        {
+            self.switch_off()?;
+            return Err(interlock(format!(
+                "refused drive {accel_g} g at {freq_hz} Hz (limits {} g, {}–{} Hz)",
+                lim.max_accel_g, lim.min_freq_hz, lim.max_freq_hz
+            )));
+        }
+        if accel_g == 0.0 {
+            self.freq_hz = freq_hz;
+            return self.switch_off();
+        }
+        let same = (freq_hz - self.freq_hz).abs() < 1e-9;
+        if same && self.loop_running() {
+            if let Some(lp) = self.lp.as_mut() {
+                lp.set_target_g(accel_g).map_err(interlock)?;
+            }
+        } else {
+            self.switch_off()?;
+            self.freq_hz = freq_hz;
+            let cfg = ControlConfig {
+                freq_hz,
+                target_g: accel_g,
+                // The protocol ramps; the loop's own ramp must not be the slower one.
+                ramp_rate_g_per_s: self
+                    .cfg
+                    .control
+                    .ramp_rate_g_per_s
+                    .max(lim.max_ramp_rate_g_per_s),
+                ..self.cfg.control.clone()
+            };
+            let mut lp = ControlLoop::new(cfg).map_err(interlock)?;
+            self.shaker
+                .set_block_len(lp.window_len(self.shaker.params().sample_rate_hz));
+            let t = self.shaker.time_s();
+            driver::start(&mut lp, &mut self.shaker, t).map_err(interlock)?;
+            self.lp = Some(lp);
+        }
+        self.accel_g = accel_g;
+        Ok(())
+    }
+
+    fn advance(&mut self, dt_s: f64) -> Result<(), RigError> {
+        if !(dt_s > 0.0) {
+            return Ok(());
+        }
+        let until = self.shaker.time_s() + dt_s;
+        let Some(lp) = self.lp.as_mut() else {
+            self.shaker.advance(dt_s);
+            let target = self.shaker.time_s() - self.offset_s;
+            let dt = target - self.layer.time_s();
+            self.layer.advance(dt);
+            return Ok(());
+        };
+        let layer = &mut self.layer;
+        let offset = self.offset_s;
+        let sent = &mut self.plate_g_sent;
+        let res = driver::run_for(lp, &mut self.shaker, until, |_out, _lp, sim| {
+            // The layer catches up on the plate it was given, then takes the new one.
+            let dt = sim.time_s() - offset - layer.time_s();
+            if dt > 0.0 {
+                layer.advance(dt);
+            }
+            let plate = sim.true_plate();
+            let g = fundamental_g(&plate);
+            if (g - *sent).abs() > PLATE_RESEND_REL * g.max(0.05) {
+                layer.set_plate_motion(shifted(plate, offset));
+                *sent = g;
+            }
+        });
+        let state = lp.state();
+        let reason = lp.abort_reason().map(|r| r.to_string());
+        match res {
+            Err(e) => {
+                let _ = self.switch_off();
+                Err(interlock(e))
+            }
+            Ok(_) if state == LoopState::Aborted => {
+                let _ = self.switch_off();
+                Err(interlock(format!(
+                    "control loop aborted: {}",
+                    reason.unwrap_or_default()
+                )))
+            }
+            Ok(_) => Ok(()),
+        }
+    }
+
+    fn perturb(&mut self, kick: &PerturbKick) -> Result<(), RigError> {
+        let r_cm = self.cfg.perturb_jitter_beads * self.layer.bead_diameter_m() * 100.0;
+        let (rho, phi) = (
+            r_cm * self.rng.random::<f64>().sqrt(),
+            self.rng.random_range(0.0..TAU),
+        );
+        self.layer.perturb_near(
+            kick.x_cm + rho * phi.cos(),
+            kick.y_cm + rho * phi.sin(),
+            kick.speed_m_per_s,
+        );
+        self.stats.perturbations += 1;
+        Ok(())
+    }
+
+    fn observe(&mut self, what: Observable) -> Result<Observation, RigError> {
+        match what {
+            Observable::GroundTruth => {
+                let n = self.layer.len().max(1);
+                let m = self.layer.moving_count();
+                Ok(Observation {
+                    t_s: self.shaker.time_s(),
+                    moving_fraction: m as f64 / n as f64,
+                    gas_area_cm2: None,
+                    all_asleep: m == 0,
+                    // Without drive there are no spontaneous kicks: nothing can wake it.
+                    settled: m == 0 && self.lp.is_none(),
+                })
+            }
+            Observable::PhaseDetector => Err(RigError::Unsupported {
+                what: "the phase detector on the simulated rig (camera pipeline not merged)",
+            }),
+        }
+    }
+
+    fn quench(&mut self, q: &Quench) -> Result<(), RigError> {
+        self.freq_hz = q.freq_hz;
+        self.switch_off()?;
+        let have = self.snapshots.iter().filter(|(k, _)| k == q).count();
+        let layer = if have < self.cfg.snapshots.max(1) {
+            let l = self.simulate_quench(q);
+            self.snapshots.push((*q, l.clone()));
+            l
+        } else {
+            let mine: Vec<&L> = self
+                .snapshots
+                .iter()
+                .filter(|(k, _)| k == q)
+                .map(|(_, l)| l)
+                .collect();
+            self.stats.snapshot_restores += 1;
+            mine[self.next_snapshot % mine.len()].clone()
+        };
+        self.next_snapshot += 1;
+        self.layer = layer;
+        // Lab time passes as for a real quench (drive off meanwhile: the shaker idles).
+        self.shaker.advance(q.duration_s + 5.0);
+        self.offset_s = self.shaker.time_s() - self.layer.time_s();
+        let idle = self.rng.random_range(0.0..1.0);
+        self.advance(idle)
+    }
+}
+
+/// Makes one [`SimRig`] per frequency; seeds depend on the scan seed and the frequency only,
+/// so results do not depend on which worker ran which frequency.
+pub struct SimRigFactory<L: SimLayer> {
+    make_layer: LayerMaker<L>,
+    pub cfg: SimRigConfig,
+    pub seed: u64,
+}
+
+impl<L: SimLayer> SimRigFactory<L> {
+    pub fn new(
+        make_layer: impl Fn(u64) -> L + Send + Sync + 'static,
+        cfg: SimRigConfig,
+        seed: u64,
+    ) -> Self {
+        Self {
+            make_layer: Arc::new(make_layer),
+            cfg,
+            seed,
+        }
+    }
+}
+
+impl<L: SimLayer + 'static> RigFactory for SimRigFactory<L> {
+    type Rig = SimRig<L>;
+
+    fn limits(&self) -> Limits {
+        self.cfg.limits
+    }
+
+    fn make(&self, freq_hz: f64) -> Result<SimRig<L>, RigError> {
+        let seed = self
+            .seed
+            .wrapping_mul(1_000_003)
+            .wrapping_add((freq_hz * 1000.0).round() as u64);
+        SimRig::with_maker(self.make_layer.clone(), self.cfg.clone(), seed)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shaker_protocols::file::parse_scan;
+    use shaker_protocols::scan::{Quiet, ScanOptions, ScanPlan, run_scan};
+    use shaker_protocols::steps::{Observable, OutcomeRule, Step, execute};
+
+    /// A mean-field stand-in for the bead layer, for testing the rig's wiring only: the
+    /// moving count grows logistically above 0.9 g (a_l = 0.9), decays below, and everything
+    /// moves at ≥ 1 g (a_c = 1). It records the largest fundamental it was given.
+    #[derive(Clone)]
+    struct Toy {
+        t: f64,
+        n: f64,
+        m: f64,
+        accel_g: f64,
+        max_seen_g: f64,
+    }
+
+    impl Toy {
+        fn new() -> Self {
+            Self {
+                t: 0.0,
+                n: 200.0,
+                m: 0.0,
+                accel_g: 0.0,
+                max_seen_g: 0.0,
+            }
+        }
+    }
+
+    impl SimLayer for Toy {
+        fn set_plate_motion(&mut self, plate: HarmonicPlate) {
+            self.accel_g = fundamental_g(&plate);
+            self.max_seen_g = self.max_seen_g.max(self.accel_g);
+        }
+        fn set_drive(&mut self, _f: f64, a: f64) {
+            self.accel_g = a;
+        }
+        fn advance(&mut self, dt: f64) {
+            let steps = (dt / 0.01).ceil().max(1.0) as usize;
+            let h = dt / steps as f64;
+            for _ in 0..steps {
+                if self.accel_g >= 1.0 {
+                    self.m = self.n;
+                } else if self.m > 0.0 {
+                    let r = if self.accel_g > 0.9 { 2.0 } else { -2.0 };
+                    self.m += h * r * self.m * (1.0 - self.m / self.n).max(0.02);
+                    if self.m < 0.5 {
+                        self.m = 0.0;
+                    }
+                    self.m = self.m.min(self.n);
+                }
+            }
+            self.t += dt;
+        }
+        fn time_s(&self) -> f64 {
+            self.t
+        }
+        fn perturb_near(&mut self, _x: f64, _y: f64, _v: f64) {
+            self.m = self.m.max(3.0);
+        }
+        fn len(&self) -> usize {
+            self.n as usize
+        }
+        fn moving_count(&self) -> usize {
+            self.m.round() as usize
+        }
+        fn bead_diameter_m(&self) -> f64 {
+            1.59e-3
+        }
+    }
+
+    fn rig() -> SimRig<Toy> {
+        SimRig::new(|_| Toy::new(), SimRigConfig::default(), 7).unwrap()
+    }
+
+    #[test]
+    fn gamma_is_approached_from_below_through_the_loop() {
+        let mut r = rig();
+        r.quench(&Quench::paper(80.0)).unwrap();
+        let mut max_g: f64 = 0.0;
+        r.set_accel_from_below(80.0, 0.93, 0.5).unwrap();
+        for _ in 0..40 {
+            r.advance(0.1).unwrap();
+            max_g = max_g.max(r.true_fundamental_g());
+        }
+        let g = r.true_fundamental_g();
+        // The loop holds within its 1 % settle band and does not overshoot by more.
+        assert!((g - 0.93).abs() < 0.01 * 0.93, "{g}");
+        assert!(max_g < 0.93 * 1.01, "overshoot to {max_g}");
+        // The layer saw the shaker's true plate, not the request.
+        assert!(
+            (r.layer().accel_g - g).abs() < 0.01,
+            "{}",
+            r.layer().accel_g
+        );
+        r.drive_off().unwrap();
+        assert_eq!(r.commanded_accel_g(), 0.0);
+        assert!(r.observe(Observable::GroundTruth).unwrap().settled);
+    }
+
+    #[test]
+    fn quenches_reuse_snapshots_and_keep_lab_time() {
+        let mut r = rig();
+        let q = Quench::paper(80.0);
+        let t0 = r.time_s();
+        for _ in 0..3 {
+            r.quench(&q).unwrap();
+        }
+        let s = r.stats();
+        assert_eq!((s.quenches_simulated, s.snapshot_restores), (2, 1));
+        assert!(r.time_s() - t0 >= 3.0 * q.duration_s);
+    }
+
+    #[test]
+    fn over_limit_drive_is_refused_and_leaves_the_drive_off() {
+        let mut r = rig();
+        r.set_accel_from_below(80.0, 0.5, 0.5).unwrap();
+        let e = r.set_drive(80.0, 3.2).unwrap_err();
+        assert!(e.to_string().contains("refused"), "{e}");
+        assert_eq!(r.commanded_accel_g(), 0.0);
+    }
+
+    #[test]
+    fn a_l_trials_on_the_toy_layer_decide_early_both_ways() {
+        let trial = |a: f64| {
+            vec![
+                Step::Quench(Quench::paper(80.0)),
+                Step::SetAccel {
+                    freq_hz: 80.0,
+                    accel_g: a,
+                    approach_rate_g_per_s: 0.5,
+                },
+                Step::Wait { duration_s: 1.0 },
+                Step::Perturb {
+                    x_cm: 0.0,
+                    y_cm: 0.0,
+                    speed_m_per_s: 0.5,
+                },
+                Step::Observe {
+                    observable: Observable::GroundTruth,
+                    rule: OutcomeRule::paper_a_l(),
+                    sample_every_s: 0.5,
+                },
+                Step::DriveOff,
+            ]
+        };
+        let mut r = rig();
+        let lo = execute(&mut r, &trial(0.85)).unwrap().verdict.unwrap();
+        let hi = execute(&mut r, &trial(0.95)).unwrap().verdict.unwrap();
+        assert!(!lo.positive && lo.early, "{lo:?}");
+        assert!(hi.positive && hi.early, "{hi:?}");
+    }
+
+    #[test]
+    fn scan_on_the_toy_layer_finds_its_thresholds_through_the_loop() {
+        let text = r#"
+frequencies_hz = [60, 100]
+[a_l]
+range_g = [0.80, 1.00]
+perturb = { x_cm = 0.0, y_cm = 0.0, speed_m_per_s = 0.5 }
+persist_s = 20.0
+[a_c]
+range_g = [0.90, 1.05]
+window_s = 10.0
+"#;
+        let plan = ScanPlan::from_file(&parse_scan(text, std::path::Path::new("t.toml")).unwrap())
+            .unwrap();
+        let f = SimRigFactory::new(|_| Toy::new(), SimRigConfig::default(), 3);
+        let opts = ScanOptions {
+            workers: 2,
+            ..Default::default()
+        };
+        let res = run_scan(&plan, &f, &Quiet, &opts).unwrap();
+        for r in &res.results {
+            // Toy thresholds: a_l = 0.9, a_c = 1.0 in *true* plate acceleration; the loop
+            // holds Γ to ≪ 0.01 g, so the searches land within their 0.01 g intervals.
+            assert!((r.a_l.estimate - 0.9).abs() < 0.01, "{r:?}");
+            assert!((r.a_c.estimate - 1.0).abs() < 0.01, "{r:?}");
+        }
+    }
+}
