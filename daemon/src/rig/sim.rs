@@ -41,6 +41,9 @@ pub trait SimLayer: Clone + Send {
     fn time_s(&self) -> f64;
     fn perturb_near(&mut self, x_cm: f64, y_cm: f64, speed_m_per_s: f64);
     fn len(&self) -> usize;
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
     fn moving_count(&self) -> usize;
     fn bead_diameter_m(&self) -> f64;
 }
@@ -152,7 +155,7 @@ impl<L: SimLayer> SimRig<L> {
         let layer = make_layer(seed);
         let offset_s = shaker.time_s() - layer.time_s();
         Ok(Self {
-            rng: StdRng::seed_from_u64(seed ^ 0x5eed_0f_7a1a15),
+            rng: StdRng::seed_from_u64(seed ^ 0x5eed_0f7a_1a15),
             cfg,
             seed,
             shaker,
@@ -239,9 +242,9 @@ impl<L: SimLayer> Rig for SimRig<L> {
 
     fn set_drive(&mut self, freq_hz: f64, accel_g: f64) -> Result<(), RigError> {
         let lim = self.cfg.limits;
-        if !(accel_g.is_finite() && (0.0..=lim.max_accel_g).contains(&accel_g))
-            || !(lim.min_freq_hz..=lim.max_freq_hz).contains(&freq_hz)
-        {
+        let accel_ok = accel_g.is_finite() && (0.0..=lim.max_accel_g).contains(&accel_g);
+        let freq_ok = (lim.min_freq_hz..=lim.max_freq_hz).contains(&freq_hz);
+        if !(accel_ok && freq_ok) {
             self.switch_off()?;
             return Err(interlock(format!(
                 "refused drive {accel_g} g at {freq_hz} Hz (limits {} g, {}–{} Hz)",
@@ -283,7 +286,7 @@ impl<L: SimLayer> Rig for SimRig<L> {
     }
 
     fn advance(&mut self, dt_s: f64) -> Result<(), RigError> {
-        if !(dt_s > 0.0) {
+        if dt_s.is_nan() || dt_s <= 0.0 {
             return Ok(());
         }
         let until = self.shaker.time_s() + dt_s;
