@@ -1,1 +1,0 @@
-//! The bead layer: event-driven inelastic hard spheres on the vibrating plate, where resting beads sleep.

@@ -1,0 +1,1277 @@
+//! The bead layer: event-driven inelastic hard spheres on the vibrating plate, where resting beads
+//! sleep.
+//!
+//! [`Scene`] (a TOML file) describes the plate, the beads, their materials and the plate's
+//! non-idealities; [`Layer`] simulates it. The engine is event-driven molecular dynamics with a
+//! local time per bead (Lubachevsky): an event touches only the beads it involves. Events sit in a
+//! binary heap and are invalidated lazily through per-bead counters; an x–y cell grid (the layer
+//! is a monolayer) limits pair predictions to neighbours, with cell-crossing events. Two free beads
+//! meet at a root of a quadratic (gravity cancels), as do beads riding the plate and a bead and
+//! the circular wall; a free bead meets the plate, or a plate-riding bead, at the first root of a
+//! gap function found by the guaranteed search of [`crate::bead::contact`]. A bead that rides the
+//! plate with no horizontal speed where the local plate acceleration never reaches g is *asleep*:
+//! it has no events and costs nothing until a moving bead hits it or the drive changes. See
+//! `docs/physics.md` ("Bead layer") for the physics and its justification.
+
+mod drive;
+pub mod scene;
+
+use std::collections::BinaryHeap;
+use std::sync::OnceLock;
+
+use rand::{RngExt, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+
+use crate::G;
+use crate::bead::contact::first_root;
+use crate::plate::{Harmonic, HarmonicPlate};
+use drive::Drive;
+pub use scene::{Scene, SceneError};
+
+const FREE: u8 = 0;
+const RIDING: u8 = 1;
+const ASLEEP: u8 = 2;
+
+const EV_PLATE: u8 = 0;
+const EV_TAKEOFF: u8 = 1;
+const EV_WALL: u8 = 2;
+const EV_CELL: u8 = 3;
+const EV_PAIR: u8 = 4;
+const EV_ROLL: u8 = 5;
+const EV_KICK: u8 = 6;
+
+/// A chatter sequence whose analytic duration 2u/((g + a_p)(1 − α)) is below this fraction of a
+/// drive period is summed in one step: the bead locks onto the plate.
+const CHATTER_LOCK_PERIODS: f64 = 1e-3;
+/// Relative speeds below this (m/s; a hop of ~5e-20 m) lock whatever the restitution.
+const LOCK_SPEED_FLOOR: f64 = 1e-9;
+
+#[derive(Debug, Clone, Copy)]
+struct Event {
+    t: f64,
+    i: u32,
+    j: u32,
+    ci: u32,
+    cj: u32,
+    kind: u8,
+}
+impl PartialEq for Event {
+    fn eq(&self, o: &Self) -> bool {
+        self.t.total_cmp(&o.t).is_eq()
+    }
+}
+impl Eq for Event {}
+impl PartialOrd for Event {
+    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(o))
+    }
+}
+impl Ord for Event {
+    // Reversed: BinaryHeap is a max-heap and the calendar wants the earliest event first.
+    fn cmp(&self, o: &Self) -> std::cmp::Ordering {
+        o.t.total_cmp(&self.t)
+    }
+}
+
+/// What [`Layer::quench`] did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct QuenchReport {
+    /// Simulated time of free cooling until every bead slept (or until the scene's cap).
+    pub cooling_s: f64,
+    /// True if every bead ended asleep.
+    pub all_asleep: bool,
+    /// Events processed by the whole quench.
+    pub events: u64,
+}
+
+/// The bead layer. Cheap to clone (plain vectors), so one quenched state can seed many trials.
+#[derive(Debug, Clone)]
+pub struct Layer {
+    scene: Scene,
+    radius_m: f64,
+    diameter_m: f64,
+    plate_radius_m: f64,
+    wall_radius_m: f64,
+    drive: Drive,
+    /// Fundamental (f, Γ) last set by `set_drive` (Γ = 0 when off).
+    drive_setting: (f64, f64),
+    now: f64,
+    // Per-bead state (struct of arrays). Position/velocity hold at the bead's local time; a bead
+    // on the plate has z = r + s(x)·z_p(t) and v_z = s(x)·v_p(t) implied.
+    pos: Vec<[f64; 3]>,
+    vel: Vec<[f64; 3]>,
+    t_loc: Vec<f64>,
+    mode: Vec<u8>,
+    counter: Vec<u32>,
+    cell_of: Vec<u32>,
+    last_coll: Vec<f64>,
+    roll_t: Vec<f64>,
+    /// Time of the bead's next own trajectory change (plate impact, take-off, rolling update):
+    /// nothing is predicted beyond it, since the bead re-predicts everything there.
+    horizon: Vec<f64>,
+    /// After a take-off, the plate cannot be met before this time (see `takeoff`).
+    search_from: Vec<f64>,
+    // Cell grid.
+    n_cells: usize,
+    cell_w: f64,
+    cells: Vec<Vec<u32>>,
+    heap: BinaryHeap<Event>,
+    rng: Pcg64Mcg,
+    moving: usize,
+    events: u64,
+    kick_gen: u32,
+    kick_rate_max_hz: f64,
+    positions_cache: OnceLock<Vec<[f64; 3]>>,
+}
+
+impl Layer {
+    /// Places the scene's beads at rest on the (still) plate, at random on a jittered hexagonal
+    /// lattice, and puts them to sleep.
+    pub fn new(scene: &Scene, seed: u64) -> Self {
+        let d = scene.bead_diameter_m();
+        let r = 0.5 * d;
+        let big_r = scene.plate_radius_m();
+        let n = scene.bead_count();
+        let mut place_rng = Pcg64Mcg::seed_from_u64(seed ^ 0x5eed_1a7e_0000_0001);
+        let pos = place_beads(n, d, big_r, &mut place_rng);
+        let n_cells = ((2.0 * big_r / d).floor() as usize).clamp(1, 4096);
+        let cell_w = 2.0 * big_r / n_cells as f64;
+        let mut layer = Self {
+            scene: scene.clone(),
+            radius_m: r,
+            diameter_m: d,
+            plate_radius_m: big_r,
+            wall_radius_m: big_r - r,
+            drive: Drive::still(),
+            drive_setting: (scene.quench.freq_hz, 0.0),
+            now: 0.0,
+            vel: vec![[0.0; 3]; pos.len()],
+            t_loc: vec![0.0; pos.len()],
+            mode: vec![ASLEEP; pos.len()],
+            counter: vec![0; pos.len()],
+            cell_of: vec![0; pos.len()],
+            last_coll: vec![f64::NEG_INFINITY; pos.len()],
+            roll_t: vec![0.0; pos.len()],
+            horizon: vec![f64::INFINITY; pos.len()],
+            search_from: vec![f64::NEG_INFINITY; pos.len()],
+            pos,
+            n_cells,
+            cell_w,
+            cells: vec![Vec::new(); n_cells * n_cells],
+            heap: BinaryHeap::new(),
+            rng: Pcg64Mcg::seed_from_u64(seed),
+            moving: 0,
+            events: 0,
+            kick_gen: 0,
+            kick_rate_max_hz: 0.0,
+            positions_cache: OnceLock::new(),
+        };
+        for i in 0..layer.pos.len() {
+            let c = layer.cell_index(layer.pos[i][0], layer.pos[i][1]);
+            layer.cell_of[i] = c as u32;
+            layer.cells[c].push(i as u32);
+            layer.pos[i][2] = r;
+        }
+        if !scene.engine.sleeping {
+            layer.resync();
+        }
+        layer
+    }
+
+    // ----- public API -------------------------------------------------------------------------
+
+    /// Vibrates at `freq_hz` with peak fundamental acceleration `accel_g` (0 = off), adding the
+    /// scene's harmonics; the rocking mode applies to every drive.
+    pub fn set_drive(&mut self, freq_hz: f64, accel_g: f64) {
+        let plate = if accel_g > 0.0 && freq_hz > 0.0 {
+            let w = std::f64::consts::TAU * freq_hz;
+            let x1 = accel_g * G / (w * w);
+            let mut harmonics = vec![Harmonic {
+                order: 1,
+                amplitude_m: x1,
+                phase_rad: 0.0,
+            }];
+            for h in &self.scene.plate.harmonics {
+                harmonics.push(Harmonic {
+                    order: h.order,
+                    amplitude_m: x1 * h.relative_amplitude,
+                    phase_rad: h.phase_rad,
+                });
+            }
+            HarmonicPlate { freq_hz, harmonics }
+        } else {
+            HarmonicPlate {
+                freq_hz,
+                harmonics: Vec::new(),
+            }
+        };
+        self.apply_plate(plate);
+        self.drive_setting = (freq_hz, accel_g.max(0.0));
+    }
+
+    /// Uses an explicit plate waveform (e.g. the simulated shaker's true plate); the scene's
+    /// rocking mode still applies, its extra harmonics do not.
+    pub fn set_plate_motion(&mut self, plate: HarmonicPlate) {
+        let f = plate.freq_hz;
+        let fund = plate
+            .harmonics
+            .iter()
+            .filter(|h| h.order == 1)
+            .map(|h| h.amplitude_m.abs())
+            .sum::<f64>();
+        let w = std::f64::consts::TAU * f;
+        self.drive_setting = (f, fund * w * w / G);
+        self.apply_plate(plate);
+    }
+
+    /// Advances the simulation by `dt_s` seconds of simulated time.
+    pub fn advance(&mut self, dt_s: f64) {
+        if dt_s.is_nan() || dt_s <= 0.0 {
+            return;
+        }
+        self.positions_cache = OnceLock::new();
+        let t_end = self.now + dt_s;
+        while let Some(ev) = self.heap.peek().copied() {
+            if ev.t > t_end {
+                break;
+            }
+            self.heap.pop();
+            self.process(ev);
+        }
+        self.now = t_end;
+    }
+
+    /// Simulated time (s).
+    pub fn time_s(&self) -> f64 {
+        self.now
+    }
+
+    /// The paper's preparation: `quench.duration_s` at `quench.accel_g` (≥ 2 g by default), then
+    /// the drive off and free cooling until every bead is asleep (or `quench.max_cooling_s`).
+    /// The drive stays off afterwards. Frequency: the last drive's, else `quench.freq_hz`.
+    pub fn quench(&mut self) -> QuenchReport {
+        let e0 = self.events;
+        let f = if self.drive_setting.0 > 0.0 {
+            self.drive_setting.0
+        } else {
+            self.scene.quench.freq_hz
+        };
+        self.set_drive(f, self.scene.quench.accel_g);
+        self.advance(self.scene.quench.duration_s);
+        self.set_drive(f, 0.0);
+        let t0 = self.now;
+        let cap = self.scene.quench.max_cooling_s;
+        while self.moving > 0 && self.now - t0 < cap {
+            self.advance(0.05_f64.min(cap - (self.now - t0)).max(1e-6));
+        }
+        QuenchReport {
+            cooling_s: self.now - t0,
+            all_asleep: self.moving == 0,
+            events: self.events - e0,
+        }
+    }
+
+    /// Kicks the bead nearest to (x_cm, y_cm) (from the plate centre): `speed_m_per_s` split
+    /// equally between upward (relative to the plate) and horizontal in a random direction.
+    /// Returns the bead's index (None for an empty layer).
+    pub fn perturb_near(&mut self, x_cm: f64, y_cm: f64, speed_m_per_s: f64) -> Option<usize> {
+        let (x, y) = (x_cm * 1e-2, y_cm * 1e-2);
+        let now = self.now;
+        let mut best = None;
+        let mut best_d2 = f64::INFINITY;
+        for i in 0..self.pos.len() {
+            let p = self.pos_at(i, now);
+            let d2 = (p[0] - x).powi(2) + (p[1] - y).powi(2);
+            if d2 < best_d2 {
+                best_d2 = d2;
+                best = Some(i);
+            }
+        }
+        let i = best?;
+        let c = std::f64::consts::FRAC_1_SQRT_2 * speed_m_per_s.abs();
+        let phi = self.rng.random_range(0.0..std::f64::consts::TAU);
+        self.positions_cache = OnceLock::new();
+        self.kick(i, now, c, [c * phi.cos(), c * phi.sin()]);
+        Some(i)
+    }
+
+    /// Number of beads.
+    pub fn len(&self) -> usize {
+        self.pos.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.pos.is_empty()
+    }
+    /// Beads that are not asleep.
+    pub fn moving_count(&self) -> usize {
+        self.moving
+    }
+    /// Bead centres at the current time: x, y from the plate centre, z above the plate's mean
+    /// surface (m). Computed on first call after each change.
+    pub fn positions_m(&self) -> &[[f64; 3]] {
+        self.positions_cache.get_or_init(|| {
+            (0..self.pos.len())
+                .map(|i| self.pos_at(i, self.now))
+                .collect()
+        })
+    }
+    /// True unless bead `i` is asleep.
+    pub fn is_moving(&self, i: usize) -> bool {
+        self.mode[i] != ASLEEP
+    }
+    pub fn bead_diameter_m(&self) -> f64 {
+        self.diameter_m
+    }
+    pub fn plate_radius_m(&self) -> f64 {
+        self.plate_radius_m
+    }
+    /// Events processed so far.
+    pub fn events(&self) -> u64 {
+        self.events
+    }
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+    /// The (f, Γ) of the last drive (Γ = 0: off).
+    pub fn drive(&self) -> (f64, f64) {
+        self.drive_setting
+    }
+
+    /// The mean plate motion now in force (without the rocking mode).
+    pub fn plate_motion(&self) -> &HarmonicPlate {
+        &self.drive.plate
+    }
+
+    /// Velocity of bead `i` at the current time (m/s).
+    pub fn velocity_m_per_s(&self, i: usize) -> [f64; 3] {
+        self.vel_at(i, self.now)
+    }
+
+    /// Σ (½ v² + g z) over the beads at the current time (J/kg per bead mass; z from the plate's
+    /// mean surface): conserved on a still plate when every restitution is 1.
+    pub fn specific_energy_sum(&self) -> f64 {
+        (0..self.len())
+            .map(|i| {
+                let p = self.pos_at(i, self.now);
+                let v = self.vel_at(i, self.now);
+                0.5 * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) + G * p[2]
+            })
+            .sum()
+    }
+
+    /// Largest overlap between two beads at the current time (m; 0 if none). O(N).
+    pub fn max_overlap_m(&self) -> f64 {
+        let p = self.positions_m();
+        let mut worst = 0.0f64;
+        for i in 0..p.len() {
+            self.for_neighbours(p[i][0], p[i][1], |j| {
+                if j > i {
+                    let d2 = (0..3).map(|k| (p[i][k] - p[j][k]).powi(2)).sum::<f64>();
+                    worst = worst.max(self.diameter_m - d2.sqrt());
+                }
+            });
+        }
+        worst
+    }
+
+    /// Deepest penetration of a bead into the plate at the current time (m; 0 if none).
+    pub fn max_plate_penetration_m(&self) -> f64 {
+        let (zp, _) = self.drive.zv(self.now);
+        let p = self.positions_m();
+        p.iter()
+            .map(|q| self.radius_m + self.rock(q[0]) * zp - q[2])
+            .fold(0.0, f64::max)
+    }
+
+    /// Furthest excursion of a bead centre beyond the wall's reach (m; 0 if none).
+    pub fn max_wall_excess_m(&self) -> f64 {
+        self.positions_m()
+            .iter()
+            .map(|q| q[0].hypot(q[1]) - self.wall_radius_m)
+            .fold(0.0, f64::max)
+    }
+
+    /// Writes the bead centres as an XYZ file (3-D export; mm).
+    pub fn write_xyz(&self, mut out: impl std::io::Write) -> std::io::Result<()> {
+        writeln!(out, "{}", self.len())?;
+        writeln!(
+            out,
+            "t_s={} bead_diameter_mm={}",
+            self.now,
+            self.diameter_m * 1e3
+        )?;
+        for (i, p) in self.positions_m().iter().enumerate() {
+            let tag = if self.is_moving(i) { "M" } else { "S" };
+            writeln!(
+                out,
+                "{tag} {:.5} {:.5} {:.5}",
+                p[0] * 1e3,
+                p[1] * 1e3,
+                p[2] * 1e3
+            )?;
+        }
+        Ok(())
+    }
+
+    // ----- geometry and kinematics ------------------------------------------------------------
+
+    /// Local amplitude factor of the rocking mode.
+    #[inline]
+    fn rock(&self, x: f64) -> f64 {
+        1.0 + self.scene.plate.rocking * x / self.plate_radius_m
+    }
+
+    #[inline]
+    fn cell_coords(&self, x: f64, y: f64) -> (usize, usize) {
+        let n = self.n_cells as f64;
+        let cx = ((x + self.plate_radius_m) / self.cell_w)
+            .floor()
+            .clamp(0.0, n - 1.0);
+        let cy = ((y + self.plate_radius_m) / self.cell_w)
+            .floor()
+            .clamp(0.0, n - 1.0);
+        (cx as usize, cy as usize)
+    }
+    #[inline]
+    fn cell_index(&self, x: f64, y: f64) -> usize {
+        let (cx, cy) = self.cell_coords(x, y);
+        cy * self.n_cells + cx
+    }
+
+    fn for_neighbours(&self, x: f64, y: f64, mut f: impl FnMut(usize)) {
+        let (cx, cy) = self.cell_coords(x, y);
+        self.for_cells_around(cx, cy, |c| {
+            for &j in &self.cells[c] {
+                f(j as usize);
+            }
+        });
+    }
+
+    #[inline]
+    fn for_cells_around(&self, cx: usize, cy: usize, mut f: impl FnMut(usize)) {
+        let n = self.n_cells;
+        for yy in cy.saturating_sub(1)..=(cy + 1).min(n - 1) {
+            for xx in cx.saturating_sub(1)..=(cx + 1).min(n - 1) {
+                f(yy * n + xx);
+            }
+        }
+    }
+
+    /// Position of bead `i` at time `t` (≥ its local time), without changing it.
+    #[inline]
+    fn pos_at(&self, i: usize, t: f64) -> [f64; 3] {
+        let p = self.pos[i];
+        let v = self.vel[i];
+        let tau = t - self.t_loc[i];
+        match self.mode[i] {
+            FREE => [
+                p[0] + v[0] * tau,
+                p[1] + v[1] * tau,
+                p[2] + v[2] * tau - 0.5 * G * tau * tau,
+            ],
+            RIDING => {
+                let x = p[0] + v[0] * tau;
+                let (zp, _) = self.drive.zv(t);
+                [x, p[1] + v[1] * tau, self.radius_m + self.rock(x) * zp]
+            }
+            _ => {
+                let (zp, _) = self.drive.zv(t);
+                [p[0], p[1], self.radius_m + self.rock(p[0]) * zp]
+            }
+        }
+    }
+
+    #[inline]
+    fn vel_at(&self, i: usize, t: f64) -> [f64; 3] {
+        let v = self.vel[i];
+        match self.mode[i] {
+            FREE => [v[0], v[1], v[2] - G * (t - self.t_loc[i])],
+            RIDING => {
+                let (_, vp) = self.drive.zv(t);
+                [v[0], v[1], self.rock(self.pos_at(i, t)[0]) * vp]
+            }
+            _ => {
+                let (_, vp) = self.drive.zv(t);
+                [0.0, 0.0, self.rock(self.pos[i][0]) * vp]
+            }
+        }
+    }
+
+    /// Brings bead `i`'s stored state to time `t`.
+    fn sync(&mut self, i: usize, t: f64) {
+        if self.mode[i] == FREE {
+            let p = self.pos_at(i, t);
+            let v = self.vel_at(i, t);
+            self.pos[i] = p;
+            self.vel[i] = v;
+        } else if self.mode[i] == RIDING {
+            let tau = t - self.t_loc[i];
+            self.pos[i][0] += self.vel[i][0] * tau;
+            self.pos[i][1] += self.vel[i][1] * tau;
+        }
+        self.t_loc[i] = t;
+    }
+
+    /// Rolling resistance of a riding bead: the constant deceleration accrued since the last
+    /// update is applied as one impulse (the motion between updates is linear).
+    fn apply_roll(&mut self, i: usize, t: f64) {
+        let mu = self.scene.materials.rolling_resistance_g * G;
+        let dv = mu * (t - self.roll_t[i]).max(0.0);
+        self.roll_t[i] = t;
+        let v = &mut self.vel[i];
+        let sp = v[0].hypot(v[1]);
+        // A bead that would stop within a nanosecond stops now (the stop time is computed in
+        // floating point and may land a rounding short of it).
+        if sp <= dv + mu * 1e-9 || sp == 0.0 {
+            v[0] = 0.0;
+            v[1] = 0.0;
+        } else {
+            let k = 1.0 - dv / sp;
+            v[0] *= k;
+            v[1] *= k;
+        }
+    }
+
+    /// True if a bead riding at rest at `x` can never be lifted by the plate alone.
+    #[inline]
+    fn plate_holds(&self, x: f64) -> bool {
+        self.drive.still || self.rock(x) * self.drive.max_down_accel < G
+    }
+
+    fn can_sleep(&self, i: usize) -> bool {
+        self.scene.engine.sleeping
+            && self.mode[i] == RIDING
+            && self.vel[i][0] == 0.0
+            && self.vel[i][1] == 0.0
+            && self.plate_holds(self.pos[i][0])
+    }
+
+    fn wake(&mut self, i: usize) {
+        if self.mode[i] == ASLEEP {
+            self.mode[i] = RIDING;
+            self.moving += 1;
+            self.roll_t[i] = self.t_loc[i];
+            self.vel[i] = [0.0; 3];
+        }
+    }
+
+    fn fall_asleep(&mut self, i: usize, t: f64) {
+        self.mode[i] = ASLEEP;
+        self.moving -= 1;
+        self.vel[i] = [0.0; 3];
+        self.t_loc[i] = t;
+        self.horizon[i] = f64::INFINITY;
+        self.counter[i] = self.counter[i].wrapping_add(1);
+        // Moving neighbours must learn about the now static bead.
+        self.predict_pairs(i, t, None);
+    }
+
+    // ----- plate changes ----------------------------------------------------------------------
+
+    fn apply_plate(&mut self, plate: HarmonicPlate) {
+        let now = self.now;
+        self.positions_cache = OnceLock::new();
+        // Bring everything to `now` under the old motion.
+        for i in 0..self.len() {
+            if self.mode[i] != ASLEEP {
+                self.sync(i, now);
+                if self.mode[i] == RIDING {
+                    self.apply_roll(i, now);
+                }
+            }
+        }
+        self.drive = Drive::new(plate);
+        // The new waveform may start at a slightly different height: a free bead that would now
+        // be inside the plate is put on its surface.
+        let (zp, vp) = self.drive.zv(now);
+        for i in 0..self.len() {
+            if self.mode[i] == FREE {
+                let s = self.rock(self.pos[i][0]);
+                let floor = self.radius_m + s * zp;
+                if self.pos[i][2] < floor {
+                    self.pos[i][2] = floor;
+                    self.vel[i][2] = self.vel[i][2].max(s * vp);
+                }
+            } else if self.mode[i] == ASLEEP && !self.plate_holds(self.pos[i][0]) {
+                self.t_loc[i] = now;
+                self.wake(i);
+            }
+        }
+        if !self.scene.engine.sleeping {
+            for i in 0..self.len() {
+                if self.mode[i] == ASLEEP {
+                    self.t_loc[i] = now;
+                    self.wake(i);
+                }
+            }
+        }
+        self.resync();
+    }
+
+    /// Rebuilds the event calendar from scratch at `now`.
+    fn resync(&mut self) {
+        let now = self.now;
+        self.heap.clear();
+        for i in 0..self.len() {
+            if self.mode[i] == ASLEEP && !self.scene.engine.sleeping {
+                self.t_loc[i] = now;
+                self.wake(i);
+            }
+            if self.mode[i] != ASLEEP {
+                self.sync(i, now);
+                self.search_from[i] = f64::NEG_INFINITY;
+                self.counter[i] = self.counter[i].wrapping_add(1);
+            }
+        }
+        for i in 0..self.len() {
+            if self.mode[i] != ASLEEP {
+                self.predict(i, now);
+            }
+        }
+        self.schedule_kicks(now);
+    }
+
+    // ----- roughness kicks --------------------------------------------------------------------
+
+    fn kick_rate_hz(&self, x: f64) -> f64 {
+        let rough = &self.scene.roughness;
+        if self.drive.still || rough.rate_at_1g_hz == 0.0 {
+            return 0.0;
+        }
+        let gamma_local = self.rock(x) * self.drive.max_down_accel / G;
+        rough.rate_at_1g_hz * ((gamma_local.min(1.0) - 1.0) / rough.width_g).exp()
+    }
+
+    fn schedule_kicks(&mut self, now: f64) {
+        self.kick_gen = self.kick_gen.wrapping_add(1);
+        let x_max = self.plate_radius_m * self.scene.plate.rocking.signum();
+        self.kick_rate_max_hz = self.kick_rate_hz(x_max).max(self.kick_rate_hz(-x_max));
+        self.push_next_kick(now);
+    }
+
+    fn push_next_kick(&mut self, now: f64) {
+        let total = self.kick_rate_max_hz * self.len() as f64;
+        if total > 1e-9 {
+            let u: f64 = self.rng.random_range(f64::MIN_POSITIVE..1.0);
+            self.heap.push(Event {
+                t: now - u.ln() / total,
+                i: u32::MAX,
+                j: 0,
+                ci: self.kick_gen,
+                cj: 0,
+                kind: EV_KICK,
+            });
+        }
+    }
+
+    fn roughness_kick(&mut self, t: f64) {
+        self.push_next_kick(t);
+        let n = self.len();
+        if n == 0 {
+            return;
+        }
+        // Thinning: a uniformly chosen bead accepts with its local rate over the maximum rate.
+        let i = self.rng.random_range(0..n);
+        let accept: f64 = self.rng.random_range(0.0..1.0);
+        if self.mode[i] == FREE
+            || accept * self.kick_rate_max_hz >= self.kick_rate_hz(self.pos[i][0])
+        {
+            return;
+        }
+        let mean = self.scene.roughness.kick_m_per_s;
+        let e1: f64 = self.rng.random_range(f64::MIN_POSITIVE..1.0);
+        let e2: f64 = self.rng.random_range(f64::MIN_POSITIVE..1.0);
+        let phi = self.rng.random_range(0.0..std::f64::consts::TAU);
+        let (up, side) = (-mean * e1.ln(), -mean * e2.ln());
+        self.kick(i, t, up, [side * phi.cos(), side * phi.sin()]);
+    }
+
+    /// Gives bead `i` an upward speed `up` relative to the plate and adds `horizontal`.
+    fn kick(&mut self, i: usize, t: f64, up: f64, horizontal: [f64; 2]) {
+        if self.mode[i] == ASLEEP {
+            self.t_loc[i] = t;
+            self.wake(i);
+        }
+        self.sync(i, t);
+        if self.mode[i] == RIDING {
+            self.apply_roll(i, t);
+            let p = self.pos_at(i, t);
+            let v = self.vel_at(i, t);
+            self.pos[i] = p;
+            self.vel[i] = [v[0], v[1], v[2] + up];
+            self.mode[i] = FREE;
+        } else {
+            self.vel[i][2] += up;
+        }
+        self.vel[i][0] += horizontal[0];
+        self.vel[i][1] += horizontal[1];
+        self.search_from[i] = f64::NEG_INFINITY;
+        self.counter[i] = self.counter[i].wrapping_add(1);
+        self.predict(i, t);
+    }
+
+    // ----- the event loop ---------------------------------------------------------------------
+
+    fn process(&mut self, ev: Event) {
+        if ev.kind == EV_KICK {
+            if ev.ci == self.kick_gen {
+                self.events += 1;
+                self.roughness_kick(ev.t);
+            }
+            return;
+        }
+        let i = ev.i as usize;
+        if self.counter[i] != ev.ci {
+            return;
+        }
+        if ev.kind == EV_PAIR && self.counter[ev.j as usize] != ev.cj {
+            return;
+        }
+        self.events += 1;
+        let t = ev.t;
+        if self.scene.engine.sync_all_every_event {
+            // Brute-force baseline: every bead is brought to the current time at every event.
+            for k in 0..self.len() {
+                if self.mode[k] != ASLEEP {
+                    self.sync(k, t);
+                }
+            }
+        }
+        match ev.kind {
+            EV_PLATE => self.plate_impact(i, t),
+            EV_TAKEOFF => self.takeoff(i, t),
+            EV_WALL => self.wall(i, t),
+            EV_CELL => self.cross_cell(i, t, ev.j as usize),
+            EV_PAIR => self.collide(i, ev.j as usize, t),
+            _ => self.roll_update(i, t),
+        }
+    }
+
+    fn bump_and_predict(&mut self, i: usize, t: f64) {
+        self.counter[i] = self.counter[i].wrapping_add(1);
+        if self.can_sleep(i) {
+            self.fall_asleep(i, t);
+        } else {
+            self.predict(i, t);
+        }
+    }
+
+    /// Impact law v' = (1+α) v_p − α v against the local plate; then chatter lock if the
+    /// remaining chatter sequence is negligibly short.
+    fn plate_impact(&mut self, i: usize, t: f64) {
+        self.sync(i, t);
+        let s = self.rock(self.pos[i][0]);
+        let (zp, vp, ap) = self.drive.zva(t);
+        let (zpl, vpl, apl) = (s * zp, s * vp, s * ap);
+        let alpha = self.scene.materials.alpha_plate;
+        let u_in = self.vel[i][2] - vpl;
+        let u_out = if u_in < 0.0 {
+            let kt = self.scene.materials.plate_tangential_restitution;
+            self.vel[i][0] *= kt;
+            self.vel[i][1] *= kt;
+            -alpha * u_in
+        } else {
+            u_in
+        };
+        self.pos[i][2] = self.radius_m + zpl;
+        self.search_from[i] = f64::NEG_INFINITY;
+        if self.locks(u_out, apl, alpha) {
+            self.mode[i] = RIDING;
+            self.roll_t[i] = t;
+        } else {
+            self.vel[i][2] = vpl + u_out;
+        }
+        self.bump_and_predict(i, t);
+    }
+
+    /// Chatter resolution: the impacts of a bead leaving at relative speed u form a geometric
+    /// series of total duration 2u/((g + a_p)(1 − α)); if that is a negligible part of a period
+    /// (the plate's acceleration constant over it), the bead is locked now.
+    fn locks(&self, u_out: f64, a_plate: f64, alpha: f64) -> bool {
+        let hold = G + a_plate;
+        if hold <= 1e-6 {
+            return false;
+        }
+        if u_out < LOCK_SPEED_FLOOR {
+            return true;
+        }
+        if alpha >= 1.0 {
+            return false;
+        }
+        let chatter = 2.0 * u_out / (hold * (1.0 - alpha));
+        chatter < CHATTER_LOCK_PERIODS * self.drive.period_s()
+    }
+
+    /// The plate's downward acceleration passes g: the riding bead leaves it. It cannot meet the
+    /// plate again before the plate's acceleration is back above −g (the gap's second derivative
+    /// is positive until then), which is where its plate search starts.
+    fn takeoff(&mut self, i: usize, t: f64) {
+        self.sync(i, t);
+        self.apply_roll(i, t);
+        let p = self.pos_at(i, t);
+        let v = self.vel_at(i, t);
+        self.pos[i] = p;
+        self.vel[i] = v;
+        self.mode[i] = FREE;
+        let s = self.rock(p[0]);
+        let b = s * self.drive.snap_max;
+        let drive = &self.drive;
+        let end = first_root(
+            |tt| {
+                let (a, j) = drive.accel_jerk(tt);
+                (-(s * a + G), -s * j)
+            },
+            t,
+            t + 2.0 * drive.period_s(),
+            b,
+        );
+        self.search_from[i] = end.unwrap_or(t);
+        self.counter[i] = self.counter[i].wrapping_add(1);
+        self.predict(i, t);
+    }
+
+    fn wall(&mut self, i: usize, t: f64) {
+        self.sync(i, t);
+        if self.mode[i] == RIDING {
+            self.apply_roll(i, t);
+        }
+        let p = self.pos[i];
+        let rr = p[0].hypot(p[1]);
+        if rr > 0.0 {
+            let n = [p[0] / rr, p[1] / rr];
+            let vn = self.vel[i][0] * n[0] + self.vel[i][1] * n[1];
+            if vn > 0.0 {
+                let k = (1.0 + self.scene.materials.alpha_wall) * vn;
+                self.vel[i][0] -= k * n[0];
+                self.vel[i][1] -= k * n[1];
+            }
+            if rr > self.wall_radius_m {
+                let f = self.wall_radius_m / rr;
+                self.pos[i][0] *= f;
+                self.pos[i][1] *= f;
+            }
+        }
+        self.bump_and_predict(i, t);
+    }
+
+    fn roll_update(&mut self, i: usize, t: f64) {
+        self.sync(i, t);
+        if self.mode[i] == RIDING {
+            self.apply_roll(i, t);
+        }
+        self.bump_and_predict(i, t);
+    }
+
+    fn cross_cell(&mut self, i: usize, t: f64, new_cell: usize) {
+        let old = self.cell_of[i] as usize;
+        if let Some(k) = self.cells[old].iter().position(|&b| b as usize == i) {
+            self.cells[old].swap_remove(k);
+        }
+        self.cells[new_cell].push(i as u32);
+        self.cell_of[i] = new_cell as u32;
+        // The trajectory is unchanged: keep the other predictions, add the new neighbours.
+        let n = self.n_cells;
+        let (ox, oy) = (old % n, old / n);
+        self.predict_cell(i, t);
+        self.predict_pairs(i, t, Some((ox, oy)));
+    }
+
+    /// Smooth hard spheres: the normal relative velocity is reversed and scaled by α_bead (1 under
+    /// the TC rule), the tangential one kept; momentum is conserved. A bead on the plate that is
+    /// pushed down meets the plate at once (impact law); one pushed up leaves it.
+    fn collide(&mut self, i: usize, j: usize, t: f64) {
+        for k in [i, j] {
+            if self.mode[k] == ASLEEP {
+                self.t_loc[k] = t;
+                self.wake(k);
+            }
+            self.sync(k, t);
+            if self.mode[k] == RIDING {
+                self.apply_roll(k, t);
+            }
+        }
+        let (pi, pj) = (self.pos_at(i, t), self.pos_at(j, t));
+        let (vi, vj) = (self.vel_at(i, t), self.vel_at(j, t));
+        let on_plate = [self.mode[i] == RIDING, self.mode[j] == RIDING];
+        let mut n = [pi[0] - pj[0], pi[1] - pj[1], pi[2] - pj[2]];
+        if on_plate[0] && on_plate[1] {
+            n[2] = 0.0; // both ride the plate: the contact is horizontal (see pair prediction)
+        }
+        let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+        if len > 0.0 {
+            for c in &mut n {
+                *c /= len;
+            }
+        }
+        let vn = (0..3).map(|k| (vi[k] - vj[k]) * n[k]).sum::<f64>();
+        let tc = self.scene.materials.tc_s;
+        let alpha = if t - self.last_coll[i] < tc || t - self.last_coll[j] < tc {
+            1.0
+        } else {
+            self.scene.materials.alpha_bead
+        };
+        let mut new_v = [vi, vj];
+        if vn < 0.0 {
+            let k = 0.5 * (1.0 + alpha) * vn;
+            for c in 0..3 {
+                new_v[0][c] -= k * n[c];
+                new_v[1][c] += k * n[c];
+            }
+        }
+        self.last_coll[i] = t;
+        self.last_coll[j] = t;
+        for (idx, &b) in [i, j].iter().enumerate() {
+            let p = if idx == 0 { pi } else { pj };
+            let v = new_v[idx];
+            self.search_from[b] = f64::NEG_INFINITY;
+            if on_plate[idx] {
+                let s = self.rock(p[0]);
+                let (_, vp, ap) = self.drive.zva(t);
+                let (vpl, apl) = (s * vp, s * ap);
+                let u = v[2] - vpl;
+                let alpha_p = self.scene.materials.alpha_plate;
+                let u_out = if u < 0.0 { -alpha_p * u } else { u };
+                if self.locks(u_out, apl, alpha_p) {
+                    self.vel[b] = [v[0], v[1], 0.0];
+                } else {
+                    self.mode[b] = FREE;
+                    self.pos[b] = p;
+                    self.vel[b] = [v[0], v[1], vpl + u_out];
+                }
+            } else {
+                self.vel[b] = v;
+            }
+        }
+        self.bump_and_predict(i, t);
+        self.bump_and_predict(j, t);
+    }
+
+    // ----- prediction -------------------------------------------------------------------------
+
+    fn push(&mut self, t: f64, i: usize, j: usize, kind: u8) {
+        let cj = if kind == EV_PAIR { self.counter[j] } else { 0 };
+        self.heap.push(Event {
+            t,
+            i: i as u32,
+            j: j as u32,
+            ci: self.counter[i],
+            cj,
+            kind,
+        });
+    }
+
+    /// Predicts every event of awake bead `i` from time `t` (its state is at `t`).
+    fn predict(&mut self, i: usize, t: f64) {
+        debug_assert!(self.mode[i] != ASLEEP);
+        let mut horizon = f64::INFINITY;
+        let mut own = None;
+        if self.mode[i] == FREE {
+            let tp = self.next_plate_contact(i, t);
+            horizon = tp;
+            own = Some((tp, EV_PLATE));
+        } else {
+            let sp = self.vel[i][0].hypot(self.vel[i][1]);
+            let period = self.drive.period_s();
+            if !self.plate_holds(self.pos[i][0]) {
+                match self.next_takeoff(i, t) {
+                    Some(tt) => {
+                        horizon = tt;
+                        own = Some((tt, EV_TAKEOFF));
+                    }
+                    None => {
+                        horizon = t + 2.0 * period;
+                        own = Some((horizon, EV_ROLL));
+                    }
+                }
+            }
+            let roll_dt = if sp > 0.0 {
+                let mu = self.scene.materials.rolling_resistance_g * G;
+                let stop = if mu > 0.0 { sp / mu } else { f64::INFINITY };
+                Some(stop.min(period))
+            } else if !self.scene.engine.sleeping {
+                // Brute-force baseline: a resting bead is revisited every period.
+                Some(period)
+            } else {
+                None
+            };
+            if let Some(dt) = roll_dt
+                && t + dt < horizon
+            {
+                horizon = t + dt;
+                own = Some((horizon, EV_ROLL));
+            }
+        }
+        self.horizon[i] = horizon;
+        if let Some((tt, kind)) = own {
+            self.push(tt, i, i, kind);
+        }
+        // Wall.
+        if let Some(tw) = self.wall_time(i, t)
+            && tw < horizon
+        {
+            self.push(tw, i, i, EV_WALL);
+        }
+        self.predict_cell(i, t);
+        self.predict_pairs(i, t, None);
+    }
+
+    fn wall_time(&self, i: usize, t: f64) -> Option<f64> {
+        let p = self.pos_at(i, t);
+        let v = self.vel[i];
+        let a = v[0] * v[0] + v[1] * v[1];
+        if a == 0.0 {
+            return None;
+        }
+        let b = p[0] * v[0] + p[1] * v[1];
+        let c = p[0] * p[0] + p[1] * p[1] - self.wall_radius_m * self.wall_radius_m;
+        if c >= 0.0 && b > 0.0 {
+            return Some(t);
+        }
+        let disc = (b * b - a * c).max(0.0);
+        Some(t + (-b + disc.sqrt()) / a)
+    }
+
+    fn predict_cell(&mut self, i: usize, t: f64) {
+        let p = self.pos_at(i, t);
+        let v = self.vel[i];
+        let n = self.n_cells;
+        let c = self.cell_of[i] as usize;
+        let (cx, cy) = (c % n, c / n);
+        let edge = |k: usize| k as f64 * self.cell_w - self.plate_radius_m;
+        let mut best = (f64::INFINITY, c);
+        if v[0] > 0.0 && cx + 1 < n {
+            best = best.min_by_time(((edge(cx + 1) - p[0]) / v[0], c + 1));
+        } else if v[0] < 0.0 && cx > 0 {
+            best = best.min_by_time(((edge(cx) - p[0]) / v[0], c - 1));
+        }
+        if v[1] > 0.0 && cy + 1 < n {
+            best = best.min_by_time(((edge(cy + 1) - p[1]) / v[1], c + n));
+        } else if v[1] < 0.0 && cy > 0 {
+            best = best.min_by_time(((edge(cy) - p[1]) / v[1], c - n));
+        }
+        let tc = t + best.0.max(0.0);
+        if best.0.is_finite() && tc < self.horizon[i] {
+            self.push(tc, i, best.1, EV_CELL);
+        }
+    }
+
+    /// Pair predictions of `i` with the beads of its 3×3 block (minus the block around `old`, if
+    /// given: after a cell crossing only new neighbours need predicting).
+    fn predict_pairs(&mut self, i: usize, t: f64, old: Option<(usize, usize)>) {
+        let n = self.n_cells;
+        let c = self.cell_of[i] as usize;
+        let (cx, cy) = (c % n, c / n);
+        let mut found: Vec<(f64, usize)> = Vec::new();
+        for yy in cy.saturating_sub(1)..=(cy + 1).min(n - 1) {
+            for xx in cx.saturating_sub(1)..=(cx + 1).min(n - 1) {
+                if let Some((ox, oy)) = old
+                    && xx.abs_diff(ox) <= 1
+                    && yy.abs_diff(oy) <= 1
+                {
+                    continue;
+                }
+                for &j in &self.cells[yy * n + xx] {
+                    let j = j as usize;
+                    if j == i || (self.mode[i] == ASLEEP && self.mode[j] == ASLEEP) {
+                        continue;
+                    }
+                    if let Some(tp) = self.pair_time(i, j, t) {
+                        found.push((tp, j));
+                    }
+                }
+            }
+        }
+        for (tp, j) in found {
+            self.push(tp, i, j, EV_PAIR);
+        }
+    }
+
+    /// Time of the next contact of beads `i` and `j` after `t`, if before both horizons.
+    fn pair_time(&self, i: usize, j: usize, t: f64) -> Option<f64> {
+        let limit = self.horizon[i].min(self.horizon[j]);
+        let (pi, pj) = (self.pos_at(i, t), self.pos_at(j, t));
+        let (vi, vj) = (self.vel_at(i, t), self.vel_at(j, t));
+        let d = self.diameter_m;
+        let dh = [pi[0] - pj[0], pi[1] - pj[1]];
+        let dvh = [vi[0] - vj[0], vi[1] - vj[1]];
+        let fi = self.mode[i] == FREE;
+        let fj = self.mode[j] == FREE;
+        if fi && fj {
+            // Gravity cancels: |Δr + Δv τ| = d.
+            let dr = [dh[0], dh[1], pi[2] - pj[2]];
+            let dv = [dvh[0], dvh[1], vi[2] - vj[2]];
+            return quadratic_contact(dr, dv, d)
+                .map(|tau| t + tau)
+                .filter(|&x| x < limit);
+        }
+        // Horizontal approach is necessary in every other case; check it on [t, limit].
+        let a = dvh[0] * dvh[0] + dvh[1] * dvh[1];
+        let b = dh[0] * dvh[0] + dh[1] * dvh[1];
+        if !fi && !fj {
+            // Both on the plate: their heights differ by at most rocking·|Δx|/R·X (< 1e-7 d for
+            // the scenes here), so the contact is taken as horizontal.
+            return quadratic_contact([dh[0], dh[1], 0.0], [dvh[0], dvh[1], 0.0], d)
+                .map(|tau| t + tau)
+                .filter(|&x| x < limit);
+        }
+        let span = (limit - t).min(0.1);
+        let tau_min = if a > 0.0 {
+            (-b / a).clamp(0.0, span)
+        } else {
+            0.0
+        };
+        let c0 = dh[0] * dh[0] + dh[1] * dh[1];
+        if c0 + 2.0 * b * tau_min + a * tau_min * tau_min > d * d {
+            return None;
+        }
+        // One free (f), one on the plate (q): F(τ) = |Δh|² + Δz² − d², Δz = z_f(τ) − r − s z_p.
+        let (q, sign) = if fi { (j, 1.0) } else { (i, -1.0) };
+        let (pf, vf) = if fi { (pi, vi) } else { (pj, vj) };
+        let s = self.rock(self.pos_at(q, t)[0]);
+        let r = self.radius_m;
+        let drive = &self.drive;
+        let dz0 = pf[2] - r - s * drive.zv(t).0;
+        let d1 = vf[2].abs() + G * span + s * drive.v_max;
+        let d0 = dz0.abs() + vf[2].abs() * span + 0.5 * G * span * span + 2.0 * s * drive.x_max_m;
+        let bound = 2.0 * a + 2.0 * d1 * d1 + 2.0 * d0 * (G + s * drive.a_max);
+        let dh0 = [sign * dh[0], sign * dh[1]];
+        let dv0 = [sign * dvh[0], sign * dvh[1]];
+        let h = |tt: f64| {
+            let tau = tt - t;
+            let hx = dh0[0] + dv0[0] * tau;
+            let hy = dh0[1] + dv0[1] * tau;
+            let (zp, vp) = drive.zv(tt);
+            let dz = pf[2] + vf[2] * tau - 0.5 * G * tau * tau - r - s * zp;
+            let dzv = vf[2] - G * tau - s * vp;
+            (
+                hx * hx + hy * hy + dz * dz - d * d,
+                2.0 * (hx * dv0[0] + hy * dv0[1] + dz * dzv),
+            )
+        };
+        // Touching and separating (just collided): first_root looks past the contact itself.
+        first_root(h, t, t + span, bound).filter(|&x| x < limit)
+    }
+
+    /// Next contact of free bead `i` with the plate (always exists: the bead falls).
+    fn next_plate_contact(&self, i: usize, t: f64) -> f64 {
+        let p = self.pos[i];
+        let v = self.vel[i];
+        let tau0 = t - self.t_loc[i];
+        let z0 = p[2] + v[2] * tau0 - 0.5 * G * tau0 * tau0;
+        let vz0 = v[2] - G * tau0;
+        let s = self.rock(p[0] + v[0] * tau0);
+        let r = self.radius_m;
+        let drive = &self.drive;
+        // The bead is surely down by the time it reaches the plate's lowest reach.
+        let h_low = (z0 - r + s * drive.x_max_m).max(0.0);
+        let t_low = t + (vz0 + (vz0 * vz0 + 2.0 * G * h_low).sqrt()) / G;
+        if drive.still {
+            let h0 = (z0 - r).max(0.0);
+            return t + (vz0 + (vz0 * vz0 + 2.0 * G * h0).sqrt()) / G;
+        }
+        let start = self.search_from[i].max(t);
+        if start >= t_low {
+            return t_low;
+        }
+        let h = |tt: f64| {
+            let tau = tt - t;
+            let (zp, vp) = drive.zv(tt);
+            (
+                z0 + vz0 * tau - 0.5 * G * tau * tau - r - s * zp,
+                vz0 - G * tau - s * vp,
+            )
+        };
+        first_root(h, start, t_low + 1e-12, G + s * drive.a_max).unwrap_or(t_low)
+    }
+
+    /// Next time the local plate's downward acceleration reaches g, within two periods.
+    fn next_takeoff(&self, i: usize, t: f64) -> Option<f64> {
+        let s = self.rock(self.pos_at(i, t)[0]);
+        let drive = &self.drive;
+        first_root(
+            |tt| {
+                let (a, j) = drive.accel_jerk(tt);
+                (s * a + G, s * j)
+            },
+            t,
+            t + 2.0 * drive.period_s(),
+            s * drive.snap_max,
+        )
+    }
+}
+
+trait MinByTime {
+    fn min_by_time(self, o: (f64, usize)) -> (f64, usize);
+}
+impl MinByTime for (f64, usize) {
+    fn min_by_time(self, o: (f64, usize)) -> (f64, usize) {
+        if o.0 < self.0 { o } else { self }
+    }
+}
+
+/// First τ ≥ 0 with |dr + dv τ| = d for approaching spheres (overlap by round-off: τ = 0).
+#[inline]
+fn quadratic_contact(dr: [f64; 3], dv: [f64; 3], d: f64) -> Option<f64> {
+    let b = dr[0] * dv[0] + dr[1] * dv[1] + dr[2] * dv[2];
+    if b >= 0.0 {
+        return None;
+    }
+    let a = dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2];
+    let c = dr[0] * dr[0] + dr[1] * dr[1] + dr[2] * dr[2] - d * d;
+    if c <= 0.0 {
+        return Some(0.0);
+    }
+    let disc = b * b - a * c;
+    if disc < 0.0 {
+        return None;
+    }
+    // τ = (−b − √disc)/a = c/(−b + √disc), the second form free of cancellation.
+    Some(c / (-b + disc.sqrt()))
+}
+
+/// Random positions on a jittered hexagonal lattice inside the wall, no two closer than `d`.
+fn place_beads(n: usize, d: f64, big_r: f64, rng: &mut Pcg64Mcg) -> Vec<[f64; 3]> {
+    let r = 0.5 * d;
+    let mut spacing = d * 1.08;
+    loop {
+        let jitter = 0.5 * (spacing - d) * 0.999;
+        let reach = big_r - r - jitter;
+        let row_h = spacing * 3f64.sqrt() * 0.5;
+        let rows = (reach / row_h).ceil() as i64;
+        let cols = (reach / spacing).ceil() as i64 + 1;
+        let mut sites = Vec::new();
+        for k in -rows..=rows {
+            let y = k as f64 * row_h;
+            let off = if k.rem_euclid(2) == 1 {
+                0.5 * spacing
+            } else {
+                0.0
+            };
+            for m in -cols..=cols {
+                let x = m as f64 * spacing + off;
+                if x.hypot(y) <= reach {
+                    sites.push([x, y]);
+                }
+            }
+        }
+        if sites.len() >= n || spacing <= d * 1.0005 {
+            let n = n.min(sites.len());
+            for k in 0..n {
+                let m = rng.random_range(k..sites.len());
+                sites.swap(k, m);
+            }
+            return sites[..n]
+                .iter()
+                .map(|s| {
+                    let rho = jitter * rng.random_range(0.0..1.0f64).sqrt();
+                    let phi = rng.random_range(0.0..std::f64::consts::TAU);
+                    [s[0] + rho * phi.cos(), s[1] + rho * phi.sin(), r]
+                })
+                .collect();
+        }
+        spacing = (spacing * 0.99).max(d * 1.0001);
+    }
+}
+
+#[cfg(test)]
+mod tests;
