@@ -17,6 +17,25 @@
 //! [`SerialRig`] implements the protocols' `Rig` (set Γ, advance, quench, perturb) with a
 //! constant-amplitude update law on the lock-in readings; the daemon runs `[steps]` protocols
 //! (quench / set Γ / wait / perturb / drive off) on it.
+//!
+//! ```toml
+//! # shaker.toml: point the daemon at the instruments (or at `shaker sim instruments`' links)
+//! [safety]
+//! watchdog_ms = 5000          # above attempts × timeout + off_retry_s
+//! [backend]
+//! kind = "serial"
+//! drive = "fgen"              # or "sr830_sine"
+//! update_interval_s = 0.1
+//! [backend.sr830]
+//! accel_v_per_g = 0.1
+//! time_constant_s = 0.01
+//! [backend.sr830.link]
+//! path = "/dev/ttyUSB0"       # timeout_ms, retries, reconnect_ms, baud_rate optional
+//! [backend.fgen.link]
+//! path = "/dev/ttyUSB1"
+//! [backend.perturber.link]    # omit the table for no perturber
+//! path = "/dev/ttyUSB2"
+//! ```
 
 use std::f64::consts::{PI, SQRT_2};
 use std::time::{Duration, Instant};
