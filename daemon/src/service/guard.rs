@@ -67,8 +67,12 @@ pub enum InjectedFault {
     StallControl { ms: u64 },
     /// The accelerometer stops delivering samples.
     AccelDropout,
-    /// The accelerometer sensitivity jumps by this factor (Γ leaves its band).
+    /// The accelerometer sensitivity jumps by this factor (a loop absorbs it: the measured Γ
+    /// stays at the target while the true one moves).
     AccelGain { factor: f64 },
+    /// The amplifier sticks: its output jumps to `factor` × the drive and ignores further
+    /// amplitude commands (Γ leaves its band; the output switch still works).
+    DriveStuck { factor: f64 },
 }
 
 /// Why the guard stopped the drive.
@@ -141,7 +145,10 @@ pub struct GuardedShaker<S> {
     over_band: u32,
     gain_factor: f64,
     dropout: bool,
+    drive_stuck: bool,
     stopped: Option<Stop>,
+    stop_note: Option<Arc<Mutex<Option<Stop>>>>,
+    block_s: f64,
 }
 
 impl<S: DriveSource + Accelerometer> GuardedShaker<S> {
@@ -171,8 +178,18 @@ impl<S: DriveSource + Accelerometer> GuardedShaker<S> {
             over_band: 0,
             gain_factor: 1.0,
             dropout: false,
+            drive_stuck: false,
             stopped: None,
+            stop_note: None,
+            block_s: 0.05,
         }
+    }
+
+    /// Also writes why the drive was stopped into `note` (for code that only sees the rig's
+    /// error, not the guard).
+    pub fn with_stop_note(mut self, note: Arc<Mutex<Option<Stop>>>) -> Self {
+        self.stop_note = Some(note);
+        self
     }
 
     /// Why the guard stopped the drive, if it did.
@@ -221,6 +238,11 @@ impl<S: DriveSource + Accelerometer> GuardedShaker<S> {
     pub fn sink(&self) -> &Sink {
         &self.sink
     }
+    /// Virtual (or instrument) time covered by one block, s, from the last block seen (0.05 s
+    /// before the first).
+    pub fn block_duration_s(&self) -> f64 {
+        self.block_s
+    }
     pub fn updates(&self) -> u64 {
         self.update
     }
@@ -244,6 +266,11 @@ impl<S: DriveSource + Accelerometer> GuardedShaker<S> {
             reason: stop.reason(),
             update: Some(self.update),
         });
+        if let Some(n) = &self.stop_note
+            && let Ok(mut n) = n.lock()
+        {
+            n.get_or_insert(stop.clone());
+        }
         self.stopped = Some(stop);
     }
 
@@ -275,6 +302,12 @@ impl<S: DriveSource + Accelerometer> GuardedShaker<S> {
                 let half = self.drive_volts * 0.5;
                 let _ = self.with_inner(|s| s.set_amplitude_volts(half));
                 self.drive_volts = half;
+                self.sink.event(Event::Safety {
+                    uid: Some(self.sink.uid().to_owned()),
+                    kind: "abort_ramp".into(),
+                    reason: format!("abort ({reason}): drive halved, 0 at the next update"),
+                    update: Some(self.update),
+                });
             } else {
                 self.stop(Stop::Abort(reason), "abort");
             }
@@ -346,8 +379,10 @@ impl<S: DriveSource + Accelerometer> DriveSource for GuardedShaker<S> {
         } else {
             drive_volts
         };
-        self.with_inner(|s| s.set_amplitude_volts(v))?
-            .map_err(|e| BasicError::new(e.kind(), e.to_string()))?;
+        if !self.drive_stuck {
+            self.with_inner(|s| s.set_amplitude_volts(v))?
+                .map_err(|e| BasicError::new(e.kind(), e.to_string()))?;
+        }
         self.drive_volts = v;
         Ok(())
     }
@@ -377,18 +412,20 @@ impl<S: DriveSource + Accelerometer> Accelerometer for GuardedShaker<S> {
             .last_return
             .map(|t| (arrived - t).as_secs_f64() * 1e6)
             .unwrap_or(0.0);
-        let was_stopped = self.stopped.is_some();
-        self.check_requests();
-        if was_stopped {
+        if self.stopped.is_some() {
             return Err(self.err());
         }
         match self.flags.take_fault() {
             Some(InjectedFault::StallControl { ms }) => {
                 std::thread::sleep(Duration::from_millis(ms));
-                self.check_requests();
             }
             Some(InjectedFault::AccelDropout) => self.dropout = true,
             Some(InjectedFault::AccelGain { factor }) => self.gain_factor = factor,
+            Some(InjectedFault::DriveStuck { factor }) => {
+                let v = (self.drive_volts * factor).min(self.max_amplitude_volts());
+                let _ = self.with_inner(|s| s.set_amplitude_volts(v));
+                self.drive_stuck = true;
+            }
             None => {}
         }
         if self.dropout && self.stopped.is_none() {
@@ -417,7 +454,11 @@ impl<S: DriveSource + Accelerometer> Accelerometer for GuardedShaker<S> {
                 *s *= self.gain_factor;
             }
         }
+        self.block_s = block.duration_s();
+        // Wait for the block's time to come (paced mode), then act on requests that arrived
+        // meanwhile: the drive set in this update already honours them.
         let late_us = self.pace(block.t0_s + block.duration_s());
+        self.check_requests();
         let measured = demod_amplitude_g(&block, self.freq_hz);
         let target = self.target.gamma_g();
         if self.stopped.is_none()
