@@ -505,10 +505,11 @@ fn watchdog_and_interlocks_stop_the_drive_with_a_recorded_reason() {
             "accel_fault",
             "accelerometer fault",
         ),
+        // The control loop's abort band (±10 % for 3 updates) catches it first.
         (
             json!({"kind": "drive_stuck", "factor": 1.5}),
-            "gamma_out_of_band",
-            "Γ out of band",
+            "loop_abort",
+            "abort band",
         ),
     ] {
         let uid = d.submit(&hold_protocol(1, 3.0), 1);
@@ -571,7 +572,7 @@ fn an_interlock_can_pause_the_run_which_then_redoes_only_the_cut_trial() {
     );
     assert_eq!(r["success"], true);
     ev.until(LONG, |e| {
-        e["event"] == "safety" && e["kind"] == "gamma_out_of_band"
+        e["event"] == "safety" && e["kind"] == "loop_abort"
     });
     let p = ev.until(LONG, |e| e["event"] == "paused");
     assert_eq!(p["after_trials"], 1);

@@ -90,8 +90,9 @@ fn fuzzed_messages_and_100_concurrent_clients_leave_the_daemon_running_and_the_r
     let ref_entry = d.wait_history(&a, LONG);
     assert_eq!(ref_entry["outcome"], "completed");
 
-    let b = d.submit(&protocol, 7);
+    // Subscribe first: the queue is still started, so the run begins as soon as it is queued.
     let mut ev = Events::subscribe(&d);
+    let b = d.submit(&protocol, 7);
     assert_eq!(d.call("queue_start", Value::Null)["success"], true);
     ev.until(LONG, |e| {
         e["event"] == "run_started" && e["uid"] == b.as_str()

@@ -149,6 +149,7 @@ pub struct GuardedShaker<S> {
     stopped: Option<Stop>,
     stop_note: Option<Arc<Mutex<Option<Stop>>>>,
     block_s: f64,
+    t_end_s: f64,
 }
 
 impl<S: DriveSource + Accelerometer> GuardedShaker<S> {
@@ -182,6 +183,7 @@ impl<S: DriveSource + Accelerometer> GuardedShaker<S> {
             stopped: None,
             stop_note: None,
             block_s: 0.05,
+            t_end_s: 0.0,
         }
     }
 
@@ -242,6 +244,28 @@ impl<S: DriveSource + Accelerometer> GuardedShaker<S> {
     /// before the first).
     pub fn block_duration_s(&self) -> f64 {
         self.block_s
+    }
+    /// Publishes (and records) the drive state now, between blocks: after the drive was switched
+    /// off by the loop, so the record shows it. Counts as an update.
+    pub fn publish_drive_state(&mut self, measured_g: f64) {
+        let update = ControlUpdate {
+            update: self.update,
+            t_s: self.t_end_s,
+            freq_hz: self.freq_hz,
+            gamma_target_g: self.target.gamma_g(),
+            gamma_measured_g: measured_g,
+            drive_volts: self.drive_volts,
+            output_on: self.output_on,
+            latency_us: 0.0,
+            late_us: 0.0,
+        };
+        self.sink.control(update);
+        self.update += 1;
+    }
+
+    /// The accelerometer clock now: the end of the last block read (0 before the first).
+    pub fn time_s(&self) -> f64 {
+        self.t_end_s
     }
     pub fn updates(&self) -> u64 {
         self.update
@@ -455,6 +479,7 @@ impl<S: DriveSource + Accelerometer> Accelerometer for GuardedShaker<S> {
             }
         }
         self.block_s = block.duration_s();
+        self.t_end_s = block.t0_s + block.duration_s();
         // Wait for the block's time to come (paced mode), then act on requests that arrived
         // meanwhile: the drive set in this update already honours them.
         let late_us = self.pace(block.t0_s + block.duration_s());

@@ -201,22 +201,32 @@ fn hold_one<S: DriveSource + Accelerometer>(
     p: &HoldProtocol,
     gamma: f64,
 ) -> Result<Value, JobError> {
-    let err = |sh: &GuardedShaker<S>, e: LawError| match sh.stopped() {
-        Some(s) => JobError::Stopped(s.clone()),
-        None => JobError::Failed(e.to_string()),
+    let err = |sh: &GuardedShaker<S>, e: LawError| match (sh.stopped(), e) {
+        (Some(s), _) => JobError::Stopped(s.clone()),
+        // The loop's own abort (band, NaN, saturation, missing samples) is an interlock.
+        (None, LawError::Aborted(r)) => {
+            JobError::Stopped(Stop::Interlock(format!("control loop aborted: {r}")))
+        }
+        (None, e) => JobError::Failed(e.to_string()),
     };
     let mut law = SetpointLaw::default();
     ctx.step("set_gamma", Some(trial));
     let block_s = sh.block_duration_s();
-    let mut r = (p.ramp_g_per_s * block_s).min(gamma);
-    law.set_target(sh, p.freq_hz, r).map_err(|e| err(sh, e))?;
-    while r < gamma {
-        law.update(sh).map_err(|e| err(sh, e))?;
-        r = (r + p.ramp_g_per_s * block_s).min(gamma);
-        law.set_target(sh, p.freq_hz, r).map_err(|e| err(sh, e))?;
-    }
+    // The loop ramps its setpoint to Γ at the protocol's rate, approaching from below.
+    law.ramp_rate_g_per_s = Some(p.ramp_g_per_s);
+    law.set_target(sh, p.freq_hz, gamma)
+        .map_err(|e| err(sh, e))?;
+    // Until the loop holds the target (bounded: a loop that cannot get there is a failure).
+    let mut waited = 0;
     while !law.at_target() {
         law.update(sh).map_err(|e| err(sh, e))?;
+        waited += 1;
+        if waited as f64 * block_s > 20.0 + gamma / p.ramp_g_per_s {
+            law.set_target(sh, p.freq_hz, 0.0).map_err(|e| err(sh, e))?;
+            return Err(JobError::Failed(format!(
+                "trial {trial}: the loop did not settle at {gamma} g within 20 s"
+            )));
+        }
     }
     ctx.step("settle", Some(trial));
     for _ in 0..(p.settle_s / block_s).ceil() as usize {

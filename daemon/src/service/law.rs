@@ -1,59 +1,40 @@
-//! The service's set-point law: holds Γ on a guarded shaker, one update per accelerometer block.
+//! Γ held on a guarded shaker by the control loop ([`crate::control::ControlLoop`]).
 //!
-//! A multiplicative gain-estimate update with a convergence factor: after each block the plant's
-//! gain (g per volt) is re-estimated as `gain += c (a/v − gain)`, and the drive set to
-//! `target / gain`. Targets are changed by the caller in small steps from below (ramps), and the
-//! drive never exceeds what the current gain estimate says the target needs, so the law does not
-//! overshoot. A low-level loop check precedes the first drive: a small drive must give a
-//! plausible response, else the law refuses. This is the daemon's own minimal law, used to run
-//! jobs on the simulated shaker; the full loop (lock-in over whole cycles, slew limits, warning
-//! and abort bands) is `shaker_daemon::control`.
+//! [`SetpointLaw`] is the service's handle on the loop: it starts the loop (with its low-level
+//! loop check) when a drive is first asked for at a frequency, moves the loop's target (the loop
+//! ramps its setpoint and approaches from below), runs one read–update–apply cycle per control
+//! update through the guard, and switches off at once when the target is 0. A loop abort (band,
+//! NaN, saturation, missing samples, instrument error) ends the hold with the loop's reason.
 
-use shaker_drivers::error::BasicError;
 use shaker_drivers::{Accelerometer, DriveSource};
 
-use super::guard::{GuardedShaker, demod_amplitude_g};
+use super::guard::GuardedShaker;
+use crate::control::{ControlConfig, ControlError, ControlLoop, LoopState, driver};
 
-/// State of the law on one shaker.
-#[derive(Debug, Clone)]
+/// The loop on one shaker.
+#[derive(Debug, Default)]
 pub struct SetpointLaw {
-    pub convergence: f64,
+    lp: Option<ControlLoop>,
     freq_hz: f64,
-    gain_g_per_volt: Option<f64>,
-    drive_volts: f64,
     target_g: f64,
-    /// The target the drive is computed for: follows `target_g` upwards at most `slew_g` per
-    /// update (so a step in the target is approached from below), downwards at once.
-    effective_g: f64,
-    /// Largest rise of the effective target per update, g.
-    pub slew_g: f64,
-    output_on: bool,
+    /// The loop's setpoint ramp rate (None: the loop's default).
+    pub ramp_rate_g_per_s: Option<f64>,
     /// Last measured fundamental, g.
     pub measured_g: f64,
 }
 
-/// Why the law stopped.
+/// Why the hold stopped.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum LawError {
-    #[error("{0}")]
-    Instrument(#[from] BasicError),
-    #[error("loop check: {0}")]
-    LoopCheck(String),
+    #[error("control loop: {0}")]
+    Loop(String),
+    #[error("control loop aborted: {0}")]
+    Aborted(String),
 }
 
-impl Default for SetpointLaw {
-    fn default() -> Self {
-        Self {
-            convergence: 0.5,
-            freq_hz: 0.0,
-            gain_g_per_volt: None,
-            drive_volts: 0.0,
-            target_g: 0.0,
-            effective_g: 0.0,
-            slew_g: 0.05,
-            output_on: false,
-            measured_g: 0.0,
-        }
+impl From<ControlError> for LawError {
+    fn from(e: ControlError) -> Self {
+        LawError::Loop(e.to_string())
     }
 }
 
@@ -64,105 +45,91 @@ impl SetpointLaw {
     pub fn freq_hz(&self) -> f64 {
         self.freq_hz
     }
-    /// The drive aims at the full target (the slew from below is over).
+    /// The loop holds the target (setpoint there, amplitude in the settle band).
     pub fn at_target(&self) -> bool {
-        self.effective_g >= self.target_g
+        self.lp
+            .as_ref()
+            .is_some_and(|l| l.state() == LoopState::Holding)
     }
 
-    /// Sets the target (0 = off). A new frequency redoes the loop check.
+    fn running(&self) -> bool {
+        self.lp.as_ref().is_some_and(ControlLoop::is_running)
+    }
+
+    /// Sets the target (0 = drive off at once). A new frequency, or a loop that is not running,
+    /// starts the loop afresh (loop check first).
     pub fn set_target<S: DriveSource + Accelerometer>(
         &mut self,
         sh: &mut GuardedShaker<S>,
         freq_hz: f64,
         target_g: f64,
     ) -> Result<(), LawError> {
-        if (freq_hz - self.freq_hz).abs() > 1e-9 {
-            sh.set_amplitude_volts(0.0)?;
-            sh.set_frequency_hz(freq_hz)?;
-            self.freq_hz = freq_hz;
-            self.gain_g_per_volt = None;
-            self.drive_volts = 0.0;
-        }
         self.target_g = target_g;
         if target_g <= 0.0 {
             sh.target().set_gamma_g(0.0);
-            sh.set_amplitude_volts(0.0)?;
-            sh.set_output(false)?;
-            self.drive_volts = 0.0;
-            self.effective_g = 0.0;
-            self.output_on = false;
+            self.lp = None;
+            driver::make_safe(sh)?;
             return Ok(());
         }
-        if target_g < self.effective_g {
-            self.effective_g = target_g;
+        let same_freq = (freq_hz - self.freq_hz).abs() < 1e-9;
+        if same_freq
+            && self.running()
+            && let Some(lp) = self.lp.as_mut()
+        {
+            lp.set_target_g(target_g)?;
+            return Ok(());
         }
-        if self.gain_g_per_volt.is_none() {
-            self.loop_check(sh)?;
-        } else if !self.output_on {
-            sh.set_amplitude_volts(0.0)?;
-            sh.set_output(true)?;
-            self.output_on = true;
-            self.drive_volts = 0.0;
+        self.freq_hz = freq_hz;
+        let mut cfg = ControlConfig::new(freq_hz, target_g);
+        if let Some(r) = self.ramp_rate_g_per_s {
+            cfg.ramp_rate_g_per_s = r;
         }
-        Ok(())
-    }
-
-    fn loop_check<S: DriveSource + Accelerometer>(
-        &mut self,
-        sh: &mut GuardedShaker<S>,
-    ) -> Result<(), LawError> {
-        // Small enough to stay below any Γ a protocol asks for (a few hundredths of a g).
-        let v0 = 0.005 * sh.max_amplitude_volts();
-        // No band check while the loop is being checked.
+        let mut lp = ControlLoop::new(cfg)?;
+        // No band check while the loop checks the plant with a small drive.
         sh.target().set_gamma_g(0.0);
-        sh.set_amplitude_volts(v0)?;
-        sh.set_output(true)?;
-        let mut gain = 0.0;
-        // A few blocks for the plant's transient to pass.
-        for _ in 0..6 {
-            let b = sh.read_block()?;
-            gain = demod_amplitude_g(&b, self.freq_hz) / v0;
+        let t_s = sh.time_s();
+        let out = driver::start(&mut lp, sh, t_s)?;
+        if let Some(r) = &out.abort_reason {
+            return Err(LawError::Aborted(r.to_string()));
         }
-        if !(gain.is_finite() && gain > 1e-4) {
-            let _ = sh.set_amplitude_volts(0.0);
-            let _ = sh.set_output(false);
-            return Err(LawError::LoopCheck(format!(
-                "{v0:.3} V gives {:.5} g at {} Hz; the shaker does not respond",
-                gain * v0,
-                self.freq_hz
-            )));
-        }
-        self.gain_g_per_volt = Some(gain);
-        self.drive_volts = v0;
-        self.effective_g = gain * v0;
-        self.output_on = true;
+        self.lp = Some(lp);
         Ok(())
     }
 
-    /// One control update: reads a block, re-estimates the gain, sets the drive.
+    /// One control update; returns the measured amplitude, g.
     pub fn update<S: DriveSource + Accelerometer>(
         &mut self,
         sh: &mut GuardedShaker<S>,
     ) -> Result<f64, LawError> {
-        let b = sh.read_block()?;
-        let a = demod_amplitude_g(&b, self.freq_hz);
-        self.measured_g = a;
-        if self.target_g <= 0.0 {
-            return Ok(a);
-        }
-        let Some(mut gain) = self.gain_g_per_volt else {
-            return Ok(a);
+        let Some(lp) = self.lp.as_mut() else {
+            // Drive off: time still passes, one block per update.
+            let b = sh.read_block().map_err(|e| LawError::Loop(e.to_string()))?;
+            self.measured_g = super::guard::demod_amplitude_g(&b, self.freq_hz);
+            return Ok(self.measured_g);
         };
-        // Re-estimate only from a drive big enough to be above the noise.
-        if a > 0.02 && self.drive_volts > 0.0 {
-            gain += self.convergence * (a / self.drive_volts - gain);
+        let out = driver::step(lp, sh)?;
+        if let Some(r) = &out.abort_reason {
+            // The driver has made the drive safe; record that and why.
+            sh.target().set_gamma_g(0.0);
+            sh.publish_drive_state(out.measured_g.unwrap_or(self.measured_g));
+            sh.sink().event(super::types::Event::Safety {
+                uid: Some(sh.sink().uid().to_owned()),
+                kind: "loop_abort".into(),
+                reason: format!("control loop aborted: {r}"),
+                update: Some(sh.updates()),
+            });
+            return Err(LawError::Aborted(r.to_string()));
         }
-        self.gain_g_per_volt = Some(gain);
-        self.effective_g = (self.effective_g + self.slew_g).min(self.target_g);
-        self.drive_volts = (self.effective_g / gain).clamp(0.0, sh.max_amplitude_volts());
-        // The guard watches Γ against what the drive now aims at.
-        sh.target().set_gamma_g(self.effective_g);
-        sh.set_amplitude_volts(self.drive_volts)?;
-        Ok(a)
+        if let Some(m) = out.measured_g {
+            self.measured_g = m;
+        }
+        // The guard watches Γ against the loop's setpoint (outside the loop check).
+        let watched = if out.state == LoopState::LoopCheck {
+            0.0
+        } else {
+            out.setpoint_g
+        };
+        sh.target().set_gamma_g(watched);
+        Ok(self.measured_g)
     }
 }

@@ -102,11 +102,8 @@ fn run_one(ctx: &RunnerCtx, order: RunOrder) {
                     if ctx.config.safety.interlock_action == InterlockAction::Pause =>
                 {
                     // Wait for a resume (or an abort) and restart from the finished trials.
+                    // The safe point publishes the pause and waits there.
                     ctx.flags.pause.store(true, Ordering::SeqCst);
-                    sink.event(Event::Paused {
-                        uid: uid.clone(),
-                        after_trials: rc.finished().len(),
-                    });
                     tracing::warn!("run {uid} paused by interlock: {reason}");
                     if let Err(e) = rc.safe_point() {
                         break Err(e);

@@ -82,9 +82,12 @@ impl ScanProtocol {
         }
         match result {
             Ok(r) => Ok(serde_json::to_value(ScanJson::from(&r)).unwrap_or(Value::Null)),
-            Err(ScanError::Rig { source, .. }) => Err(match factory.maker.stopped() {
-                Some(stop) => JobError::Stopped(stop),
-                None => JobError::Failed(source.to_string()),
+            Err(ScanError::Rig { source, .. }) => Err(match (factory.maker.stopped(), source) {
+                (Some(stop), _) => JobError::Stopped(stop),
+                (None, RigError::Interlock(m)) => {
+                    JobError::Stopped(super::guard::Stop::Interlock(m))
+                }
+                (None, source) => JobError::Failed(source.to_string()),
             }),
             Err(ScanError::Stopped) => Err(JobError::Failed("scan stopped".into())),
             Err(e) => Err(JobError::Failed(e.to_string())),
@@ -209,11 +212,8 @@ impl<L: Rig> ShakerRig<L> {
         match self.sh.stopped() {
             Some(s) => RigError::Aborted(s.reason()),
             None => match e {
-                LawError::Instrument(b) => RigError::Instrument {
-                    kind: shaker_drivers::Error::kind(&b),
-                    message: b.to_string(),
-                },
-                LawError::LoopCheck(m) => RigError::Interlock(format!("loop check: {m}")),
+                LawError::Loop(m) => RigError::Simulation(m),
+                LawError::Aborted(m) => RigError::Interlock(m),
             },
         }
     }
