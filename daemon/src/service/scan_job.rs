@@ -1,7 +1,7 @@
 //! Scans in the queue: the protocols crate's scan runner on a rig the service drives.
 //!
 //! [`ShakerRig`] is the rig a scan runs against on the simulated backend: Γ is held by the
-//! service's set-point law on the guarded simulated shaker (so every control update, every
+//! control loop ([`super::law`]) on the guarded simulated shaker (so every control update, every
 //! accelerometer block and every safety action of a scan is real and recorded), and the layer's
 //! response comes from a layer model behind the protocols crate's [`Rig`] trait — today the
 //! synthetic psychometric layer (`shaker_protocols::rig::synthetic`), whose thresholds are known.
