@@ -45,6 +45,8 @@ const EV_KICK: u8 = 6;
 const CHATTER_LOCK_PERIODS: f64 = 1e-3;
 /// Relative speeds below this (m/s; a hop of ~5e-20 m) lock whatever the restitution.
 const LOCK_SPEED_FLOOR: f64 = 1e-9;
+/// Minimum normal separation speed after a bead–bead collision (m/s).
+const SEPARATION_FLOOR_M_PER_S: f64 = 1e-9;
 
 #[derive(Debug, Clone, Copy)]
 struct Event {
@@ -877,8 +879,9 @@ impl Layer {
     }
 
     /// Smooth hard spheres: the normal relative velocity is reversed and scaled by α_bead (1 under
-    /// the TC rule), the tangential one kept; momentum is conserved. A bead on the plate that is
-    /// pushed down meets the plate at once (impact law); one pushed up leaves it.
+    /// the TC rule), the tangential one kept; momentum is conserved between free beads. A bead on
+    /// the plate that the impulse pushes down is backed by the plate (its vertical velocity stays
+    /// the plate's, the plate takes the vertical momentum); one pushed up leaves the plate.
     fn collide(&mut self, i: usize, j: usize, t: f64) {
         for k in [i, j] {
             if self.mode[k] == ASLEEP {
@@ -910,12 +913,23 @@ impl Layer {
         } else {
             self.scene.materials.alpha_bead
         };
+        // Normal relative speed after the collision: α times the approach speed, and never less
+        // than a separation floor so that a grazing contact cannot be found again at once.
+        let target = if vn < 0.0 { -alpha * vn } else { vn }.max(SEPARATION_FLOOR_M_PER_S);
+        // A bead on the plate that the impulse pushes down is backed by the plate: its vertical
+        // velocity stays the plate's and only its horizontal inertia (|n_h|² along n) takes part.
+        let nh2 = n[0] * n[0] + n[1] * n[1];
+        let backed = [on_plate[0] && n[2] < 0.0, on_plate[1] && n[2] > 0.0];
+        let w = [
+            if backed[0] { nh2 } else { 1.0 },
+            if backed[1] { nh2 } else { 1.0 },
+        ];
+        let lambda = (target - vn) / (w[0] + w[1]);
         let mut new_v = [vi, vj];
-        if vn < 0.0 {
-            let k = 0.5 * (1.0 + alpha) * vn;
+        for (idx, sign) in [(0usize, 1.0), (1, -1.0)] {
+            let dir = if backed[idx] { [n[0], n[1], 0.0] } else { n };
             for c in 0..3 {
-                new_v[0][c] -= k * n[c];
-                new_v[1][c] += k * n[c];
+                new_v[idx][c] += sign * lambda * dir[c];
             }
         }
         self.last_coll[i] = t;
@@ -928,10 +942,9 @@ impl Layer {
                 let s = self.rock(p[0]);
                 let (_, vp, ap) = self.drive.zva(t);
                 let (vpl, apl) = (s * vp, s * ap);
-                let u = v[2] - vpl;
-                let alpha_p = self.scene.materials.alpha_plate;
-                let u_out = if u < 0.0 { -alpha_p * u } else { u };
-                if self.locks(u_out, apl, alpha_p) {
+                // Not pushed down (see above): it stays on the plate or leaves it upward.
+                let u_out = (v[2] - vpl).max(0.0);
+                if self.locks(u_out, apl, self.scene.materials.alpha_plate) {
                     self.vel[b] = [v[0], v[1], 0.0];
                 } else {
                     self.mode[b] = FREE;
@@ -1148,8 +1161,7 @@ impl Layer {
                 2.0 * (hx * dv0[0] + hy * dv0[1] + dz * dzv),
             )
         };
-        // Touching and separating (just collided): first_root looks past the contact itself.
-        first_root(h, t, t + span, bound).filter(|&x| x < limit)
+        first_root_leaving(h, t, t + span, bound).filter(|&x| x < limit)
     }
 
     /// Next contact of free bead `i` with the plate (always exists: the bead falls).
@@ -1181,7 +1193,7 @@ impl Layer {
                 vz0 - G * tau - s * vp,
             )
         };
-        first_root(h, start, t_low + 1e-12, G + s * drive.a_max).unwrap_or(t_low)
+        first_root_leaving(h, start, t_low + 1e-12, G + s * drive.a_max).unwrap_or(t_low)
     }
 
     /// Next time the local plate's downward acceleration reaches g, within two periods.
@@ -1197,6 +1209,26 @@ impl Layer {
             t + 2.0 * drive.period_s(),
             s * drive.snap_max,
         )
+    }
+}
+
+/// [`first_root`] for a gap that may start a rounding below zero while opening (right after a
+/// contact): the search then runs on h − h(t0), i.e. the next contact is taken at the same
+/// (round-off) depth, so overlaps cannot grow from one contact to the next.
+fn first_root_leaving<F: Fn(f64) -> (f64, f64)>(h: F, t0: f64, t_max: f64, b: f64) -> Option<f64> {
+    let (v0, d0) = h(t0);
+    if v0 < 0.0 && d0 > 0.0 {
+        first_root(
+            |t| {
+                let (v, d) = h(t);
+                (v - v0, d)
+            },
+            t0,
+            t_max,
+            b,
+        )
+    } else {
+        first_root(h, t0, t_max, b)
     }
 }
 

@@ -187,9 +187,10 @@ fn same_seed_same_bits_and_clones_evolve_identically() {
 
 #[test]
 fn perturbed_bead_wakes_and_settles_back_far_below_1g() {
-    // At 0.5 g the kicked bead and whatever it hits come back to rest.
+    // At 0.1 g, below π(1−α)/(1+α) = 0.165 g where the period-1 bouncing orbit first exists
+    // (α = 0.9), no bead can keep bouncing: the kicked bead and whatever it hits come to rest.
     let mut layer = Layer::new(&scene(300, 2.2, 0.9), 9);
-    layer.set_drive(80.0, 0.5);
+    layer.set_drive(80.0, 0.1);
     assert_eq!(layer.moving_count(), 0);
     let i = layer.perturb_near(0.0, 0.0, 0.2).unwrap();
     assert!(layer.is_moving(i));
