@@ -11,6 +11,10 @@ pub(crate) struct Drive {
     pub plate: HarmonicPlate,
     /// (amplitude m, angular frequency rad/s, phase rad) per harmonic.
     terms: Vec<(f64, f64, f64)>,
+    /// Per harmonic: (order, amplitude, ω_k, cos φ, sin φ); evaluated from one sin_cos of the
+    /// fundamental by the Chebyshev recurrence.
+    fast: Vec<(u32, f64, f64, f64, f64)>,
+    omega: f64,
     pub still: bool,
     pub freq_hz: f64,
     pub x_max_m: f64,
@@ -38,7 +42,19 @@ impl Drive {
         };
         let still = terms.is_empty() || plate.freq_hz.is_nan() || plate.freq_hz <= 0.0;
         let (x_max_m, v_max, a_max, jerk_max, snap_max) = (sum(0), sum(1), sum(2), sum(3), sum(4));
+        let mut fast: Vec<(u32, f64, f64, f64, f64)> = plate
+            .harmonics
+            .iter()
+            .filter(|h| h.amplitude_m != 0.0 && h.order > 0)
+            .map(|h| {
+                let (sp, cp) = h.phase_rad.sin_cos();
+                (h.order, h.amplitude_m, omega * h.order as f64, cp, sp)
+            })
+            .collect();
+        fast.sort_by_key(|h| h.0);
         let mut d = Self {
+            fast: if still { Vec::new() } else { fast },
+            omega,
             still,
             freq_hz: plate.freq_hz,
             x_max_m,
@@ -71,15 +87,33 @@ impl Drive {
         })
     }
 
+    /// cos and sin of k·ωt + φ for each harmonic, from one sin_cos.
+    #[inline]
+    fn phases(&self, t: f64, mut f: impl FnMut(f64, f64, f64, f64)) {
+        let (s1, c1) = (self.omega * t).sin_cos();
+        let (mut sk, mut ck) = (0.0f64, 1.0f64);
+        let mut k = 0u32;
+        for &(order, amp, w, cp, sp) in &self.fast {
+            while k < order {
+                // (sin, cos) of (k+1)θ from kθ and θ.
+                let (sn, cn) = (sk * c1 + ck * s1, ck * c1 - sk * s1);
+                sk = sn;
+                ck = cn;
+                k += 1;
+            }
+            // cos(kθ + φ), sin(kθ + φ)
+            f(amp, w, ck * cp - sk * sp, sk * cp + ck * sp);
+        }
+    }
+
     /// (z, v) of the mean plate.
     #[inline]
     pub fn zv(&self, t: f64) -> (f64, f64) {
         let (mut z, mut v) = (0.0, 0.0);
-        for &(a, w, ph) in &self.terms {
-            let (s, c) = (w * t + ph).sin_cos();
+        self.phases(t, |a, w, c, s| {
             z += a * c;
             v -= a * w * s;
-        }
+        });
         (z, v)
     }
 
@@ -87,12 +121,11 @@ impl Drive {
     #[inline]
     pub fn zva(&self, t: f64) -> (f64, f64, f64) {
         let (mut z, mut v, mut acc) = (0.0, 0.0, 0.0);
-        for &(a, w, ph) in &self.terms {
-            let (s, c) = (w * t + ph).sin_cos();
+        self.phases(t, |a, w, c, s| {
             z += a * c;
             v -= a * w * s;
             acc -= a * w * w * c;
-        }
+        });
         (z, v, acc)
     }
 
@@ -108,11 +141,10 @@ impl Drive {
     #[inline]
     pub fn accel_jerk(&self, t: f64) -> (f64, f64) {
         let (mut acc, mut j) = (0.0, 0.0);
-        for &(a, w, ph) in &self.terms {
-            let (s, c) = (w * t + ph).sin_cos();
+        self.phases(t, |a, w, c, s| {
             acc -= a * w * w * c;
             j += a * w * w * w * s;
-        }
+        });
         (acc, j)
     }
 

@@ -124,6 +124,7 @@ pub struct Layer {
     kick_gen: u32,
     kick_rate_max_hz: f64,
     positions_cache: OnceLock<Vec<[f64; 3]>>,
+    scratch_pairs: Vec<(f64, usize)>,
 }
 
 impl Layer {
@@ -167,6 +168,7 @@ impl Layer {
             kick_gen: 0,
             kick_rate_max_hz: 0.0,
             positions_cache: OnceLock::new(),
+            scratch_pairs: Vec::new(),
         };
         for i in 0..layer.pos.len() {
             let c = layer.cell_index(layer.pos[i][0], layer.pos[i][1]);
@@ -1074,7 +1076,8 @@ impl Layer {
         let n = self.n_cells;
         let c = self.cell_of[i] as usize;
         let (cx, cy) = (c % n, c / n);
-        let mut found: Vec<(f64, usize)> = Vec::new();
+        let mut found = std::mem::take(&mut self.scratch_pairs);
+        found.clear();
         for yy in cy.saturating_sub(1)..=(cy + 1).min(n - 1) {
             for xx in cx.saturating_sub(1)..=(cx + 1).min(n - 1) {
                 if let Some((ox, oy)) = old
@@ -1094,9 +1097,10 @@ impl Layer {
                 }
             }
         }
-        for (tp, j) in found {
+        for &(tp, j) in &found {
             self.push(tp, i, j, EV_PAIR);
         }
+        self.scratch_pairs = found;
     }
 
     /// Time of the next contact of beads `i` and `j` after `t`, if before both horizons.
@@ -1127,16 +1131,26 @@ impl Layer {
                 .map(|tau| t + tau)
                 .filter(|&x| x < limit);
         }
-        let span = (limit - t).min(0.1);
-        let tau_min = if a > 0.0 {
-            (-b / a).clamp(0.0, span)
+        let mut span = (limit - t).min(0.1);
+        // Contact needs |Δh| ≤ d: the window [τa, τb] of that (analytic).
+        let c0 = dh[0] * dh[0] + dh[1] * dh[1] - d * d;
+        let (tau_a, tau_b) = if a > 0.0 {
+            let disc = b * b - a * c0;
+            if disc < 0.0 {
+                return None;
+            }
+            let sq = disc.sqrt();
+            ((-b - sq) / a, (-b + sq) / a)
+        } else if c0 <= 0.0 {
+            (f64::NEG_INFINITY, f64::INFINITY)
         } else {
-            0.0
+            return None;
         };
-        let c0 = dh[0] * dh[0] + dh[1] * dh[1];
-        if c0 + 2.0 * b * tau_min + a * tau_min * tau_min > d * d {
+        if tau_b < 0.0 || tau_a > span {
             return None;
         }
+        span = span.min(tau_b);
+        let t_start = t + tau_a.max(0.0);
         // One free (f), one on the plate (q): F(τ) = |Δh|² + Δz² − d², Δz = z_f(τ) − r − s z_p.
         let (q, sign) = if fi { (j, 1.0) } else { (i, -1.0) };
         let (pf, vf) = if fi { (pi, vi) } else { (pj, vj) };
@@ -1161,7 +1175,24 @@ impl Layer {
                 2.0 * (hx * dv0[0] + hy * dv0[1] + dz * dzv),
             )
         };
-        first_root_leaving(h, t, t + span, bound).filter(|&x| x < limit)
+        // Nor before the free bead is down within d of the top of the partner's reach.
+        let t_start =
+            t_start.max(t + self.free_above_time(pf[2], vf[2], r + s * drive.x_max_m + d));
+        if t_start > t + span {
+            return None;
+        }
+        first_root_leaving(h, t_start, t + span, bound).filter(|&x| x < limit)
+    }
+
+    /// Time (from now) until a free bead at height `z` with vertical speed `vz` is first below
+    /// `level` (0 if it is already).
+    fn free_above_time(&self, z: f64, vz: f64, level: f64) -> f64 {
+        let h = z - level;
+        if h <= 0.0 {
+            0.0
+        } else {
+            (vz + (vz * vz + 2.0 * G * h).sqrt()) / G
+        }
     }
 
     /// Next contact of free bead `i` with the plate (always exists: the bead falls).
@@ -1181,7 +1212,9 @@ impl Layer {
             let h0 = (z0 - r).max(0.0);
             return t + (vz0 + (vz0 * vz0 + 2.0 * G * h0).sqrt()) / G;
         }
-        let start = self.search_from[i].max(t);
+        // Nor can it touch before it comes down to the top of the plate's reach (analytic).
+        let t_top = t + self.free_above_time(z0, vz0, r + s * drive.x_max_m);
+        let start = self.search_from[i].max(t_top);
         if start >= t_low {
             return t_low;
         }

@@ -197,3 +197,76 @@ fn perturbed_bead_wakes_and_settles_back_far_below_1g() {
     layer.advance(5.0);
     assert_eq!(layer.moving_count(), 0);
 }
+
+mod stress {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        // Modest cases (≤ 150 beads, 0.15 s): the suite's CPU budget is small; the point is the
+        // spread of parameters, not duration.
+        #![proptest_config(ProptestConfig { cases: 12, ..ProptestConfig::default() })]
+        #[test]
+        fn random_scenes_stay_physical(
+            coverage in 0.05f64..0.85,
+            gamma in 0.0f64..3.0,
+            alpha in 0.5f64..1.0,
+            freq in 30.0f64..150.0,
+            rocking in 0.0f64..0.1,
+            seed in 0u64..1000,
+        ) {
+            let mut s = Scene::default();
+            s.plate.radius_cm = 1.2;
+            s.plate.rocking = rocking;
+            s.beads.coverage = coverage;
+            s.materials.alpha_bead = alpha;
+            s.materials.alpha_plate = alpha;
+            s.materials.alpha_wall = alpha;
+            let mut layer = Layer::new(&s, seed);
+            layer.set_drive(freq, gamma);
+            layer.perturb_near(0.0, 0.0, 0.3);
+            let steps = 3;
+            for _ in 0..steps {
+                layer.advance(0.05);
+                for p in layer.positions_m() {
+                    prop_assert!(p.iter().all(|c| c.is_finite()));
+                }
+                // Tolerances: contact times are exact to round-off, so 1e-10 m (1e-7 d) is
+                // generous for overlaps and penetration; the wall is a projection (1e-12 m).
+                prop_assert!(layer.max_overlap_m() < 1e-10, "overlap {}", layer.max_overlap_m());
+                prop_assert!(layer.max_plate_penetration_m() < 1e-10);
+                prop_assert!(layer.max_wall_excess_m() < 1e-12);
+            }
+            // No hang: events per bead per simulated second stay bounded (impacts at ~f, a few
+            // collisions per impact, chatter sequences of a few hundred impacts).
+            let per_bead_s = layer.events() as f64 / (layer.len() as f64 * 0.05 * steps as f64);
+            prop_assert!(per_bead_s < 2e4, "{per_bead_s} events per bead per second");
+        }
+    }
+}
+
+/// The long geometry check: ≥ 1e7 events of a 2 g gas on the small scene, then the same
+/// tolerances as the short test. Run: `cargo test --release -p shaker-sim -- --ignored
+/// ten_million_events`.
+#[test]
+#[ignore]
+fn ten_million_events_keep_geometry() {
+    let s = Scene::from_file(concat!(env!("CARGO_MANIFEST_DIR"), "/../scenes/small.toml")).unwrap();
+    let mut layer = Layer::new(&s, 3);
+    layer.set_drive(80.0, 2.0);
+    while layer.events() < 10_000_000 {
+        layer.advance(1.0);
+        assert!(
+            layer.max_overlap_m() < 1e-10,
+            "overlap {}",
+            layer.max_overlap_m()
+        );
+        assert!(layer.max_plate_penetration_m() < 1e-10);
+        assert!(layer.max_wall_excess_m() < 1e-12);
+    }
+    eprintln!(
+        "{} events in {} s simulated",
+        layer.events(),
+        layer.time_s()
+    );
+}
