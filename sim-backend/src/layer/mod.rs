@@ -882,8 +882,8 @@ impl Layer {
 
     /// Smooth hard spheres: the normal relative velocity is reversed and scaled by α_bead (1 under
     /// the TC rule), the tangential one kept; momentum is conserved between free beads. A bead on
-    /// the plate that the impulse pushes down is backed by the plate (its vertical velocity stays
-    /// the plate's, the plate takes the vertical momentum); one pushed up leaves the plate.
+    /// the plate that the impulse pushes down bounces off the plate (impact law) — this is how a
+    /// resting bead hit from above is lifted; one pushed up leaves the plate.
     fn collide(&mut self, i: usize, j: usize, t: f64) {
         for k in [i, j] {
             if self.mode[k] == ASLEEP {
@@ -908,7 +908,6 @@ impl Layer {
                 *c /= len;
             }
         }
-        let vn = (0..3).map(|k| (vi[k] - vj[k]) * n[k]).sum::<f64>();
         let tc = self.scene.materials.tc_s;
         let alpha = if t - self.last_coll[i] < tc || t - self.last_coll[j] < tc {
             1.0
@@ -917,21 +916,53 @@ impl Layer {
         };
         // Normal relative speed after the collision: α times the approach speed, and never less
         // than a separation floor so that a grazing contact cannot be found again at once.
-        let target = if vn < 0.0 { -alpha * vn } else { vn }.max(SEPARATION_FLOOR_M_PER_S);
-        // A bead on the plate that the impulse pushes down is backed by the plate: its vertical
-        // velocity stays the plate's and only its horizontal inertia (|n_h|² along n) takes part.
-        let nh2 = n[0] * n[0] + n[1] * n[1];
-        let backed = [on_plate[0] && n[2] < 0.0, on_plate[1] && n[2] > 0.0];
-        let w = [
-            if backed[0] { nh2 } else { 1.0 },
-            if backed[1] { nh2 } else { 1.0 },
-        ];
-        let lambda = (target - vn) / (w[0] + w[1]);
+        let sep =
+            |vn: f64, a: f64| if vn < 0.0 { -a * vn } else { vn }.max(SEPARATION_FLOOR_M_PER_S);
+        let (_, vp, _) = self.drive.zva(t);
+        let vpl = [self.rock(pi[0]) * vp, self.rock(pj[0]) * vp];
+        let alpha_p = self.scene.materials.alpha_plate;
         let mut new_v = [vi, vj];
-        for (idx, sign) in [(0usize, 1.0), (1, -1.0)] {
-            let dir = if backed[idx] { [n[0], n[1], 0.0] } else { n };
+        // A bead on the plate pushed below the plate's velocity meets the plate at once (impact
+        // law), which can send it back into its partner: the sequence is resolved within the event,
+        // repeats being elastic (TC rule: they are closer than t_c).
+        for round in 0..8 {
+            let vn = (0..3)
+                .map(|k| (new_v[0][k] - new_v[1][k]) * n[k])
+                .sum::<f64>();
+            if round > 0 && vn >= 0.0 {
+                break;
+            }
+            let lambda = 0.5 * (sep(vn, if round == 0 { alpha } else { 1.0 }) - vn);
             for c in 0..3 {
-                new_v[idx][c] += sign * lambda * dir[c];
+                new_v[0][c] += lambda * n[c];
+                new_v[1][c] -= lambda * n[c];
+            }
+            for k in 0..2 {
+                let u = new_v[k][2] - vpl[k];
+                if on_plate[k] && u < 0.0 {
+                    new_v[k][2] = vpl[k] - alpha_p * u;
+                }
+            }
+        }
+        // Still approaching after the rounds (a bead squeezed between its partner and the plate):
+        // the plate backs it, its vertical velocity stays, its horizontal inertia (|n_h|² along n)
+        // takes part.
+        let vn = (0..3)
+            .map(|k| (new_v[0][k] - new_v[1][k]) * n[k])
+            .sum::<f64>();
+        if vn < 0.0 {
+            let nh2 = n[0] * n[0] + n[1] * n[1];
+            let backed = [on_plate[0] && n[2] < 0.0, on_plate[1] && n[2] > 0.0];
+            let w = [
+                if backed[0] { nh2 } else { 1.0 },
+                if backed[1] { nh2 } else { 1.0 },
+            ];
+            let lambda = (sep(vn, 1.0) - vn) / (w[0] + w[1]);
+            for (idx, sign) in [(0usize, 1.0), (1, -1.0)] {
+                let dir = if backed[idx] { [n[0], n[1], 0.0] } else { n };
+                for c in 0..3 {
+                    new_v[idx][c] += sign * lambda * dir[c];
+                }
             }
         }
         self.last_coll[i] = t;
