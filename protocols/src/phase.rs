@@ -3,7 +3,8 @@
 //! As in the paper: the absolute difference of two frames (0.5 s apart at 2 frames/s) leaves a
 //! white spot at the old and the new position of every moving bead, while resting beads and the
 //! background cancel. [`PhaseDetector::detect`] thresholds the difference, closes it
-//! morphologically with a Euclidean disk (so the spots of neighbouring movers merge into one
+//! morphologically with a Euclidean disk (run-length kernels in `morph`, checked against
+//! `imageproc`, which is ~10× slower here) (so the spots of neighbouring movers merge into one
 //! continuous region, the paper's "continuous white region"), keeps connected regions above a
 //! minimum size (lone spontaneous movers are not a gas), and measures the kept region's area and
 //! its perimeter: the length of all its borders (outer and around resting islands) traced with
@@ -13,11 +14,10 @@
 //! scale, time not increasing, a gap longer than allowed, all black, saturated — are refused with
 //! a [`PhaseError`] naming the frame, never measured.
 
-use image::{GrayImage, Luma};
+mod morph;
+
+use image::GrayImage;
 use imageproc::contours::find_contours;
-use imageproc::distance_transform::Norm;
-use imageproc::morphology::close_mut;
-use imageproc::region_labelling::{Connectivity, connected_components};
 use shaker_drivers::{Frame, FrameLayoutError};
 
 /// Settings of the detector.
@@ -280,7 +280,7 @@ impl PhaseDetector {
             .map(|(&p, &q)| p.abs_diff(q))
             .collect();
         let mut spots = 0u64;
-        let mask_px: Vec<u8> = diff
+        let mut mask_px: Vec<u8> = diff
             .iter()
             .map(|&d| {
                 let on = d > thr;
@@ -288,37 +288,16 @@ impl PhaseDetector {
                 if on { 255 } else { 0 }
             })
             .collect();
-        let mut mask = GrayImage::from_raw(w, h, mask_px).ok_or(PhaseError::Config {
+        let (wu, hu) = (w as usize, h as usize);
+        let k = self.closing_radius_px(a.mm_per_px);
+        morph::close_disk(&mut mask_px, wu, hu, k as u32);
+        let px_cm2 = a.pixel_area_cm2();
+        let min_px = (self.cfg.min_region_cm2 / px_cm2).ceil() as u64;
+        let (kept_px, regions) = morph::keep_large_regions(&mut mask_px, wu, hu, min_px);
+        let mask = GrayImage::from_raw(w, h, mask_px).ok_or(PhaseError::Config {
             field: "image size",
             value: w as f64,
         })?;
-        let k = self.closing_radius_px(a.mm_per_px);
-        if k > 0 {
-            close_mut(&mut mask, Norm::L2, k);
-        }
-        let labels = connected_components(&mask, Connectivity::Eight, Luma([0u8]));
-        let mut sizes: Vec<u64> = Vec::new();
-        for l in labels.pixels() {
-            let l = l.0[0] as usize;
-            if l >= sizes.len() {
-                sizes.resize(l + 1, 0);
-            }
-            sizes[l] += 1;
-        }
-        let px_cm2 = a.pixel_area_cm2();
-        let min_px = (self.cfg.min_region_cm2 / px_cm2).ceil() as u64;
-        let keep: Vec<bool> = sizes
-            .iter()
-            .enumerate()
-            .map(|(l, &s)| l != 0 && s >= min_px)
-            .collect();
-        let regions = keep.iter().filter(|&&k| k).count();
-        let mut kept_px = 0u64;
-        for (m, l) in mask.pixels_mut().zip(labels.pixels()) {
-            let on = keep[l.0[0] as usize];
-            kept_px += on as u64;
-            m.0[0] = if on { 255 } else { 0 };
-        }
         let perimeter_px = self.perimeter_px(&mask, a.mm_per_px);
         let moving_fraction = if sb.bright_px > 0 {
             (spots as f64 / (2.0 * sb.bright_px as f64)).min(1.0)
