@@ -257,7 +257,16 @@ pub trait BeadScene {
     fn advance(&mut self, dt_s: f64);
     /// Bead centres in m from the plate centre (z above the plate's mean surface).
     fn positions_m(&self) -> &[[f64; 3]];
+    /// Whether bead `i` moves (is awake), for the ground truth.
+    fn is_moving(&self, i: usize) -> bool;
     fn bead_diameter_m(&self) -> f64;
+    fn plate_radius_m(&self) -> f64;
+    /// Moving flags of all beads.
+    fn moving_flags(&self) -> Vec<bool> {
+        (0..self.positions_m().len())
+            .map(|i| self.is_moving(i))
+            .collect()
+    }
 }
 
 /// A [`SimCamera`] with the scene it watches: each [`Camera::capture`] advances the scene by one
@@ -286,6 +295,27 @@ impl<S: BeadScene> Camera for LayerCamera<S> {
 
     fn frame_rate_hz(&self) -> f64 {
         self.camera.cfg.frame_rate_hz
+    }
+}
+
+impl BeadScene for crate::layer::Layer {
+    fn time_s(&self) -> f64 {
+        crate::layer::Layer::time_s(self)
+    }
+    fn advance(&mut self, dt_s: f64) {
+        crate::layer::Layer::advance(self, dt_s)
+    }
+    fn positions_m(&self) -> &[[f64; 3]] {
+        crate::layer::Layer::positions_m(self)
+    }
+    fn is_moving(&self, i: usize) -> bool {
+        crate::layer::Layer::is_moving(self, i)
+    }
+    fn bead_diameter_m(&self) -> f64 {
+        crate::layer::Layer::bead_diameter_m(self)
+    }
+    fn plate_radius_m(&self) -> f64 {
+        crate::layer::Layer::plate_radius_m(self)
     }
 }
 

@@ -1,8 +1,563 @@
-//! `shaker sim front`.
+//! `shaker sim front`: film a perturbed layer with the simulated camera, measure the gaseous
+//! region's area and perimeter from frame differences, and fit the front velocity β.
+//!
+//! The measurement core ([`measure_front`]) is generic over [`BeadScene`], so it runs on the
+//! event-driven layer and on scripted fixtures alike; next to every image-derived point it
+//! records the simulator's ground truth (`true_area_cm2`, `true_perimeter_cm`), drawn the same
+//! way from the moving beads of the two frames (see `shaker_sim::camera::truth`).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use serde::Serialize;
+use shaker_protocols::front::{
+    BetaConfig, BetaFit, FrontSample, GrowthLaw, fit_beta, fit_growth_law,
+};
+use shaker_protocols::phase::{PhaseConfig, PhaseDetector};
+use shaker_sim::camera::{
+    BeadScene, CameraConfig, GasRegionSpec, SimCamera, Snapshot, true_gas_region,
+};
 
 #[derive(Debug, clap::Args)]
-pub struct FrontArgs {}
+pub struct FrontArgs {
+    /// Scene file (TOML), e.g. scenes/small.toml.
+    #[arg(long)]
+    pub scene: PathBuf,
+    /// Drive frequency (Hz).
+    #[arg(long, default_value_t = 80.0)]
+    pub freq: f64,
+    /// Peak plate acceleration Γ (g).
+    #[arg(long, default_value_t = 0.93)]
+    pub accel: f64,
+    /// Filmed time after the perturbation (s).
+    #[arg(long, default_value_t = 30.0)]
+    pub duration: f64,
+    /// Seed of the layer, the perturbation and the camera noise.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Preparation before the drive is set: `none` (beads placed at rest) or `quench`.
+    #[arg(long, default_value = "none")]
+    pub prepare: Prepare,
+    /// Where to perturb, "X,Y" in cm from the plate centre.
+    #[arg(long, value_parser = parse_point, allow_hyphen_values = true, default_value = "0,0")]
+    pub perturb_at: (f64, f64),
+    /// Kick speed of the perturbed bead (m/s).
+    #[arg(long, default_value_t = 0.3)]
+    pub perturb_speed: f64,
+    /// Camera frame rate (frames/s): 2 as the paper's slow camera, up to 60.
+    #[arg(long, default_value_t = 2.0)]
+    pub fps: f64,
+    /// Image scale (mm/px); default: the plate fills the 512×512 image.
+    #[arg(long)]
+    pub mm_per_px: Option<f64>,
+    /// Closing radius of the gas region (mm).
+    #[arg(long, default_value_t = 4.0)]
+    pub closing_mm: f64,
+    /// β is fitted over smoothed areas in [min, max] cm²; default: the paper's 50–400 cm² of
+    /// 804 cm², scaled to the plate.
+    #[arg(long)]
+    pub fit_min_cm2: Option<f64>,
+    #[arg(long)]
+    pub fit_max_cm2: Option<f64>,
+    /// Print JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// Write the frames and difference/gas images (PNG) into this directory.
+    #[arg(long)]
+    pub frames: Option<PathBuf>,
+    /// Draw A(t) and dA/dt against P (SVG).
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+}
 
-pub fn run(_args: FrontArgs) -> anyhow::Result<()> {
-    anyhow::bail!("`shaker sim front` is not implemented yet")
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Prepare {
+    None,
+    Quench,
+}
+
+fn parse_point(s: &str) -> Result<(f64, f64), String> {
+    let (x, y) = s
+        .split_once(',')
+        .ok_or_else(|| format!("expected X,Y in cm, got {s:?}"))?;
+    let p = |v: &str| {
+        v.trim()
+            .parse::<f64>()
+            .map_err(|e| format!("{v:?} in {s:?}: {e}"))
+    };
+    Ok((p(x)?, p(y)?))
+}
+
+/// One measured frame pair.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct FrontPoint {
+    /// Time of the later frame since the perturbation (s).
+    pub t: f64,
+    pub area_cm2: f64,
+    pub perimeter_cm: f64,
+    pub true_area_cm2: f64,
+    pub true_perimeter_cm: f64,
+    /// The pipeline's moving-fraction indicator.
+    pub moving_fraction: f64,
+    /// Fraction of beads the simulator says move (later frame).
+    pub true_moving_fraction: f64,
+    pub regions: usize,
+}
+
+/// Settings of one measurement.
+#[derive(Debug, Clone)]
+pub struct FrontOptions {
+    pub camera: CameraConfig,
+    pub phase: PhaseConfig,
+    pub duration_s: f64,
+    /// Write PNGs here.
+    pub frames_dir: Option<PathBuf>,
+}
+
+/// A measurement: the series plus what was used to get it.
+#[derive(Debug, Clone)]
+pub struct FrontRun {
+    pub points: Vec<FrontPoint>,
+    pub mm_per_px: f64,
+    pub closing_radius_px: u8,
+    pub frames: u64,
+}
+
+/// Films `scene` for `duration_s` from its current time and measures every consecutive pair.
+pub fn measure_front<S: BeadScene>(scene: &mut S, opts: &FrontOptions) -> anyhow::Result<FrontRun> {
+    let plate_r = scene.plate_radius_m();
+    let d = scene.bead_diameter_m();
+    let mut cam = SimCamera::new(opts.camera.clone(), plate_r).context("camera settings")?;
+    let det = PhaseDetector::new(PhaseConfig {
+        plate_radius_mm: Some(plate_r * 1e3),
+        ..opts.phase.clone()
+    })
+    .context("phase detector settings")?;
+    let k = det.closing_radius_px(cam.mm_per_px());
+    let spec = GasRegionSpec {
+        closing_radius_m: k as f64 * cam.mm_per_px() * 1e-3,
+        min_region_m2: det.config().min_region_cm2 * 1e-4,
+        wall_margin_m: det.config().wall_margin_mm * 1e-3,
+        ..GasRegionSpec::default()
+    };
+    if let Some(dir) = &opts.frames_dir {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let t0 = scene.time_s();
+    let dt = 1.0 / opts.camera.frame_rate_hz;
+    let n_frames = (opts.duration_s / dt).round() as u64;
+    let mut prev_frame = cam.render(0.0, scene.positions_m(), d);
+    let mut prev_pos = scene.positions_m().to_vec();
+    let mut prev_moving = scene.moving_flags();
+    if let Some(dir) = &opts.frames_dir {
+        save_png(dir, "frame", 0, &prev_frame)?;
+    }
+    let mut points = Vec::new();
+    for i in 1..=n_frames {
+        // Advance to the frame's time on the original clock (no accumulated rounding).
+        let target = t0 + i as f64 * dt;
+        scene.advance(target - scene.time_s());
+        let frame = cam.render(i as f64 * dt, scene.positions_m(), d);
+        let moving = scene.moving_flags();
+        let (g, images) = if opts.frames_dir.is_some() {
+            let (g, imgs) = det.detect_with_images(&prev_frame, &frame)?;
+            (g, Some(imgs))
+        } else {
+            (det.detect(&prev_frame, &frame)?, None)
+        };
+        let truth = true_gas_region(
+            &[
+                Snapshot {
+                    positions_m: &prev_pos,
+                    moving: &prev_moving,
+                },
+                Snapshot {
+                    positions_m: scene.positions_m(),
+                    moving: &moving,
+                },
+            ],
+            d,
+            plate_r,
+            &spec,
+        );
+        if let (Some(dir), Some(imgs)) = (&opts.frames_dir, images) {
+            save_png(dir, "frame", i, &frame)?;
+            let path = dir.join(format!("diff_{i:04}.png"));
+            imgs.difference
+                .save(&path)
+                .with_context(|| format!("writing {}", path.display()))?;
+            let path = dir.join(format!("gas_{i:04}.png"));
+            imgs.gas
+                .save(&path)
+                .with_context(|| format!("writing {}", path.display()))?;
+        }
+        let n = moving.len().max(1);
+        points.push(FrontPoint {
+            t: g.t_s,
+            area_cm2: g.area_cm2,
+            perimeter_cm: g.perimeter_cm,
+            true_area_cm2: truth.area_cm2,
+            true_perimeter_cm: truth.perimeter_cm,
+            moving_fraction: g.moving_fraction,
+            true_moving_fraction: moving.iter().filter(|&&m| m).count() as f64 / n as f64,
+            regions: g.regions,
+        });
+        prev_frame = frame;
+        prev_pos.clear();
+        prev_pos.extend_from_slice(scene.positions_m());
+        prev_moving = moving;
+    }
+    Ok(FrontRun {
+        points,
+        mm_per_px: cam.mm_per_px(),
+        closing_radius_px: k,
+        frames: cam.frames_rendered(),
+    })
+}
+
+fn save_png(dir: &Path, what: &str, i: u64, f: &shaker_drivers::Frame) -> anyhow::Result<()> {
+    let img = image::GrayImage::from_raw(f.width, f.height, f.pixels.clone())
+        .context("frame buffer does not match its size")?;
+    let path = dir.join(format!("{what}_{i:04}.png"));
+    img.save(&path)
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+/// The fits of one run, image-derived and true.
+#[derive(Debug, Clone, Serialize)]
+pub struct FrontFits {
+    pub beta_cm_per_s: Option<f64>,
+    pub beta_err_cm_per_s: Option<f64>,
+    pub beta_points: usize,
+    /// Why β could not be fitted (e.g. the gas never reached the fit range: the front died).
+    pub beta_error: Option<String>,
+    pub true_beta_cm_per_s: Option<f64>,
+    pub true_beta_err_cm_per_s: Option<f64>,
+    pub fit_range_cm2: [f64; 2],
+    pub growth_law: Option<GrowthLaw>,
+    #[serde(skip)]
+    pub beta_fit: Option<BetaFit>,
+}
+
+pub fn fit_run(points: &[FrontPoint], cfg: &BetaConfig) -> FrontFits {
+    let image: Vec<FrontSample> = points
+        .iter()
+        .map(|p| FrontSample {
+            t_s: p.t,
+            area_cm2: p.area_cm2,
+            perimeter_cm: p.perimeter_cm,
+        })
+        .collect();
+    let truth: Vec<FrontSample> = points
+        .iter()
+        .map(|p| FrontSample {
+            t_s: p.t,
+            area_cm2: p.true_area_cm2,
+            perimeter_cm: p.true_perimeter_cm,
+        })
+        .collect();
+    let fit = fit_beta(&image, cfg);
+    let tfit = fit_beta(&truth, cfg).ok();
+    let growth_law = fit_growth_law(&image, 0.0, cfg.min_area_cm2, cfg.max_area_cm2).ok();
+    FrontFits {
+        beta_cm_per_s: fit.as_ref().ok().map(|f| f.beta_cm_per_s),
+        beta_err_cm_per_s: fit.as_ref().ok().map(|f| f.beta_err_cm_per_s),
+        beta_points: fit.as_ref().map(|f| f.points_used).unwrap_or(0),
+        beta_error: fit.as_ref().err().map(|e| e.to_string()),
+        true_beta_cm_per_s: tfit.as_ref().map(|f| f.beta_cm_per_s),
+        true_beta_err_cm_per_s: tfit.as_ref().map(|f| f.beta_err_cm_per_s),
+        fit_range_cm2: [cfg.min_area_cm2, cfg.max_area_cm2],
+        growth_law,
+        beta_fit: fit.ok(),
+    }
+}
+
+#[derive(Debug, Serialize)]
+struct Report<'a> {
+    scene: String,
+    beads: usize,
+    freq_hz: f64,
+    accel_g: f64,
+    duration_s: f64,
+    seed: u64,
+    fps: f64,
+    mm_per_px: f64,
+    closing_radius_px: u8,
+    plate_area_cm2: f64,
+    #[serde(flatten)]
+    fits: &'a FrontFits,
+    wall_time_s: f64,
+    series: &'a [FrontPoint],
+}
+
+pub fn run(args: FrontArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        args.duration.is_finite() && args.duration > 0.0,
+        "--duration must be positive, got {}",
+        args.duration
+    );
+    anyhow::ensure!(
+        args.fps > 0.0 && args.fps <= 60.0,
+        "--fps must be in (0, 60], got {}",
+        args.fps
+    );
+    let started = std::time::Instant::now();
+    let mut layer = crate::cli::sim_front::layer_scene::prepare(&args)?;
+    let opts = FrontOptions {
+        camera: CameraConfig {
+            frame_rate_hz: args.fps,
+            mm_per_px: args.mm_per_px,
+            seed: args.seed,
+            ..CameraConfig::default()
+        },
+        phase: PhaseConfig {
+            closing_radius_mm: args.closing_mm,
+            ..PhaseConfig::default()
+        },
+        duration_s: args.duration,
+        frames_dir: args.frames.clone(),
+    };
+    let run = measure_front(&mut layer, &opts)?;
+    let plate_r = layer.plate_radius_m();
+    let plate_area_cm2 = std::f64::consts::PI * (plate_r * 100.0).powi(2);
+    let mut cfg = BetaConfig::for_plate_area(plate_area_cm2);
+    if let Some(v) = args.fit_min_cm2 {
+        cfg.min_area_cm2 = v;
+    }
+    if let Some(v) = args.fit_max_cm2 {
+        cfg.max_area_cm2 = v;
+    }
+    let fits = fit_run(&run.points, &cfg);
+    if let Some(path) = &args.plot {
+        plot::draw(path, &run.points, &fits, args.freq, args.accel)
+            .with_context(|| format!("drawing {}", path.display()))?;
+    }
+    let report = Report {
+        scene: args.scene.display().to_string(),
+        beads: layer.len(),
+        freq_hz: args.freq,
+        accel_g: args.accel,
+        duration_s: args.duration,
+        seed: args.seed,
+        fps: args.fps,
+        mm_per_px: run.mm_per_px,
+        closing_radius_px: run.closing_radius_px,
+        plate_area_cm2,
+        fits: &fits,
+        wall_time_s: started.elapsed().as_secs_f64(),
+        series: &run.points,
+    };
+    if args.json {
+        super::output::print_json(&report)
+    } else {
+        match (fits.beta_cm_per_s, fits.beta_err_cm_per_s) {
+            (Some(b), Some(e)) => println!(
+                "beta = {b:.4} ± {e:.4} cm/s ({} points; true {:?})",
+                fits.beta_points, fits.true_beta_cm_per_s
+            ),
+            _ => println!(
+                "beta: not fitted ({})",
+                fits.beta_error.as_deref().unwrap_or("?")
+            ),
+        }
+        for p in &run.points {
+            println!(
+                "t {:6.2} s  A {:8.2} cm² (true {:8.2})  P {:7.2} cm (true {:7.2})",
+                p.t, p.area_cm2, p.true_area_cm2, p.perimeter_cm, p.true_perimeter_cm
+            );
+        }
+        Ok(())
+    }
+}
+
+mod layer_scene {
+    //! The event-driven layer as the filmed scene.
+    use super::{FrontArgs, Prepare};
+    use anyhow::Context;
+    use shaker_sim::layer::{Layer, Scene};
+
+    pub fn prepare(args: &FrontArgs) -> anyhow::Result<Layer> {
+        let scene = Scene::from_file(&args.scene)
+            .with_context(|| format!("reading scene {}", args.scene.display()))?;
+        let mut layer = Layer::new(&scene, args.seed);
+        if args.prepare == Prepare::Quench {
+            let q = layer.quench();
+            anyhow::ensure!(
+                q.all_asleep,
+                "the quench did not bring every bead to rest within the scene's max_cooling_s"
+            );
+        }
+        layer.set_drive(args.freq, args.accel);
+        let (x, y) = args.perturb_at;
+        layer
+            .perturb_near(x, y, args.perturb_speed)
+            .context("the scene has no beads to perturb")?;
+        Ok(layer)
+    }
+}
+
+mod plot {
+    //! A(t) (log–log, as the paper's Fig. 5) and dA/dt against P (Fig. 6) side by side.
+    use super::{FrontFits, FrontPoint};
+    use plotters::prelude::*;
+    use std::path::Path;
+
+    pub fn draw(
+        path: &Path,
+        pts: &[FrontPoint],
+        fits: &FrontFits,
+        f: f64,
+        a: f64,
+    ) -> anyhow::Result<()> {
+        let root = SVGBackend::new(path, (1100, 480)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let (left, right) = root.split_horizontally(550);
+        let grown: Vec<&FrontPoint> = pts.iter().filter(|p| p.area_cm2 > 0.0).collect();
+        let (t_lo, t_hi) = (
+            grown.first().map(|p| p.t).unwrap_or(0.5).max(0.1),
+            pts.last().map(|p| p.t).unwrap_or(1.0).max(1.0),
+        );
+        let a_hi = pts
+            .iter()
+            .map(|p| p.area_cm2.max(p.true_area_cm2))
+            .fold(1.0, f64::max);
+        let mut c = ChartBuilder::on(&left)
+            .caption(
+                format!("Gas area, f = {f} Hz, Γ = {a} g"),
+                ("sans-serif", 18),
+            )
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(55)
+            .build_cartesian_2d(
+                (t_lo..t_hi * 1.1).log_scale(),
+                (0.1..a_hi * 1.5).log_scale(),
+            )?;
+        c.configure_mesh()
+            .x_desc("t after perturbation (s)")
+            .y_desc("A (cm²)")
+            .draw()?;
+        c.draw_series(
+            grown
+                .iter()
+                .map(|p| Circle::new((p.t, p.area_cm2), 3, BLUE.filled())),
+        )?
+        .label("image")
+        .legend(|(x, y)| Circle::new((x, y), 3, BLUE.filled()));
+        c.draw_series(LineSeries::new(
+            pts.iter()
+                .filter(|p| p.true_area_cm2 > 0.0)
+                .map(|p| (p.t, p.true_area_cm2)),
+            BLACK,
+        ))?
+        .label("ground truth")
+        .legend(|(x, y)| PathElement::new(vec![(x - 10, y), (x + 10, y)], BLACK));
+        if let Some(g) = &fits.growth_law {
+            c.draw_series(LineSeries::new(
+                (0..50).map(|i| {
+                    let t = t_lo * (t_hi / t_lo).powf(i as f64 / 49.0);
+                    (t, g.prefactor_cm2 * (t - g.t0_s).powf(g.exponent))
+                }),
+                RED.stroke_width(1),
+            ))?
+            .label(format!("A ∝ t^{:.2}", g.exponent))
+            .legend(|(x, y)| PathElement::new(vec![(x - 10, y), (x + 10, y)], RED));
+        }
+        c.configure_series_labels()
+            .border_style(BLACK)
+            .background_style(WHITE)
+            .position(SeriesLabelPosition::UpperLeft)
+            .draw()?;
+
+        let rate: Vec<(f64, f64, bool)> = fits
+            .beta_fit
+            .as_ref()
+            .map(|b| {
+                b.points
+                    .iter()
+                    .map(|q| (q.perimeter_cm, q.dadt_cm2_per_s, q.fitted))
+                    .collect()
+            })
+            .unwrap_or_default();
+        let p_hi = rate.iter().map(|r| r.0).fold(1.0, f64::max);
+        let r_hi = rate.iter().map(|r| r.1).fold(0.1, f64::max);
+        let r_lo = rate.iter().map(|r| r.1).fold(0.0, f64::min);
+        let mut c = ChartBuilder::on(&right)
+            .caption("dA/dt vs P (11-point running average)", ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(55)
+            .build_cartesian_2d(0.0..p_hi * 1.1, r_lo * 1.1..r_hi * 1.1)?;
+        c.configure_mesh()
+            .x_desc("P (cm)")
+            .y_desc("dA/dt (cm²/s)")
+            .draw()?;
+        c.draw_series(rate.iter().map(|&(p, r, fitted)| {
+            let col = if fitted {
+                BLUE
+            } else {
+                RGBColor(170, 170, 170)
+            };
+            Circle::new((p, r), 3, col.filled())
+        }))?;
+        if let (Some(b), Some(e)) = (fits.beta_cm_per_s, fits.beta_err_cm_per_s) {
+            c.draw_series(LineSeries::new(
+                [(0.0, 0.0), (p_hi * 1.1, b * p_hi * 1.1)],
+                RED,
+            ))?
+            .label(format!("β = {b:.3} ± {e:.3} cm/s"))
+            .legend(|(x, y)| PathElement::new(vec![(x - 10, y), (x + 10, y)], RED));
+            c.configure_series_labels()
+                .border_style(BLACK)
+                .background_style(WHITE)
+                .position(SeriesLabelPosition::UpperLeft)
+                .draw()?;
+        }
+        root.present()?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shaker_sim::camera::synthetic::GrowingDisk;
+
+    /// A scripted disk of gas growing at a known front velocity, filmed and measured end to end:
+    /// frames → image areas and perimeters → β. For a disk, dA/dt = β P exactly, so the fit
+    /// must return the scripted β; the image's area bias is a thin rim (half a closing radius
+    /// or so) that grows with P and shifts dA/dt by β·dP/dt·δ ≈ β²·2πδ per unit time — below
+    /// 3 % here — so allow 8 % (plus 2 standard errors).
+    #[test]
+    fn a_scripted_front_gives_its_velocity() {
+        let beta_m_per_s = 0.002; // 0.2 cm/s
+        let mut scene = GrowingDisk::new(0.053, 1.59e-3, [0.0, 0.0], 0.008, beta_m_per_s, 4);
+        let opts = FrontOptions {
+            camera: CameraConfig::default(),
+            phase: PhaseConfig::default(),
+            duration_s: 18.0,
+            frames_dir: None,
+        };
+        let run = measure_front(&mut scene, &opts).unwrap();
+        assert_eq!(run.points.len(), 36);
+        assert_eq!(run.frames, 37);
+        let cfg = BetaConfig {
+            window: 11,
+            min_area_cm2: 5.0,
+            max_area_cm2: 60.0,
+        };
+        let fits = fit_run(&run.points, &cfg);
+        let (b, e) = (fits.beta_cm_per_s.unwrap(), fits.beta_err_cm_per_s.unwrap());
+        assert!(
+            (b - 0.2).abs() < 0.08 * 0.2 + 2.0 * e,
+            "β = {b} ± {e} cm/s, scripted 0.2"
+        );
+        let tb = fits.true_beta_cm_per_s.unwrap();
+        assert!((tb - 0.2).abs() < 0.08 * 0.2 + 2.0 * e, "true β = {tb}");
+        for p in run.points.iter().filter(|p| p.true_area_cm2 > 20.0) {
+            assert!((p.area_cm2 / p.true_area_cm2 - 1.0).abs() < 0.10, "{p:?}");
+        }
+        let g = fits.growth_law.unwrap();
+        assert!(g.exponent > 1.0 && g.exponent < 2.5, "{g:?}");
+    }
 }

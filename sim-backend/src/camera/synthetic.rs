@@ -89,3 +89,96 @@ mod tests {
         }
     }
 }
+
+/// A scripted scene: a resting layer in which a disk of gas grows from `centre_m` with radius
+/// `r0_m + front_velocity_m_per_s · t`. Beads inside are moving, and each is shown at a fresh
+/// random offset of `step_m` from its resting place at every advance, so two frames differ there
+/// and only there. Its dA/dt = β P exactly (for the disk, before it meets the wall), which makes
+/// it a fixture with a known front velocity.
+#[derive(Debug, Clone)]
+pub struct GrowingDisk {
+    pub base_m: Vec<[f64; 3]>,
+    pub centre_m: [f64; 2],
+    pub r0_m: f64,
+    pub front_velocity_m_per_s: f64,
+    pub step_m: f64,
+    pub bead_diameter_m: f64,
+    pub plate_radius_m: f64,
+    seed: u64,
+    t_s: f64,
+    frame: u64,
+    shown: Vec<[f64; 3]>,
+    moving: Vec<bool>,
+}
+
+impl GrowingDisk {
+    /// A disk starting at radius `r0_m` in an amorphous layer at coverage 0.5.
+    pub fn new(
+        plate_radius_m: f64,
+        bead_diameter_m: f64,
+        centre_m: [f64; 2],
+        r0_m: f64,
+        front_velocity_m_per_s: f64,
+        seed: u64,
+    ) -> Self {
+        let base_m = amorphous_layer(0.5, plate_radius_m, bead_diameter_m, seed);
+        let mut s = Self {
+            shown: base_m.clone(),
+            moving: vec![false; base_m.len()],
+            base_m,
+            centre_m,
+            r0_m,
+            front_velocity_m_per_s,
+            step_m: 2.0 * bead_diameter_m,
+            bead_diameter_m,
+            plate_radius_m,
+            seed,
+            t_s: 0.0,
+            frame: 0,
+        };
+        s.update();
+        s
+    }
+
+    /// Radius of the gas disk now (m).
+    pub fn radius_m(&self) -> f64 {
+        self.r0_m + self.front_velocity_m_per_s * self.t_s
+    }
+
+    fn update(&mut self) {
+        let r = self.radius_m();
+        let (shown, moving) = displace_disk(
+            &self.base_m,
+            self.centre_m,
+            r,
+            self.step_m,
+            self.plate_radius_m,
+            self.seed.wrapping_mul(1_000_003).wrapping_add(self.frame),
+        );
+        self.shown = shown;
+        self.moving = moving;
+    }
+}
+
+impl super::BeadScene for GrowingDisk {
+    fn time_s(&self) -> f64 {
+        self.t_s
+    }
+    fn advance(&mut self, dt_s: f64) {
+        self.t_s += dt_s;
+        self.frame += 1;
+        self.update();
+    }
+    fn positions_m(&self) -> &[[f64; 3]] {
+        &self.shown
+    }
+    fn is_moving(&self, i: usize) -> bool {
+        self.moving.get(i).copied().unwrap_or(false)
+    }
+    fn bead_diameter_m(&self) -> f64 {
+        self.bead_diameter_m
+    }
+    fn plate_radius_m(&self) -> f64 {
+        self.plate_radius_m
+    }
+}
