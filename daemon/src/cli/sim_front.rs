@@ -560,4 +560,74 @@ mod tests {
         let g = fits.growth_law.unwrap();
         assert!(g.exponent > 1.0 && g.exponent < 2.5, "{g:?}");
     }
+
+    #[test]
+    fn frames_and_plot_are_written() {
+        let dir = std::env::temp_dir().join(format!("shaker-front-test-{}", std::process::id()));
+        let mut scene = GrowingDisk::new(0.03, 1.59e-3, [0.0, 0.0], 0.008, 0.002, 5);
+        let opts = FrontOptions {
+            camera: CameraConfig::default(),
+            phase: PhaseConfig::default(),
+            duration_s: 1.0,
+            frames_dir: Some(dir.clone()),
+        };
+        let run = measure_front(&mut scene, &opts).unwrap();
+        for name in [
+            "frame_0000.png",
+            "frame_0002.png",
+            "diff_0001.png",
+            "gas_0002.png",
+        ] {
+            let img = image::open(dir.join(name)).unwrap().to_luma8();
+            assert_eq!(img.dimensions(), (512, 512), "{name}");
+        }
+        let fits = fit_run(&run.points, &BetaConfig::for_plate_area(28.0));
+        let svg = dir.join("front.svg");
+        plot::draw(&svg, &run.points, &fits, 80.0, 0.93).unwrap();
+        let text = std::fs::read_to_string(&svg).unwrap();
+        assert!(text.contains("<svg") && text.contains("dA/dt"));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// The real layer, filmed: image area against ground truth on the small scene. Minutes of
+    /// CPU; run with `cargo test --release -p shaker-daemon --lib sim_front -- --ignored`.
+    #[test]
+    #[ignore]
+    fn real_layer_image_area_matches_truth() {
+        let args = FrontArgs {
+            scene: concat!(env!("CARGO_MANIFEST_DIR"), "/../scenes/small.toml").into(),
+            freq: 80.0,
+            accel: 0.93,
+            duration: 30.0,
+            seed: 1,
+            prepare: Prepare::None,
+            perturb_at: (0.0, 0.0),
+            perturb_speed: 0.3,
+            fps: 2.0,
+            mm_per_px: None,
+            closing_mm: 4.0,
+            fit_min_cm2: None,
+            fit_max_cm2: None,
+            json: false,
+            frames: None,
+            plot: None,
+        };
+        let mut layer = layer_scene::prepare(&args).unwrap();
+        let opts = FrontOptions {
+            camera: CameraConfig::default(),
+            phase: PhaseConfig::default(),
+            duration_s: args.duration,
+            frames_dir: None,
+        };
+        let run = measure_front(&mut layer, &opts).unwrap();
+        let big: Vec<&FrontPoint> = run
+            .points
+            .iter()
+            .filter(|p| p.true_area_cm2 > 20.0)
+            .collect();
+        assert!(!big.is_empty(), "the front never reached 20 cm²");
+        for p in big {
+            assert!((p.area_cm2 / p.true_area_cm2 - 1.0).abs() < 0.10, "{p:?}");
+        }
+    }
 }
