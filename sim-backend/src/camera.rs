@@ -18,7 +18,9 @@ use rand::{SeedableRng, rngs::StdRng};
 use rand_distr::{Distribution, StandardNormal};
 use shaker_drivers::{Camera, Frame, error::BasicError};
 
-pub use truth::{GasRegionSpec, Snapshot, TrueGas, true_gas_area_cm2, true_gas_region};
+pub use truth::{
+    GasRegionSpec, Snapshot, TrueGas, pair_moving_flags, true_gas_area_cm2, true_gas_region,
+};
 
 /// Settings of the simulated camera.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]

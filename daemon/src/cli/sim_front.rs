@@ -15,7 +15,7 @@ use shaker_protocols::front::{
 };
 use shaker_protocols::phase::{PhaseConfig, PhaseDetector};
 use shaker_sim::camera::{
-    BeadScene, CameraConfig, GasRegionSpec, SimCamera, Snapshot, true_gas_region,
+    BeadScene, CameraConfig, GasRegionSpec, SimCamera, Snapshot, pair_moving_flags, true_gas_region,
 };
 
 #[derive(Debug, clap::Args)]
@@ -165,15 +165,25 @@ pub fn measure_front<S: BeadScene>(scene: &mut S, opts: &FrontOptions) -> anyhow
         } else {
             (det.detect(&prev_frame, &frame)?, None)
         };
+        let before = Snapshot {
+            positions_m: &prev_pos,
+            moving: &prev_moving,
+        };
+        let after = Snapshot {
+            positions_m: scene.positions_m(),
+            moving: &moving,
+        };
+        // A bead that moved at all between the frames (1 % of a diameter) counts as moving.
+        let pair = pair_moving_flags(before, after, 0.01 * d);
         let truth = true_gas_region(
             &[
                 Snapshot {
                     positions_m: &prev_pos,
-                    moving: &prev_moving,
+                    moving: &pair,
                 },
                 Snapshot {
                     positions_m: scene.positions_m(),
-                    moving: &moving,
+                    moving: &pair,
                 },
             ],
             d,

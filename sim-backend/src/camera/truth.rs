@@ -3,7 +3,9 @@
 //! Defined to be comparable with what the image pipeline measures, without going through
 //! images: the gas is the union of disks (one bead diameter across) at the moving beads'
 //! centres, taken at one or more instants (the pipeline differences two frames, so moving beads
-//! show at both their positions), morphologically closed by a disk of the same radius the
+//! show at both their positions; for a frame pair, [`pair_moving_flags`] counts a bead as moving
+//! if it is awake at either frame or was displaced in between, since a bead can wake, move and
+//! fall asleep again between two frames 0.5 s apart), morphologically closed by a disk of the same radius the
 //! pipeline closes with, keeping only connected regions of at least `min_region_m2`. It is
 //! rasterised on a fine grid (`grid_m`, 0.25 mm by default, finer than the 0.65 mm camera pixel; only the movers'
 //! bounding box is rasterised):
@@ -59,6 +61,26 @@ pub struct TrueGas {
     pub regions: usize,
     /// Beads moving in any of the snapshots.
     pub moving_beads: usize,
+}
+
+/// Which beads moved during a frame pair: awake (`moving`) at either frame, or displaced
+/// horizontally by more than `min_displacement_m` between the two positions.
+pub fn pair_moving_flags(
+    before: Snapshot<'_>,
+    after: Snapshot<'_>,
+    min_displacement_m: f64,
+) -> Vec<bool> {
+    let n = before.positions_m.len().min(after.positions_m.len());
+    let lim2 = min_displacement_m * min_displacement_m;
+    (0..n)
+        .map(|i| {
+            let (p, q) = (before.positions_m[i], after.positions_m[i]);
+            let d2 = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2);
+            before.moving.get(i).copied().unwrap_or(false)
+                || after.moving.get(i).copied().unwrap_or(false)
+                || d2 > lim2
+        })
+        .collect()
 }
 
 /// Area (cm²) of the true gaseous region; see [`true_gas_region`].
@@ -318,6 +340,24 @@ mod tests {
         );
         let a = std::f64::consts::PI * (d * 50.0).powi(2);
         assert!((g.area_cm2 / a - 1.0).abs() < 0.01);
+    }
+
+    #[test]
+    fn a_bead_that_moved_between_frames_counts_even_if_asleep_at_both() {
+        let a = [[0.0, 0.0, 0.0], [0.01, 0.0, 0.0], [0.02, 0.0, 0.0]];
+        let b = [[0.0, 0.0, 0.0], [0.012, 0.0, 0.0], [0.02, 0.0, 0.0]];
+        let flags = pair_moving_flags(
+            Snapshot {
+                positions_m: &a,
+                moving: &[false, false, true],
+            },
+            Snapshot {
+                positions_m: &b,
+                moving: &[false, false, false],
+            },
+            1e-5,
+        );
+        assert_eq!(flags, vec![false, true, true]);
     }
 
     #[test]
