@@ -202,6 +202,13 @@ pub fn measure_front<S: BeadScene>(scene: &mut S, opts: &FrontOptions) -> anyhow
                 .with_context(|| format!("writing {}", path.display()))?;
         }
         let n = moving.len().max(1);
+        tracing::info!(
+            t_s = g.t_s,
+            area_cm2 = g.area_cm2,
+            true_area_cm2 = truth.area_cm2,
+            perimeter_cm = g.perimeter_cm,
+            "frame pair {i}/{n_frames}"
+        );
         points.push(FrontPoint {
             t: g.t_s,
             area_cm2: g.area_cm2,
