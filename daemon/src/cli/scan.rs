@@ -1,8 +1,231 @@
-//! `shaker scan`.
+//! `shaker scan`: runs a hysteresis scan file and reports a_l(f), a_c(f) and f_t.
+//!
+//! `--backend sim` runs in virtual time on the simulated rig (control loop + simulated
+//! shaker + bead layer, [`crate::rig::sim`]); `--backend synthetic` on a psychometric stand-in
+//! with known thresholds (no physics; for trying files and pipelines quickly). `--journal FILE`
+//! appends every finished trial as a JSON line and, when the file already holds trials, resumes
+//! the scan without redoing them.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::Instant;
+
+use anyhow::Context;
+use shaker_protocols::file::load_scan;
+use shaker_protocols::rig::RigError;
+use shaker_protocols::rig::synthetic::PsychometricRig;
+use shaker_protocols::scan::{
+    RigFactory, ScanEvent, ScanJson, ScanObserver, ScanOptions, ScanPlan, ScanResult, TrialRecord,
+    run_scan, write_outputs,
+};
+use shaker_protocols::steps::Limits;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Backend {
+    /// The simulated rig: loop + simulated shaker + bead layer.
+    Sim,
+    /// A psychometric stand-in with known thresholds (no physics).
+    Synthetic,
+}
 
 #[derive(Debug, clap::Args)]
-pub struct ScanArgs {}
+pub struct ScanArgs {
+    /// The scan file (TOML), e.g. examples/hysteresis.toml.
+    pub file: PathBuf,
+    #[arg(long, value_enum, default_value = "sim")]
+    pub backend: Backend,
+    /// Seed of every random thing in the simulation.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Print the result as one JSON document on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// Write scan.json, scan.csv and fig4-phase-diagram.svg into this directory.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Frequencies run in parallel (one rig each); default: the available cores.
+    #[arg(long)]
+    pub workers: Option<usize>,
+    /// Scene file for `--backend sim` (overrides the scan file's `[sim] scene`).
+    #[arg(long)]
+    pub scene: Option<PathBuf>,
+    /// Append finished trials here (JSON lines); resume from the trials it already holds.
+    #[arg(long)]
+    pub journal: Option<PathBuf>,
+}
 
-pub fn run(_args: ScanArgs) -> anyhow::Result<()> {
-    anyhow::bail!("`shaker scan` is not implemented yet")
+/// Logs progress to stderr and appends trials to the journal.
+struct CliObserver {
+    journal: Option<Mutex<std::fs::File>>,
+    error: Mutex<Option<String>>,
+}
+
+impl ScanObserver for CliObserver {
+    fn event(&self, e: &ScanEvent<'_>) {
+        match e {
+            ScanEvent::TrialOutcome(t) => {
+                tracing::info!(
+                    freq_hz = t.freq_hz,
+                    kind = ?t.kind,
+                    index = t.index,
+                    accel_g = ?t.accel_g,
+                    positive = t.positive,
+                    rig_time_s = t.rig_time_s,
+                    "trial"
+                );
+                if let Some(j) = &self.journal {
+                    let line = serde_json::to_string(t).map(|s| s + "\n");
+                    let res = match (line, j.lock()) {
+                        (Ok(l), Ok(mut f)) => f.write_all(l.as_bytes()).and_then(|()| f.flush()),
+                        _ => Err(std::io::Error::other("journal unavailable")),
+                    };
+                    if let (Err(err), Ok(mut slot)) = (res, self.error.lock()) {
+                        slot.get_or_insert(err.to_string());
+                    }
+                }
+            }
+            ScanEvent::FrequencyDone(r) => tracing::info!(
+                freq_hz = r.freq_hz,
+                a_l = r.a_l.estimate,
+                a_c = r.a_c.estimate,
+                "frequency done"
+            ),
+            _ => {}
+        }
+    }
+}
+
+fn read_journal(path: &Path) -> anyhow::Result<Vec<TrialRecord>> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+    };
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        match serde_json::from_str(line) {
+            Ok(t) => out.push(t),
+            // A torn last line (a crash mid-write) is dropped; anything else is an error.
+            Err(_) if i + 1 == text.lines().count() => break,
+            Err(e) => anyhow::bail!("{}:{}: bad trial record: {e}", path.display(), i + 1),
+        }
+    }
+    Ok(out)
+}
+
+struct Synthetic;
+impl RigFactory for Synthetic {
+    type Rig = PsychometricRig;
+    fn limits(&self) -> Limits {
+        Limits::lab()
+    }
+    fn make(&self, freq_hz: f64) -> Result<PsychometricRig, RigError> {
+        Ok(PsychometricRig::paper_like(freq_hz.round() as u64))
+    }
+}
+
+fn run_with<F: RigFactory>(
+    plan: &ScanPlan,
+    factory: &F,
+    observer: &CliObserver,
+    opts: &ScanOptions,
+) -> anyhow::Result<ScanResult> {
+    Ok(run_scan(plan, factory, observer, opts)?)
+}
+
+pub fn run(args: ScanArgs) -> anyhow::Result<()> {
+    let wall = Instant::now();
+    // File errors already name file:line and field; limits are checked against the lab's
+    // here and against the chosen rig's in run_scan, before anything moves.
+    let file = load_scan(&args.file, &Limits::lab())?;
+    let plan = ScanPlan::from_file(&file)?;
+    let finished = match &args.journal {
+        Some(p) => read_journal(p)?,
+        None => Vec::new(),
+    };
+    let journal = match &args.journal {
+        Some(p) => Some(Mutex::new(
+            std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(p)
+                .with_context(|| format!("opening journal {}", p.display()))?,
+        )),
+        None => None,
+    };
+    let observer = CliObserver {
+        journal,
+        error: Mutex::new(None),
+    };
+    let workers = args.workers.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
+    let opts = ScanOptions { workers, finished };
+    let result = match args.backend {
+        Backend::Synthetic => run_with(&plan, &Synthetic, &observer, &opts)?,
+        Backend::Sim => {
+            let scene = match (&args.scene, &file.sim) {
+                (Some(s), _) => s.clone(),
+                (None, Some(sim)) => args
+                    .file
+                    .parent()
+                    .unwrap_or(Path::new("."))
+                    .join(&sim.scene),
+                (None, None) => anyhow::bail!(
+                    "{}: no `[sim] scene` in the file and no --scene given",
+                    args.file.display()
+                ),
+            };
+            let snapshots = file.sim.as_ref().map_or(2, |s| s.snapshots);
+            let factory = crate::rig::sim::layer_factory(&scene, snapshots, args.seed)?;
+            run_with(&plan, &factory, &observer, &opts)?
+        }
+    };
+    if let Ok(Some(e)) = observer.error.lock().map(|e| e.clone()) {
+        anyhow::bail!("journal write failed: {e}");
+    }
+    if let Some(dir) = &args.out {
+        let paths = write_outputs(&result, dir)
+            .with_context(|| format!("writing results to {}", dir.display()))?;
+        for p in paths {
+            tracing::info!(path = %p.display(), "wrote");
+        }
+    }
+    if args.json {
+        let mut v = serde_json::to_value(ScanJson::from(&result))?;
+        if let Some(o) = v.as_object_mut() {
+            o.insert("seed".into(), args.seed.into());
+            o.insert("wall_time_s".into(), wall.elapsed().as_secs_f64().into());
+        }
+        super::output::print_json(&v)?;
+    } else {
+        println!("{}: {} frequencies", result.name, result.results.len());
+        println!("  f (Hz)   a_l (g) [95 %]            n    a_c (g) [95 %]            n");
+        for r in &result.results {
+            println!(
+                "  {:6.1}   {:.4} [{:.4}, {:.4}]  {:3}    {:.4} [{:.4}, {:.4}]  {:3}",
+                r.freq_hz,
+                r.a_l.estimate,
+                r.a_l.ci95[0],
+                r.a_l.ci95[1],
+                r.a_l.trials,
+                r.a_c.estimate,
+                r.a_c.ci95[0],
+                r.a_c.ci95[1],
+                r.a_c.trials
+            );
+        }
+        match result.f_t_hz {
+            Some(f) => println!("  f_t ≈ {f:.1} Hz"),
+            None => println!("  f_t: not bracketed"),
+        }
+        println!("  wall time {:.1} s", wall.elapsed().as_secs_f64());
+    }
+    Ok(())
 }

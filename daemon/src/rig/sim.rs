@@ -432,6 +432,52 @@ impl<L: SimLayer + 'static> RigFactory for SimRigFactory<L> {
     }
 }
 
+impl SimLayer for shaker_sim::layer::Layer {
+    fn set_plate_motion(&mut self, plate: HarmonicPlate) {
+        shaker_sim::layer::Layer::set_plate_motion(self, plate)
+    }
+    fn set_drive(&mut self, freq_hz: f64, accel_g: f64) {
+        shaker_sim::layer::Layer::set_drive(self, freq_hz, accel_g)
+    }
+    fn advance(&mut self, dt_s: f64) {
+        shaker_sim::layer::Layer::advance(self, dt_s)
+    }
+    fn time_s(&self) -> f64 {
+        shaker_sim::layer::Layer::time_s(self)
+    }
+    fn perturb_near(&mut self, x_cm: f64, y_cm: f64, speed_m_per_s: f64) {
+        let _ = shaker_sim::layer::Layer::perturb_near(self, x_cm, y_cm, speed_m_per_s);
+    }
+    fn len(&self) -> usize {
+        shaker_sim::layer::Layer::len(self)
+    }
+    fn moving_count(&self) -> usize {
+        shaker_sim::layer::Layer::moving_count(self)
+    }
+    fn bead_diameter_m(&self) -> f64 {
+        shaker_sim::layer::Layer::bead_diameter_m(self)
+    }
+}
+
+/// The scan backend `sim`: rigs on the bead layer of `scene_path`.
+pub fn layer_factory(
+    scene_path: &std::path::Path,
+    snapshots: usize,
+    seed: u64,
+) -> Result<SimRigFactory<shaker_sim::layer::Layer>, RigError> {
+    let scene = shaker_sim::layer::Scene::from_file(scene_path)
+        .map_err(|e| RigError::Simulation(format!("{}: {e}", scene_path.display())))?;
+    let cfg = SimRigConfig {
+        snapshots,
+        ..SimRigConfig::default()
+    };
+    Ok(SimRigFactory::new(
+        move |s| shaker_sim::layer::Layer::new(&scene, s),
+        cfg,
+        seed,
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
