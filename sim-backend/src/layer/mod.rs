@@ -45,6 +45,8 @@ const EV_KICK: u8 = 6;
 const CHATTER_LOCK_PERIODS: f64 = 1e-3;
 /// Relative speeds below this (m/s; a hop of ~5e-20 m) lock whatever the restitution.
 const LOCK_SPEED_FLOOR: f64 = 1e-9;
+/// Minimum normal separation speed after a bead–bead collision (m/s).
+const SEPARATION_FLOOR_M_PER_S: f64 = 1e-9;
 
 #[derive(Debug, Clone, Copy)]
 struct Event {
@@ -122,6 +124,7 @@ pub struct Layer {
     kick_gen: u32,
     kick_rate_max_hz: f64,
     positions_cache: OnceLock<Vec<[f64; 3]>>,
+    scratch_pairs: Vec<(f64, usize)>,
 }
 
 impl Layer {
@@ -165,6 +168,7 @@ impl Layer {
             kick_gen: 0,
             kick_rate_max_hz: 0.0,
             positions_cache: OnceLock::new(),
+            scratch_pairs: Vec::new(),
         };
         for i in 0..layer.pos.len() {
             let c = layer.cell_index(layer.pos[i][0], layer.pos[i][1]);
@@ -877,8 +881,9 @@ impl Layer {
     }
 
     /// Smooth hard spheres: the normal relative velocity is reversed and scaled by α_bead (1 under
-    /// the TC rule), the tangential one kept; momentum is conserved. A bead on the plate that is
-    /// pushed down meets the plate at once (impact law); one pushed up leaves it.
+    /// the TC rule), the tangential one kept; momentum is conserved between free beads. A bead on
+    /// the plate that the impulse pushes down is backed by the plate (its vertical velocity stays
+    /// the plate's, the plate takes the vertical momentum); one pushed up leaves the plate.
     fn collide(&mut self, i: usize, j: usize, t: f64) {
         for k in [i, j] {
             if self.mode[k] == ASLEEP {
@@ -910,12 +915,23 @@ impl Layer {
         } else {
             self.scene.materials.alpha_bead
         };
+        // Normal relative speed after the collision: α times the approach speed, and never less
+        // than a separation floor so that a grazing contact cannot be found again at once.
+        let target = if vn < 0.0 { -alpha * vn } else { vn }.max(SEPARATION_FLOOR_M_PER_S);
+        // A bead on the plate that the impulse pushes down is backed by the plate: its vertical
+        // velocity stays the plate's and only its horizontal inertia (|n_h|² along n) takes part.
+        let nh2 = n[0] * n[0] + n[1] * n[1];
+        let backed = [on_plate[0] && n[2] < 0.0, on_plate[1] && n[2] > 0.0];
+        let w = [
+            if backed[0] { nh2 } else { 1.0 },
+            if backed[1] { nh2 } else { 1.0 },
+        ];
+        let lambda = (target - vn) / (w[0] + w[1]);
         let mut new_v = [vi, vj];
-        if vn < 0.0 {
-            let k = 0.5 * (1.0 + alpha) * vn;
+        for (idx, sign) in [(0usize, 1.0), (1, -1.0)] {
+            let dir = if backed[idx] { [n[0], n[1], 0.0] } else { n };
             for c in 0..3 {
-                new_v[0][c] -= k * n[c];
-                new_v[1][c] += k * n[c];
+                new_v[idx][c] += sign * lambda * dir[c];
             }
         }
         self.last_coll[i] = t;
@@ -928,10 +944,9 @@ impl Layer {
                 let s = self.rock(p[0]);
                 let (_, vp, ap) = self.drive.zva(t);
                 let (vpl, apl) = (s * vp, s * ap);
-                let u = v[2] - vpl;
-                let alpha_p = self.scene.materials.alpha_plate;
-                let u_out = if u < 0.0 { -alpha_p * u } else { u };
-                if self.locks(u_out, apl, alpha_p) {
+                // Not pushed down (see above): it stays on the plate or leaves it upward.
+                let u_out = (v[2] - vpl).max(0.0);
+                if self.locks(u_out, apl, self.scene.materials.alpha_plate) {
                     self.vel[b] = [v[0], v[1], 0.0];
                 } else {
                     self.mode[b] = FREE;
@@ -1061,7 +1076,8 @@ impl Layer {
         let n = self.n_cells;
         let c = self.cell_of[i] as usize;
         let (cx, cy) = (c % n, c / n);
-        let mut found: Vec<(f64, usize)> = Vec::new();
+        let mut found = std::mem::take(&mut self.scratch_pairs);
+        found.clear();
         for yy in cy.saturating_sub(1)..=(cy + 1).min(n - 1) {
             for xx in cx.saturating_sub(1)..=(cx + 1).min(n - 1) {
                 if let Some((ox, oy)) = old
@@ -1081,9 +1097,10 @@ impl Layer {
                 }
             }
         }
-        for (tp, j) in found {
+        for &(tp, j) in &found {
             self.push(tp, i, j, EV_PAIR);
         }
+        self.scratch_pairs = found;
     }
 
     /// Time of the next contact of beads `i` and `j` after `t`, if before both horizons.
@@ -1114,16 +1131,26 @@ impl Layer {
                 .map(|tau| t + tau)
                 .filter(|&x| x < limit);
         }
-        let span = (limit - t).min(0.1);
-        let tau_min = if a > 0.0 {
-            (-b / a).clamp(0.0, span)
+        let mut span = (limit - t).min(0.1);
+        // Contact needs |Δh| ≤ d: the window [τa, τb] of that (analytic).
+        let c0 = dh[0] * dh[0] + dh[1] * dh[1] - d * d;
+        let (tau_a, tau_b) = if a > 0.0 {
+            let disc = b * b - a * c0;
+            if disc < 0.0 {
+                return None;
+            }
+            let sq = disc.sqrt();
+            ((-b - sq) / a, (-b + sq) / a)
+        } else if c0 <= 0.0 {
+            (f64::NEG_INFINITY, f64::INFINITY)
         } else {
-            0.0
+            return None;
         };
-        let c0 = dh[0] * dh[0] + dh[1] * dh[1];
-        if c0 + 2.0 * b * tau_min + a * tau_min * tau_min > d * d {
+        if tau_b < 0.0 || tau_a > span {
             return None;
         }
+        span = span.min(tau_b);
+        let t_start = t + tau_a.max(0.0);
         // One free (f), one on the plate (q): F(τ) = |Δh|² + Δz² − d², Δz = z_f(τ) − r − s z_p.
         let (q, sign) = if fi { (j, 1.0) } else { (i, -1.0) };
         let (pf, vf) = if fi { (pi, vi) } else { (pj, vj) };
@@ -1148,8 +1175,24 @@ impl Layer {
                 2.0 * (hx * dv0[0] + hy * dv0[1] + dz * dzv),
             )
         };
-        // Touching and separating (just collided): first_root looks past the contact itself.
-        first_root(h, t, t + span, bound).filter(|&x| x < limit)
+        // Nor before the free bead is down within d of the top of the partner's reach.
+        let t_start =
+            t_start.max(t + self.free_above_time(pf[2], vf[2], r + s * drive.x_max_m + d));
+        if t_start > t + span {
+            return None;
+        }
+        first_root_leaving(h, t_start, t + span, bound).filter(|&x| x < limit)
+    }
+
+    /// Time (from now) until a free bead at height `z` with vertical speed `vz` is first below
+    /// `level` (0 if it is already).
+    fn free_above_time(&self, z: f64, vz: f64, level: f64) -> f64 {
+        let h = z - level;
+        if h <= 0.0 {
+            0.0
+        } else {
+            (vz + (vz * vz + 2.0 * G * h).sqrt()) / G
+        }
     }
 
     /// Next contact of free bead `i` with the plate (always exists: the bead falls).
@@ -1169,7 +1212,9 @@ impl Layer {
             let h0 = (z0 - r).max(0.0);
             return t + (vz0 + (vz0 * vz0 + 2.0 * G * h0).sqrt()) / G;
         }
-        let start = self.search_from[i].max(t);
+        // Nor can it touch before it comes down to the top of the plate's reach (analytic).
+        let t_top = t + self.free_above_time(z0, vz0, r + s * drive.x_max_m);
+        let start = self.search_from[i].max(t_top);
         if start >= t_low {
             return t_low;
         }
@@ -1181,7 +1226,7 @@ impl Layer {
                 vz0 - G * tau - s * vp,
             )
         };
-        first_root(h, start, t_low + 1e-12, G + s * drive.a_max).unwrap_or(t_low)
+        first_root_leaving(h, start, t_low + 1e-12, G + s * drive.a_max).unwrap_or(t_low)
     }
 
     /// Next time the local plate's downward acceleration reaches g, within two periods.
@@ -1197,6 +1242,26 @@ impl Layer {
             t + 2.0 * drive.period_s(),
             s * drive.snap_max,
         )
+    }
+}
+
+/// [`first_root`] for a gap that may start a rounding below zero while opening (right after a
+/// contact): the search then runs on h − h(t0), i.e. the next contact is taken at the same
+/// (round-off) depth, so overlaps cannot grow from one contact to the next.
+fn first_root_leaving<F: Fn(f64) -> (f64, f64)>(h: F, t0: f64, t_max: f64, b: f64) -> Option<f64> {
+    let (v0, d0) = h(t0);
+    if v0 < 0.0 && d0 > 0.0 {
+        first_root(
+            |t| {
+                let (v, d) = h(t);
+                (v - v0, d)
+            },
+            t0,
+            t_max,
+            b,
+        )
+    } else {
+        first_root(h, t0, t_max, b)
     }
 }
 
