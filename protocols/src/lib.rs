@@ -12,5 +12,6 @@ pub mod front;
 pub mod phase;
 pub mod rig;
 pub mod scan;
+pub mod script;
 pub mod search;
 pub mod steps;
