@@ -35,6 +35,7 @@
 pub mod backend;
 pub mod dry_run;
 pub mod engine;
+pub mod rig_backend;
 pub mod step;
 
 #[cfg(test)]
@@ -47,6 +48,7 @@ use serde::{Deserialize, Serialize};
 
 pub use backend::{BackendError, Observation, StepBackend, StepOutcome, ThresholdEstimate};
 pub use dry_run::{DryRunBackend, DryRunTiming, ObservationModel, Scenario};
+pub use rig_backend::{RigBackend, TrialRecipe, limits_from};
 pub use step::{DriveState, LimitViolation, Limits, ScriptStep};
 
 use engine::{Host, Mode, lock};
@@ -193,8 +195,9 @@ impl ScriptError {
     fn from_parse(e: &ParseError, script: &str) -> Self {
         let mut message = e.err_type().to_string();
         // `import`, `export` and `eval` are disabled keywords in the sandboxed engine.
+        let sandboxed = ["import", "export", "eval"];
         let kind = if message.contains("is disabled")
-            || matches!(e.err_type(), rhai::ParseErrorType::Reserved(_))
+            || matches!(e.err_type(), rhai::ParseErrorType::Reserved(k) if sandboxed.contains(&k.as_str()))
         {
             ScriptErrorKind::Sandbox
         } else {

@@ -413,3 +413,144 @@ fn an_aborted_run_stops_at_the_next_safe_point() {
     assert_eq!(rig.0.executed.len(), 3);
     assert_eq!(rig.0.safe_stops.len(), 1);
 }
+
+/// The documented examples, end to end: checked, then run on the synthetic rig of
+/// `rig::synthetic` (the best simulated rig the protocols crate offers without the bead layer).
+mod examples {
+    use super::*;
+    use crate::rig::Rig;
+    use crate::rig::synthetic::{LinearThreshold, PsychometricRig};
+
+    const CRYSTAL: &str = include_str!("../../../examples/crystal_step_down.rhai");
+    const COVERAGE: &str = include_str!("../../../examples/coverage_a_l.rhai");
+    const BAND: &str = include_str!("../../../examples/band_closing.rhai");
+
+    fn cfg_for(rig: &PsychometricRig) -> ScriptConfig {
+        ScriptConfig {
+            limits: limits_from(&rig.limits()),
+            ..ScriptConfig::default()
+        }
+    }
+
+    fn record<'a>(s: &'a RunSummary, name: &str) -> Vec<&'a serde_json::Value> {
+        s.records
+            .iter()
+            .filter(|(n, _)| n == name)
+            .map(|(_, v)| v)
+            .collect()
+    }
+
+    /// The synthetic rig's a_l at 80 Hz for a coverage: +4 % at c = 0.25 against c = 0.50
+    /// (inside the paper's "less than 5 %").
+    fn a_l_at_80_hz(coverage: f64) -> f64 {
+        0.88 * (1.0 + 0.04 * (0.5 - coverage) / 0.25)
+    }
+
+    fn rig_for_coverage(coverage: f64, seed: u64) -> PsychometricRig {
+        let mut rig = PsychometricRig::paper_like(seed);
+        rig.a_l = LinearThreshold {
+            at_80_hz_g: a_l_at_80_hz(coverage),
+            per_hz_g: rig.a_l.per_hz_g,
+        };
+        rig
+    }
+
+    #[test]
+    fn crystal_step_down_runs_on_the_synthetic_rig() {
+        let rig = PsychometricRig::paper_like(11);
+        let cfg = cfg_for(&rig);
+        let script = Script::compile("crystal_step_down.rhai", CRYSTAL, &cfg).unwrap();
+        let backend = RigBackend::new(rig, TrialRecipe::default());
+        let (backend, result) = run(&script, &cfg, backend);
+        let s = result.unwrap_or_else(|e| panic!("{e}"));
+        // 1.10 g is above the rig's a_c (0.94 g): melted.
+        assert_eq!(
+            record(&s, "moving_fraction_melted"),
+            [&serde_json::json!(1.0)]
+        );
+        // The synthetic layer's gas only dies below 0.5 g, so it never freezes: the loop must
+        // stop at its floor, (1.10 − 0.70)/0.005 = 80 steps down.
+        assert_eq!(record(&s, "crystal_formed"), [&serde_json::json!(false)]);
+        let ramps = s
+            .steps
+            .iter()
+            .filter(|r| matches!(r.step, ScriptStep::Ramp { .. }))
+            .count();
+        assert_eq!(ramps, 80);
+        assert_eq!(record(&s, "moving_fraction_after_kick").len(), 3);
+        assert!(s.max_accel_g <= 1.10 + 1e-12);
+        assert_eq!(backend.rig.commanded_accel_g(), 0.0, "drive off at the end");
+    }
+
+    #[test]
+    fn crystal_step_down_finds_the_freezing_point_of_a_hysteretic_layer() {
+        // The dry-run layer freezes partly (crystal + gas) below (a_l + a_c)/2 = 0.85 g.
+        let cfg = ScriptConfig::default();
+        let script = Script::compile("crystal_step_down.rhai", CRYSTAL, &cfg).unwrap();
+        let layer = DryRunBackend::new(
+            ObservationModel::Hysteretic {
+                a_l_g: 0.8,
+                a_c_g: 0.9,
+            },
+            DryRunTiming::default(),
+            cfg.limits.plate_radius_cm,
+        );
+        let (layer, result) = run(&script, &cfg, layer);
+        let s = result.unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(record(&s, "crystal_formed"), [&serde_json::json!(true)]);
+        let at = record(&s, "crystal_at_g")[0].as_f64().unwrap();
+        // The first level below 0.85 g on the 0.005 g staircase from 1.10 g.
+        assert!((0.845 - 1e-9..0.85).contains(&at), "{at}");
+        // Kicks below the freezing point but above a_l keep the layer part gas, part crystal.
+        assert_eq!(record(&s, "moving_fraction_after_kick").len(), 3);
+        assert_eq!(layer.safe_stops, 1);
+    }
+
+    #[test]
+    fn coverage_a_l_runs_and_resolves_the_coverage_shift() {
+        let rig = rig_for_coverage(0.5, 21);
+        let cfg = cfg_for(&rig);
+        let script = Script::compile("coverage_a_l.rhai", COVERAGE, &cfg).unwrap();
+        let mut seed = 100;
+        let backend = RigBackend::new(rig, TrialRecipe::default()).with_coverage(move |c| {
+            seed += 1;
+            Ok(rig_for_coverage(c, seed))
+        });
+        let (backend, result) = run(&script, &cfg, backend);
+        let s = result.unwrap_or_else(|e| panic!("{e}"));
+        let runs = record(&s, "a_l");
+        assert_eq!(runs.len(), 10, "2 coverages × 5 repeats");
+        assert_eq!(backend.searches.len(), 10);
+        for r in &runs {
+            let c = r["coverage"].as_f64().unwrap();
+            let est = r["estimate_g"].as_f64().unwrap();
+            // The search stops at a 95 % interval ≤ 0.01 g; the synthetic rig's logistic
+            // width (0.002 g) and 1 % lapses add scatter: 0.015 g allows for one unlucky run.
+            assert!(
+                (est - a_l_at_80_hz(c)).abs() < 0.015,
+                "c = {c}: {est} vs {}",
+                a_l_at_80_hz(c)
+            );
+        }
+        let summary = record(&s, "a_l_summary");
+        let mean = |i: usize| summary[i]["mean_g"].as_f64().unwrap();
+        // The rig's shift is 0.0352 g; five repeats resolve it.
+        let shift = mean(0) - mean(1);
+        assert!((shift - 0.0352).abs() < 0.01, "{shift}");
+    }
+
+    #[test]
+    fn band_closing_stops_where_the_band_closes() {
+        let rig = PsychometricRig::paper_like(31);
+        let cfg = cfg_for(&rig);
+        let script = Script::compile("band_closing.rhai", BAND, &cfg).unwrap();
+        let (_, result) = run(&script, &cfg, RigBackend::new(rig, TrialRecipe::default()));
+        let s = result.unwrap_or_else(|e| panic!("{e}"));
+        // paper_like: a_l = 0.88 + 0.0015 (f − 80), a_c = 0.94: the band is 0.09 g at 60 Hz
+        // and closes at 120 Hz.
+        let bands = record(&s, "band");
+        let first = bands[0]["band_g"].as_f64().unwrap();
+        assert!((first - 0.09).abs() < 0.015, "{first}");
+        assert_eq!(record(&s, "f_t_hz"), [&serde_json::json!(120.0)]);
+    }
+}
