@@ -62,6 +62,7 @@ impl Rig for NullRig {
             t_s: self.t_s,
             moving_fraction: 0.0,
             gas_area_cm2: None,
+            all_asleep: true,
             settled: true,
         })
     }

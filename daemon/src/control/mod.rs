@@ -44,8 +44,9 @@ pub struct ControlConfig {
     pub convergence: f64,
     /// Fraction taken on the way down (toward a lower amplitude; may be 1).
     pub convergence_down: f64,
-    /// Averaging weight of a new plant-gain estimate that is within noise of the old one.
-    pub gain_filter: f64,
+    /// Random-walk allowance of the plant gain per update (relative standard deviation): the
+    /// process noise of the gain's Kalman filter, so it follows drift.
+    pub gain_walk_rel: f64,
     /// A gain change beyond this many standard deviations of the estimate is taken at once.
     pub gain_jump_sigmas: f64,
     /// Relative noise of a demodulated reading when the instrument does not report one.
@@ -60,7 +61,8 @@ pub struct ControlConfig {
     pub max_up_step_frac: f64,
     /// Largest target the loop accepts, g (a limit checked before anything moves).
     pub max_target_g: f64,
-    /// Loop-check drive, V.
+    /// Loop-check drive, V; lowered so that a plant at the top of the plausible gain band would
+    /// reach only half the target.
     pub check_drive_volts: f64,
     /// Windows measured during the loop check (the first one is discarded as settling).
     pub check_updates: u32,
@@ -92,7 +94,7 @@ impl Default for ControlConfig {
             min_window_s: 0.05,
             convergence: 0.6,
             convergence_down: 0.9,
-            gain_filter: 0.15,
+            gain_walk_rel: 1e-4,
             gain_jump_sigmas: 4.0,
             demod_noise_rel: 0.002,
             ramp_rate_g_per_s: 1.0,
@@ -161,10 +163,11 @@ impl ControlConfig {
                 format!("{} must be in (0, 1]", self.convergence_down),
             );
         }
-        if !(self.gain_filter > 0.0 && self.gain_filter <= 1.0) {
+        if !(self.gain_walk_rel.is_finite() && self.gain_walk_rel > 0.0 && self.gain_walk_rel < 1.0)
+        {
             return bad(
-                "gain_filter",
-                format!("{} must be in (0, 1]", self.gain_filter),
+                "gain_walk_rel",
+                format!("{} must be in (0, 1)", self.gain_walk_rel),
             );
         }
         if !pos(self.gain_jump_sigmas) {
@@ -499,6 +502,8 @@ pub struct ControlLoop {
     output_on: bool,
     setpoint_g: f64,
     gain: Option<f64>,
+    /// Variance of the gain estimate, (g/V)².
+    gain_var: f64,
     check_gains: Vec<(f64, f64)>,
     last: Option<Measurement>,
     last_t_s: f64,
@@ -524,6 +529,7 @@ impl ControlLoop {
             output_on: false,
             setpoint_g: 0.0,
             gain: None,
+            gain_var: 0.0,
             check_gains: Vec::new(),
             last: None,
             last_t_s: f64::NEG_INFINITY,
@@ -594,38 +600,53 @@ impl ControlLoop {
         }
     }
 
-    /// Starts the loop check at time `t_s`: the drive goes to the check level.
+    /// Starts the loop check at time `t_s` (the accelerometer clock's current time): the drive
+    /// goes to the check level. Allowed when idle or stopped (after a ramp down: every start
+    /// checks the loop again); after an abort, [`ControlLoop::reset`] first.
     pub fn start(&mut self, t_s: f64) -> Result<ControlOutput, ControlError> {
-        if self.state != LoopState::Idle {
+        if !matches!(self.state, LoopState::Idle | LoopState::Stopped) {
             return Err(ControlError::NotRunning { state: self.state });
         }
+        // A new sample stream: continuity is checked from its first block on.
+        self.lockin = None;
+        self.gain = None;
+        self.last = None;
+        self.setpoint_g = 0.0;
+        self.missed = 0;
+        self.warn_count = 0;
+        self.abort_count = 0;
+        self.limit_count = 0;
+        self.warning = false;
+        self.abort_reason = None;
         self.state = LoopState::LoopCheck;
-        self.drive_volts = self.cfg.check_drive_volts;
+        // Even the most sensitive plausible plant must stay at half the target during the check.
+        let mut check = self.cfg.check_drive_volts;
+        if self.cfg.target_g > 0.0 {
+            check = check.min(0.5 * self.cfg.target_g / self.cfg.plausible_gain_g_per_volt[1]);
+        }
+        self.drive_volts = check;
         self.output_on = true;
         self.last_t_s = t_s;
         self.check_gains.clear();
-        if let Some(li) = self.lockin.as_mut() {
-            li.restart_at(t_s);
-        }
         Ok(self.output())
     }
 
     /// Moves the target to `target_g` while running: the setpoint ramps there at the ramp rate;
-    /// upward it is approached from below, downward from above (never crossing it). Idle: just
-    /// sets the target for the coming start.
+    /// upward it is approached from below, downward from above (never crossing it). Idle or
+    /// stopped: sets the target for the next start. Aborted: refused until [`ControlLoop::reset`].
     pub fn set_target_g(&mut self, target_g: f64) -> Result<(), ControlError> {
         let mut cfg = self.cfg.clone();
         cfg.target_g = target_g;
         cfg.validate()?;
         match self.state {
-            LoopState::Idle | LoopState::LoopCheck => {}
+            LoopState::Idle | LoopState::LoopCheck | LoopState::Stopped => {}
             LoopState::Ramping | LoopState::Holding | LoopState::RampingDown => {
                 self.state = LoopState::Ramping;
                 self.warn_count = 0;
                 self.abort_count = 0;
                 self.warning = false;
             }
-            LoopState::Stopped | LoopState::Aborted => {
+            LoopState::Aborted => {
                 return Err(ControlError::NotRunning { state: self.state });
             }
         }
@@ -648,6 +669,16 @@ impl ControlLoop {
             }
             _ => {}
         }
+    }
+
+    /// Clears an abort (an operator has seen it): back to idle, drive 0, output off. The reason
+    /// stays readable in [`ControlLoop::abort_reason`] until the next start.
+    pub fn reset(&mut self) {
+        if self.state == LoopState::Aborted {
+            self.state = LoopState::Idle;
+        }
+        self.drive_volts = 0.0;
+        self.output_on = false;
     }
 
     /// Aborts: drive 0, output off, at once.
@@ -724,13 +755,16 @@ impl ControlLoop {
                     full_scale_g: fs,
                 });
             }
-            self.process(Measurement {
-                t_s: w.t_end_s,
-                amplitude_g: w.amplitude_g,
-                phase_rad: w.phase_rad,
-                thd: Some(w.thd),
-                sigma_g: w.amplitude_sigma_g,
-            });
+            self.process(
+                Measurement {
+                    t_s: w.t_end_s,
+                    amplitude_g: w.amplitude_g,
+                    phase_rad: w.phase_rad,
+                    thd: Some(w.thd),
+                    sigma_g: w.amplitude_sigma_g,
+                },
+                before,
+            );
             if !self.is_running() {
                 break;
             }
@@ -759,17 +793,22 @@ impl ControlLoop {
             return self.abort(AbortReason::NotANumber { t_s: reading.t_s });
         }
         self.last_t_s = reading.t_s;
+        // The reading was taken with the drive of the last answer.
+        let applied = self.drive_volts;
         let sigma = reading
             .amplitude_sigma_g
             .filter(|s| s.is_finite() && *s >= 0.0)
             .unwrap_or(self.cfg.demod_noise_rel * reading.amplitude_g.abs());
-        self.process(Measurement {
-            t_s: reading.t_s,
-            amplitude_g: reading.amplitude_g,
-            phase_rad: reading.phase_rad,
-            thd: reading.thd,
-            sigma_g: sigma,
-        });
+        self.process(
+            Measurement {
+                t_s: reading.t_s,
+                amplitude_g: reading.amplitude_g,
+                phase_rad: reading.phase_rad,
+                thd: reading.thd,
+                sigma_g: sigma,
+            },
+            applied,
+        );
         self.output()
     }
 
@@ -825,7 +864,8 @@ impl ControlLoop {
     }
 
     /// One control update from one measurement.
-    fn process(&mut self, m: Measurement) {
+    /// `applied` is the drive that was in effect while `m` was measured.
+    fn process(&mut self, m: Measurement, applied: f64) {
         self.updates += 1;
         self.updated = true;
         self.missed = 0;
@@ -834,7 +874,6 @@ impl ControlLoop {
             return;
         }
         self.last = Some(m);
-        let applied = self.drive_volts;
         let window_s = self
             .lockin
             .as_ref()
@@ -877,6 +916,10 @@ impl ControlLoop {
                     return;
                 }
                 self.gain = Some(k);
+                // variance of a mean of the check windows
+                let var_rel =
+                    rest.iter().map(|g| g.1 * g.1).sum::<f64>() / (rest.len() as f64).powi(2);
+                self.gain_var = var_rel * k * k;
                 self.setpoint_g = m.amplitude_g.min(self.cfg.target_g);
                 self.state = LoopState::Ramping;
                 self.next_drive(m, window_s);
@@ -892,24 +935,31 @@ impl ControlLoop {
         }
     }
 
-    /// Noise-aware filter of the plant gain K = measured/drive.
+    /// Noise-aware filter of the plant gain K = measured/drive: a scalar Kalman filter whose
+    /// measurement variance comes from the lock-in's noise estimate (so low-amplitude windows
+    /// weigh little) and whose process noise lets it follow drift. An innovation beyond
+    /// `gain_jump_sigmas` standard deviations is a real change (a gain step): it is taken at once.
     fn update_gain(&mut self, m: Measurement, applied: f64) {
         if applied <= 0.0 {
             return;
         }
         let k_new = m.amplitude_g / applied;
+        let r = (m.sigma_g / applied).powi(2).max(1e-30);
         let Some(k) = self.gain else {
             self.gain = Some(k_new);
+            self.gain_var = r;
             return;
         };
-        let rel_sigma = m.sigma_g / m.amplitude_g.max(1e-300);
-        let jump = (k_new / k - 1.0).abs();
-        let k = if jump > self.cfg.gain_jump_sigmas * rel_sigma {
-            k_new
-        } else {
-            k + self.cfg.gain_filter * (k_new - k)
-        };
-        self.gain = Some(k);
+        let p = self.gain_var + (self.cfg.gain_walk_rel * k).powi(2);
+        let innovation = k_new - k;
+        if innovation.abs() > self.cfg.gain_jump_sigmas * (p + r).sqrt() {
+            self.gain = Some(k_new);
+            self.gain_var = r;
+            return;
+        }
+        let g = p / (p + r);
+        self.gain = Some(k + g * innovation);
+        self.gain_var = (1.0 - g) * p;
     }
 
     fn next_drive(&mut self, m: Measurement, window_s: f64) {
@@ -1007,3 +1057,6 @@ impl ControlLoop {
         }
     }
 }
+
+#[cfg(test)]
+mod tests;
