@@ -9,5 +9,6 @@
 pub mod cli;
 pub mod control;
 pub mod rig;
+pub mod script;
 pub mod serial_rig;
 pub mod service;

@@ -41,6 +41,8 @@ pub enum Protocol {
     Steps(crate::serial_rig::StepsProtocol),
     /// A hysteresis scan file (the protocols crate's format, e.g. examples/hysteresis.toml).
     Scan(Box<super::scan_job::ScanProtocol>),
+    /// A protocol script (`.rhai`, branch `script`).
+    Script(Box<crate::script::ScriptProtocol>),
 }
 
 /// `[hold]`: hold each Γ in turn.
@@ -77,6 +79,10 @@ impl Protocol {
     /// Parses a protocol file's text. Errors name the file, the line and the field.
     pub fn parse(text: &str, path: Option<&str>) -> Result<Self, String> {
         let name = path.unwrap_or("<submitted>");
+        if crate::script::is_script(path) {
+            return crate::script::ScriptProtocol::parse(text, name)
+                .map(|p| Protocol::Script(Box::new(p)));
+        }
         let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
             format!("{name}:{}: {}", line_of(text, &e), e.message())
         })?;
@@ -112,6 +118,7 @@ impl Protocol {
             Protocol::Hold(_) => "hold",
             Protocol::Steps(_) => "steps",
             Protocol::Scan(_) => "scan",
+            Protocol::Script(_) => "script",
         }
     }
 
@@ -131,6 +138,7 @@ impl Protocol {
             }
             Protocol::Steps(s) => s.check_limits(safety.max_gamma_g),
             Protocol::Scan(p) => p.check(safety.max_gamma_g),
+            Protocol::Script(p) => p.check(safety.max_gamma_g),
         }
     }
 
@@ -139,7 +147,7 @@ impl Protocol {
         match self {
             Protocol::Hold(h) => Some(h.gamma_g.len()),
             Protocol::Steps(s) => Some(s.trials),
-            Protocol::Scan(_) => None,
+            Protocol::Scan(_) | Protocol::Script(_) => None,
         }
     }
 
@@ -149,6 +157,7 @@ impl Protocol {
             Protocol::Hold(h) => h.run(ctx),
             Protocol::Steps(s) => s.run(ctx),
             Protocol::Scan(p) => p.run(ctx),
+            Protocol::Script(p) => p.run(ctx),
         }
     }
 }

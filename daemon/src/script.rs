@@ -1,0 +1,220 @@
+//! Protocol scripts (`.rhai`) in the queue.
+//!
+//! A script submitted with `shaker submit FILE.rhai` is compiled when it is parsed and checked
+//! in full ([`shaker_protocols::script::check`]: the dry run under every observation scenario)
+//! when it is queued and again when it starts, so a script that would leave the shaker's limits
+//! is refused before the drive moves, naming its line. It then runs on the same rig as a scan
+//! (the guarded simulated shaker under the service's set-point law, with the synthetic layer),
+//! every step checked again before it is taken. The safe points are a scan's: before each
+//! quench and each search trial, where pauses land and aborts stop the run. The script text is
+//! recorded verbatim in the run's MCAP metadata (`protocol`), like any protocol file.
+//!
+//! Not resumable: a script restarted after a crash or an interlock pause runs from the top.
+
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+
+use serde_json::{Value, json};
+use shaker_protocols::rig::synthetic::PsychometricRig;
+use shaker_protocols::script::{
+    BackendError, RigBackend, Script, ScriptConfig, ScriptErrorKind, ScriptStep, StepBackend,
+    StepOutcome, TrialRecipe, limits_from,
+};
+
+use crate::service::guard::{RunFlags, Stop};
+use crate::service::job::{JobError, RunCtx, SimMaker};
+use crate::service::scan_job::{ScanProtocol, ShakerRig};
+use crate::service::sink::Sink;
+use crate::service::types::Event;
+use crate::service::watchdog::Heartbeat;
+
+/// Whether a submitted protocol is a script (by its file name).
+pub fn is_script(path: Option<&str>) -> bool {
+    path.is_some_and(|p| shaker_protocols::script::is_script_path(std::path::Path::new(p)))
+}
+
+/// A compiled script.
+#[derive(Debug, Clone)]
+pub struct ScriptProtocol {
+    pub script: Script,
+}
+
+impl PartialEq for ScriptProtocol {
+    fn eq(&self, other: &Self) -> bool {
+        self.script.name() == other.script.name() && self.script.source() == other.script.source()
+    }
+}
+
+fn config(max_gamma_g: f64) -> ScriptConfig {
+    ScriptConfig {
+        limits: limits_from(&ScanProtocol::rig_limits(max_gamma_g)),
+        ..ScriptConfig::default()
+    }
+}
+
+impl ScriptProtocol {
+    /// Compiles the script (syntax errors and sandbox violations name the line).
+    pub fn parse(text: &str, path: &str) -> Result<Self, String> {
+        // Compilation does not depend on the limits; `check` applies them.
+        let script =
+            Script::compile(path, text, &ScriptConfig::default()).map_err(|e| e.to_string())?;
+        Ok(Self { script })
+    }
+
+    /// The full dry run against the daemon's limits.
+    pub fn check(&self, max_gamma_g: f64) -> Result<(), String> {
+        shaker_protocols::script::check(&self.script, &config(max_gamma_g))
+            .map(|_| ())
+            .map_err(|e| e.to_string())
+    }
+
+    pub fn run(&self, ctx: &mut RunCtx) -> Result<Value, JobError> {
+        let cfg = config(ctx.config.safety.max_gamma_g);
+        let maker = ctx.sim_maker();
+        let limits = ScanProtocol::rig_limits(ctx.config.safety.max_gamma_g);
+        let rig = make_rig(&maker, ctx.seed, limits)?;
+        let (seed, m) = (ctx.seed, maker.clone());
+        let mut n = 0u64;
+        let backend = RigBackend::new(rig, TrialRecipe::default()).with_coverage(move |_c| {
+            // The synthetic layer has no coverage: a new layer (new seed) on a new shaker.
+            n += 1;
+            make_rig(&m, seed.wrapping_add(n), limits)
+                .map_err(|e| shaker_protocols::rig::RigError::Simulation(e.to_string()))
+        });
+        let safe = SafePoint {
+            uid: ctx.uid.clone(),
+            flags: ctx.flags.clone(),
+            heartbeat: ctx.heartbeat.clone(),
+            sink: ctx.sink.clone(),
+        };
+        let backend = backend.with_safe_point(move || safe.wait());
+        let daemon_backend = Published {
+            inner: backend,
+            sink: ctx.sink.clone(),
+            uid: ctx.uid.clone(),
+        };
+        let (backend, result) = shaker_protocols::script::run(&self.script, &cfg, daemon_backend);
+        match result {
+            Ok(summary) => {
+                let searches: Vec<Value> = backend
+                    .inner
+                    .searches
+                    .iter()
+                    .map(|s| json!({"step": s.step, "result": s.estimate}))
+                    .collect();
+                Ok(json!({
+                    "kind": "script",
+                    "script": self.script.name(),
+                    "records": summary.records.iter().map(|(k, v)| json!({"name": k, "value": v})).collect::<Vec<_>>(),
+                    "searches": searches,
+                    "steps": summary.steps.len(),
+                    "log": summary.log,
+                    "rig_time_s": summary.elapsed_s,
+                }))
+            }
+            Err(e) => {
+                let stop = (e.kind == ScriptErrorKind::Backend)
+                    .then(|| maker.stopped().or_else(|| flags_stop(&ctx.flags)))
+                    .flatten();
+                Err(match stop {
+                    Some(s) => JobError::Stopped(s),
+                    None => JobError::Failed(e.to_string()),
+                })
+            }
+        }
+    }
+}
+
+/// The stop the service asked for, if any.
+fn flags_stop(f: &RunFlags) -> Option<Stop> {
+    if f.shutdown.load(Ordering::SeqCst) {
+        Some(Stop::Shutdown)
+    } else if f.estop.load(Ordering::SeqCst) {
+        Some(Stop::Estop)
+    } else {
+        f.abort_reason().map(Stop::Abort)
+    }
+}
+
+fn make_rig(
+    maker: &SimMaker,
+    seed: u64,
+    limits: shaker_protocols::steps::Limits,
+) -> Result<ShakerRig<PsychometricRig>, JobError> {
+    let sh = maker.make()?;
+    Ok(ShakerRig::new(
+        sh,
+        PsychometricRig::paper_like(seed),
+        limits,
+        maker.sink().clone(),
+    ))
+}
+
+/// The service's safe point (as `RunCtx::safe_point`, on the handles a script's backend can
+/// own): stop on abort, e-stop or shutdown; while paused, drive off and wait.
+struct SafePoint {
+    uid: String,
+    flags: Arc<RunFlags>,
+    heartbeat: Arc<Heartbeat>,
+    sink: Sink,
+}
+
+impl SafePoint {
+    fn stop_reason(&self) -> Option<String> {
+        flags_stop(&self.flags).map(|s| s.reason())
+    }
+
+    fn wait(&self) -> Result<(), BackendError> {
+        if let Some(r) = self.stop_reason() {
+            return Err(BackendError::Aborted(r));
+        }
+        if self.flags.pause.load(Ordering::SeqCst) {
+            self.heartbeat.kill_now();
+            self.sink.event(Event::Paused {
+                uid: self.uid.clone(),
+                after_trials: 0,
+            });
+            while self.flags.pause.load(Ordering::SeqCst) {
+                if let Some(r) = self.stop_reason() {
+                    return Err(BackendError::Aborted(r));
+                }
+                std::thread::sleep(std::time::Duration::from_millis(5));
+            }
+            self.sink.event(Event::Resumed {
+                uid: self.uid.clone(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Publishes each script step as a live event before the rig takes it.
+struct Published<B> {
+    inner: B,
+    sink: Sink,
+    uid: String,
+}
+
+impl<B: StepBackend> StepBackend for Published<B> {
+    fn execute(&mut self, step: &ScriptStep) -> Result<StepOutcome, BackendError> {
+        self.sink.event(Event::Step {
+            uid: self.uid.clone(),
+            step: format!(
+                "{} {}",
+                step.function_name(),
+                serde_json::to_string(step).unwrap_or_default()
+            ),
+            trial: None,
+        });
+        self.inner.execute(step)
+    }
+    fn time_s(&self) -> f64 {
+        self.inner.time_s()
+    }
+    fn safe_point(&mut self) -> Result<(), BackendError> {
+        self.inner.safe_point()
+    }
+    fn safe_stop(&mut self, reason: &str) {
+        self.inner.safe_stop(reason)
+    }
+}
