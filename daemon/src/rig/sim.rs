@@ -6,6 +6,14 @@
 //! more than [`PLATE_RESEND_REL`], handed the shaker's true plate motion (harmonics included).
 //! Switching off is abrupt: drive 0 V, output off.
 //!
+//! **A loop starts at [`SimRigConfig::loop_start_g`], not at the ramp's first step.** The loop
+//! check drives at most half the loop's target over the top plausible gain, so a loop started
+//! at a protocol ramp's first step (0.05 g) checks at a few mV, where the accelerometer noise
+//! swamps the signal and the check refuses to drive. Requests below `loop_start_g` with no loop
+//! running leave the output off (the plate stays below the request); the loop starts when the
+//! request reaches `loop_start_g`, or at the request itself once it stops changing (an advance
+//! with no new request since the last one).
+//!
 //! **The quench is the simulator's shortcut.** In the lab every trial begins with a real quench
 //! (> 20 s at ≥ 2 g, off, free cooling). Here the first `snapshots` quenches at a frequency are
 //! simulated in full on fresh layers (seeds differ), and every later quench restores a copy of
@@ -61,6 +69,8 @@ pub struct SimRigConfig {
     pub perturb_jitter_beads: f64,
     /// Longest free cooling after a simulated quench, s.
     pub max_cooling_s: f64,
+    /// Smallest request that starts a new loop at once, g (see the module docs).
+    pub loop_start_g: f64,
 }
 
 impl Default for SimRigConfig {
@@ -75,6 +85,7 @@ impl Default for SimRigConfig {
             snapshots: 2,
             perturb_jitter_beads: 1.0,
             max_cooling_s: 60.0,
+            loop_start_g: 0.4,
         }
     }
 }
@@ -106,6 +117,10 @@ pub struct SimRig<L: SimLayer> {
     freq_hz: f64,
     accel_g: f64,
     plate_g_sent: f64,
+    /// A request with no loop running yet (below `loop_start_g`).
+    deferred: bool,
+    /// `set_drive` was called since the last `advance`.
+    request_changed: bool,
     stats: SimRigStats,
 }
 
@@ -168,6 +183,8 @@ impl<L: SimLayer> SimRig<L> {
             freq_hz: 80.0,
             accel_g: 0.0,
             plate_g_sent: 0.0,
+            deferred: false,
+            request_changed: false,
             stats: SimRigStats::default(),
         })
     }
@@ -196,6 +213,31 @@ impl<L: SimLayer> SimRig<L> {
         self.layer.set_drive(self.freq_hz, 0.0);
         self.plate_g_sent = 0.0;
         self.accel_g = 0.0;
+        self.deferred = false;
+        Ok(())
+    }
+
+    /// Starts a new loop (loop check first) at the commanded frequency and `accel_g`.
+    fn start_loop(&mut self, accel_g: f64) -> Result<(), RigError> {
+        let lim = self.cfg.limits;
+        let cfg = ControlConfig {
+            freq_hz: self.freq_hz,
+            target_g: accel_g,
+            // The protocol ramps; the loop's own ramp must not be the slower one.
+            ramp_rate_g_per_s: self
+                .cfg
+                .control
+                .ramp_rate_g_per_s
+                .max(lim.max_ramp_rate_g_per_s),
+            ..self.cfg.control.clone()
+        };
+        let mut lp = ControlLoop::new(cfg).map_err(interlock)?;
+        self.shaker
+            .set_block_len(lp.window_len(self.shaker.params().sample_rate_hz));
+        let t = self.shaker.time_s();
+        driver::start(&mut lp, &mut self.shaker, t).map_err(interlock)?;
+        self.lp = Some(lp);
+        self.deferred = false;
         Ok(())
     }
 
@@ -260,28 +302,19 @@ impl<L: SimLayer> Rig for SimRig<L> {
             if let Some(lp) = self.lp.as_mut() {
                 lp.set_target_g(accel_g).map_err(interlock)?;
             }
+        } else if same && self.deferred && accel_g < self.cfg.loop_start_g {
+            // Still below the start level: the output stays off.
         } else {
             self.switch_off()?;
             self.freq_hz = freq_hz;
-            let cfg = ControlConfig {
-                freq_hz,
-                target_g: accel_g,
-                // The protocol ramps; the loop's own ramp must not be the slower one.
-                ramp_rate_g_per_s: self
-                    .cfg
-                    .control
-                    .ramp_rate_g_per_s
-                    .max(lim.max_ramp_rate_g_per_s),
-                ..self.cfg.control.clone()
-            };
-            let mut lp = ControlLoop::new(cfg).map_err(interlock)?;
-            self.shaker
-                .set_block_len(lp.window_len(self.shaker.params().sample_rate_hz));
-            let t = self.shaker.time_s();
-            driver::start(&mut lp, &mut self.shaker, t).map_err(interlock)?;
-            self.lp = Some(lp);
+            if accel_g < self.cfg.loop_start_g {
+                self.deferred = true;
+            } else {
+                self.start_loop(accel_g)?;
+            }
         }
         self.accel_g = accel_g;
+        self.request_changed = true;
         Ok(())
     }
 
@@ -289,6 +322,11 @@ impl<L: SimLayer> Rig for SimRig<L> {
         if dt_s.is_nan() || dt_s <= 0.0 {
             return Ok(());
         }
+        if self.deferred && !self.request_changed {
+            // The request stopped changing below the start level: start the loop there.
+            self.start_loop(self.accel_g)?;
+        }
+        self.request_changed = false;
         let until = self.shaker.time_s() + dt_s;
         let Some(lp) = self.lp.as_mut() else {
             self.shaker.advance(dt_s);
@@ -591,6 +629,16 @@ mod tests {
         let s = r.stats();
         assert_eq!((s.quenches_simulated, s.snapshot_restores), (2, 1));
         assert!(r.time_s() - t0 >= 3.0 * q.duration_s);
+    }
+
+    #[test]
+    fn a_request_below_the_loop_start_level_is_held_once_it_stops_changing() {
+        let mut r = rig();
+        r.set_accel_from_below(80.0, 0.2, 0.5).unwrap();
+        assert!(r.true_fundamental_g() < 0.2 * 1.01);
+        r.advance(3.0).unwrap();
+        let g = r.true_fundamental_g();
+        assert!((g - 0.2).abs() < 0.01 * 0.2, "{g}");
     }
 
     #[test]
