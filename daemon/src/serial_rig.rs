@@ -159,6 +159,9 @@ pub struct SerialInstruments {
     freq_hz: f64,
     next_due: Option<Instant>,
     opened: Instant,
+    /// End of the last reconstructed block on the sample clock: the next block starts there, so
+    /// the stream is contiguous (one lock-in reading = one block, whatever the read latency).
+    next_t0_s: Option<f64>,
     /// The last reading needed a retry (timeout, invalid reply, reconnect).
     last_read_retried: bool,
 }
@@ -191,6 +194,7 @@ impl SerialInstruments {
             freq_hz: 0.0,
             next_due: None,
             opened: Instant::now(),
+            next_t0_s: None,
             last_read_retried: false,
         };
         me.drive_mut().set_output(false)?;
@@ -322,9 +326,19 @@ impl Accelerometer for SerialInstruments {
     type Error = InstrumentFault;
 
     /// One control update: waits for the update interval, reads the lock-in, and returns whole
-    /// cycles of the fundamental it measured (see the module docs).
+    /// cycles of the fundamental it measured (see the module docs). Blocks are contiguous on the
+    /// sample clock: each starts where the previous one ended (the first at the time since the
+    /// instruments were opened), and updates are paced by the block's span of whole cycles, so
+    /// that clock keeps up with real time. A reading that cannot be had is an error (a timeout is
+    /// a missed update for the control loop), never a hole in the stream.
     fn read_block(&mut self) -> Result<AccelBlock, InstrumentFault> {
-        let interval = Duration::from_secs_f64(self.cfg.update_interval_s);
+        let f_now = self.freq_hz;
+        let span_s = if f_now > 0.0 {
+            (self.cfg.update_interval_s * f_now).round().max(1.0) / f_now
+        } else {
+            self.cfg.update_interval_s
+        };
+        let interval = Duration::from_secs_f64(span_s);
         let now = Instant::now();
         let due = self.next_due.unwrap_or(now);
         if due > now {
@@ -355,7 +369,9 @@ impl Accelerometer for SerialInstruments {
         } else {
             r.ref_freq_hz
         };
-        let t0_s = self.opened.elapsed().as_secs_f64();
+        let t0_s = self
+            .next_t0_s
+            .unwrap_or_else(|| self.opened.elapsed().as_secs_f64());
         let cycles = (self.cfg.update_interval_s * f).round().max(1.0);
         let n = (cycles / f * BLOCK_RATE_HZ).round().max(1.0) as usize;
         let w = 2.0 * PI * f;
@@ -365,6 +381,7 @@ impl Accelerometer for SerialInstruments {
         let samples_g = (0..n)
             .map(|k| r.amplitude_g * (w * (t0_s + k as f64 / fs) + phase).sin())
             .collect();
+        self.next_t0_s = Some(t0_s + n as f64 / fs);
         Ok(AccelBlock {
             t0_s,
             sample_rate_hz: fs,
