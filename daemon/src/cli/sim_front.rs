@@ -70,23 +70,9 @@ pub struct FrontArgs {
     pub plot: Option<PathBuf>,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Prepare {
-    None,
-    Quench,
-}
-
-fn parse_point(s: &str) -> Result<(f64, f64), String> {
-    let (x, y) = s
-        .split_once(',')
-        .ok_or_else(|| format!("expected X,Y in cm, got {s:?}"))?;
-    let p = |v: &str| {
-        v.trim()
-            .parse::<f64>()
-            .map_err(|e| format!("{v:?} in {s:?}: {e}"))
-    };
-    Ok((p(x)?, p(y)?))
-}
+// The layer commands share how a run is prepared and how a point on the plate is written.
+pub use super::sim_layer::Prepare;
+use super::sim_layer::parse_point;
 
 /// One measured frame pair.
 #[derive(Debug, Clone, Copy, Serialize)]

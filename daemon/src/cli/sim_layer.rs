@@ -52,7 +52,7 @@ pub enum Prepare {
     Quench,
 }
 
-fn parse_point(s: &str) -> Result<(f64, f64), String> {
+pub(crate) fn parse_point(s: &str) -> Result<(f64, f64), String> {
     let (x, y) = s
         .split_once(',')
         .ok_or_else(|| format!("expected X,Y in cm, got `{s}`"))?;
