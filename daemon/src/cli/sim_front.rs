@@ -389,6 +389,8 @@ mod layer_scene {
                 q.all_asleep,
                 "the quench did not bring every bead to rest within the scene's max_cooling_s"
             );
+        } else if args.prepare == Prepare::Gas {
+            anyhow::bail!("--prepare gas starts from a gas: there is no front to measure");
         }
         layer.set_drive(args.freq, args.accel);
         let (x, y) = args.perturb_at;

@@ -20,7 +20,9 @@ pub struct LayerArgs {
     #[arg(long, default_value_t = 0.93)]
     pub accel: f64,
     /// Preparation before the run: `quench` (the paper's: ≥ 20 s at ≥ 2 g, off, free cooling)
-    /// or `none` (beads placed at rest).
+    /// or `none` (beads placed at rest), or `gas` (the quench's shaking without the switch-off:
+    /// the run starts from the hot gas, to see whether it freezes at Γ — the down side of the
+    /// hysteresis loop).
     #[arg(long, default_value = "none")]
     pub prepare: Prepare,
     /// Kick the bead nearest to X,Y (cm from the plate centre) once the drive is on.
@@ -50,6 +52,7 @@ pub struct LayerArgs {
 pub enum Prepare {
     None,
     Quench,
+    Gas,
 }
 
 pub(crate) fn parse_point(s: &str) -> Result<(f64, f64), String> {
@@ -114,6 +117,10 @@ pub fn run(args: LayerArgs) -> anyhow::Result<()> {
         layer = q;
         cooling = Some(report.cooling_s);
         asleep = Some(report.all_asleep);
+    } else if args.prepare == Prepare::Gas {
+        let q = &scene.quench;
+        layer.set_drive(args.freq, q.accel_g);
+        layer.advance(q.duration_s);
     }
     layer.set_drive(args.freq, args.accel);
     let t0 = layer.time_s();

@@ -20,6 +20,7 @@ use std::collections::BinaryHeap;
 use std::sync::OnceLock;
 
 use rand::{RngExt, SeedableRng};
+use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64Mcg;
 
 use crate::G;
@@ -344,6 +345,20 @@ impl Layer {
     /// The mean plate motion now in force (without the rocking mode).
     pub fn plate_motion(&self) -> &HarmonicPlate {
         &self.drive.plate
+    }
+
+    /// How many beads are asleep, riding the plate awake, and in flight (a diagnostic).
+    pub fn mode_counts(&self) -> [usize; 3] {
+        let mut c = [0; 3];
+        for &m in &self.mode {
+            let k = match m {
+                ASLEEP => 0,
+                RIDING => 1,
+                _ => 2,
+            };
+            c[k] += 1;
+        }
+        c
     }
 
     /// Velocity of bead `i` at the current time (m/s).
@@ -769,7 +784,10 @@ impl Layer {
         let (zpl, vpl, apl) = (s * zp, s * vp, s * ap);
         let alpha = self.scene.materials.alpha_plate;
         let u_in = self.vel[i][2] - vpl;
-        let u_out = if u_in < 0.0 {
+        let tilt = self.scene.roughness.tilt_rad;
+        let u_out = if u_in < 0.0 && tilt > 0.0 {
+            self.rough_impact(i, u_in, alpha, tilt)
+        } else if u_in < 0.0 {
             let kt = self.scene.materials.plate_tangential_restitution;
             self.vel[i][0] *= kt;
             self.vel[i][1] *= kt;
@@ -786,6 +804,34 @@ impl Layer {
             self.vel[i][2] = vpl + u_out;
         }
         self.bump_and_predict(i, t);
+    }
+
+    /// The impact law against a locally tilted surface (`roughness.tilt_rad`): the relative
+    /// velocity's component along the local normal n is reversed and scaled by α, the rest scaled
+    /// by the tangential restitution; the horizontal part of the result is the bead's new
+    /// horizontal velocity, while the vertical rebound stays the flat law's −α·u_in (so the tilt
+    /// adds a little horizontal energy, ≈ ((1+α)·u_in·tilt)² per impact, which the tangential
+    /// restitution and rolling resistance take out again). If the bead does not approach the
+    /// tilted surface (a grazing impact), the flat law applies.
+    fn rough_impact(&mut self, i: usize, u_in: f64, alpha: f64, tilt: f64) -> f64 {
+        let kt = self.scene.materials.plate_tangential_restitution;
+        let tx: f64 = tilt * Distribution::<f64>::sample(&StandardNormal, &mut self.rng);
+        let ty: f64 = tilt * Distribution::<f64>::sample(&StandardNormal, &mut self.rng);
+        let norm = (1.0 + tx * tx + ty * ty).sqrt();
+        let n = [tx / norm, ty / norm, 1.0 / norm];
+        let u = [self.vel[i][0], self.vel[i][1], u_in];
+        let un = u[0] * n[0] + u[1] * n[1] + u[2] * n[2];
+        if un >= 0.0 {
+            self.vel[i][0] *= kt;
+            self.vel[i][1] *= kt;
+            return -alpha * u_in;
+        }
+        let out: [f64; 3] = std::array::from_fn(|k| kt * (u[k] - un * n[k]) - alpha * un * n[k]);
+        self.vel[i][0] = out[0];
+        self.vel[i][1] = out[1];
+        // The vertical rebound keeps the flat law: the tilt only scatters sideways, so the
+        // vertical dynamics (locking, chatter, the guaranteed root searches) are the flat plate's.
+        -alpha * u_in
     }
 
     /// Chatter resolution: the impacts of a bead leaving at relative speed u form a geometric
@@ -1371,3 +1417,5 @@ fn place_beads(n: usize, d: f64, big_r: f64, rng: &mut Pcg64Mcg) -> Vec<[f64; 3]
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tilt_tests;

@@ -112,6 +112,13 @@ pub struct Roughness {
     /// Mean kick speed (m/s, exponential distribution): upward relative to the plate, plus a
     /// horizontal part of the same mean size in a random direction.
     pub kick_m_per_s: f64,
+    /// Surface roughness seen by a bouncing bead: at every bead–plate impact the local surface
+    /// normal is tilted from the vertical by a random angle (each horizontal component Gaussian
+    /// with this standard deviation, rad). The impact law (α_plate along the local normal,
+    /// `plate_tangential_restitution` across it) then turns part of a vertical bounce into
+    /// horizontal motion, so bouncing beads wander and collide instead of bouncing in place
+    /// forever. 0 = a perfectly flat plate.
+    pub tilt_rad: f64,
 }
 
 /// The paper's preparation: vibrate ≥ 20 s at ≥ 2 g, switch off, let the layer cool freely.
@@ -201,6 +208,7 @@ impl Default for Roughness {
             rate_at_1g_hz: 0.5,
             width_g: 0.02,
             kick_m_per_s: 0.01,
+            tilt_rad: 0.0,
         }
     }
 }
@@ -328,6 +336,7 @@ impl Scene {
             0.0,
             10.0,
         )?;
+        range("roughness.tilt_rad", self.roughness.tilt_rad, 0.0, 0.5)?;
         range("quench.accel_g", self.quench.accel_g, 0.0, 20.0)?;
         range("quench.duration_s", self.quench.duration_s, 0.0, 1e4)?;
         range("quench.freq_hz", self.quench.freq_hz, 1.0, 1e4)?;
