@@ -105,7 +105,10 @@ pub struct Materials {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Roughness {
-    /// Kick rate per resting bead when the local peak acceleration reaches g (Hz).
+    /// Kick rate per resting bead when the local peak acceleration reaches g (Hz). Default
+    /// 0.001 Hz with `width_g` 0.005 and kicks of mean 0.05 m/s: on the small scene at 80 Hz a few
+    /// rim beads are kicked per 2-minute window near Γ ≈ 0.94 g and almost none at 0.93 g, which is
+    /// where a_c comes out (docs/physics.md). A larger rate or width pulls a_c down onto a_l.
     pub rate_at_1g_hz: f64,
     /// The rate falls by e for every `width_g` that the local peak acceleration lies below 1 g.
     pub width_g: f64,
@@ -117,7 +120,7 @@ pub struct Roughness {
     /// with this standard deviation, rad). The impact law (α_plate along the local normal,
     /// `plate_tangential_restitution` across it) then turns part of a vertical bounce into
     /// horizontal motion, so bouncing beads wander and collide instead of bouncing in place
-    /// forever. 0 = a perfectly flat plate.
+    /// forever. 0 = a perfectly flat plate; default 0.05.
     pub tilt_rad: f64,
 }
 
@@ -205,10 +208,10 @@ impl Default for Materials {
 impl Default for Roughness {
     fn default() -> Self {
         Self {
-            rate_at_1g_hz: 0.5,
-            width_g: 0.02,
-            kick_m_per_s: 0.01,
-            tilt_rad: 0.0,
+            rate_at_1g_hz: 0.001,
+            width_g: 0.005,
+            kick_m_per_s: 0.05,
+            tilt_rad: 0.05,
         }
     }
 }

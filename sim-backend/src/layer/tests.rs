@@ -18,6 +18,7 @@ fn elastic_scene(n: usize, radius_cm: f64) -> Scene {
     s.materials.plate_tangential_restitution = 1.0;
     s.materials.rolling_resistance_g = 0.0;
     s.roughness.rate_at_1g_hz = 0.0;
+    s.roughness.tilt_rad = 0.0;
     s
 }
 

@@ -51,6 +51,7 @@ fn flat_plate_keeps_a_vertical_bounce_vertical() {
     s.plate.radius_cm = 1.0;
     s.beads.count = Some(1);
     s.roughness.rate_at_1g_hz = 0.0;
+    s.roughness.tilt_rad = 0.0;
     s.plate.rocking = 0.0;
     s.plate.harmonics.clear();
     let mut layer = Layer::new(&s, 2);
