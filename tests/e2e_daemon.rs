@@ -15,7 +15,11 @@ const LONG: Duration = Duration::from_secs(60);
 
 #[test]
 fn a_small_scan_completes_and_its_mcap_has_every_channel_and_the_provenance() {
-    let d = Daemon::start("[recorder]\nchunk_bytes = 16384\n");
+    // The default layer (the simulated beads), on the tiny scene; frames small and fast.
+    let d = Daemon::start(&format!(
+        "[backend]\nkind = \"sim\"\n{}[recorder]\nchunk_bytes = 16384\nframe_px = 128\n",
+        tiny_scene()
+    ));
     let scan = d.dir.path().join("small.toml");
     std::fs::write(&scan, SMALL_SCAN).unwrap();
     // The client commands, as a user types them.
@@ -97,15 +101,34 @@ fn a_small_scan_completes_and_its_mcap_has_every_channel_and_the_provenance() {
         );
         assert!(w[1].0 >= w[0].0, "log times monotonic");
     }
-    let at_quench: Vec<f64> = control
-        .iter()
-        .filter(|(_, v)| v["gamma_target_g"] == 2.0)
-        .map(|(_, v)| v["gamma_measured_g"].as_f64().unwrap())
-        .collect();
-    let settled = &at_quench[at_quench.len() / 2..];
-    let mean = settled.iter().sum::<f64>() / settled.len() as f64;
-    // The law holds 2 g to well within the ±10 % interlock band (measured by block lock-in).
-    assert!((mean - 2.0).abs() < 0.02, "quench Γ {mean}");
+    // Γ held: in every stretch of ≥ 2 s at one set point (a trial's hold), the second half's
+    // mean measured Γ (block lock-in) is within 1 % of it, far inside the ±10 % interlock band
+    // (the loop's settle band is 1 %; the block lock-in's own error is of order 1/(cycles per
+    // block) ≈ 0.25 % at 80 Hz).
+    let mut holds = 0;
+    let mut i = 0;
+    while i < control.len() {
+        let target = control[i].1["gamma_target_g"].as_f64().unwrap();
+        let mut j = i;
+        while j < control.len() && control[j].1["gamma_target_g"].as_f64() == Some(target) {
+            j += 1;
+        }
+        if target > 0.5 && j - i >= 40 {
+            let half = &control[(i + j) / 2..j];
+            let mean = half
+                .iter()
+                .map(|(_, v)| v["gamma_measured_g"].as_f64().unwrap())
+                .sum::<f64>()
+                / half.len() as f64;
+            assert!(
+                (mean - target).abs() < 0.01 * target,
+                "held {mean} g at {target} g"
+            );
+            holds += 1;
+        }
+        i = j;
+    }
+    assert!(holds >= n_trials, "{holds} holds for {n_trials} trials");
     // Raw blocks: 500 samples at 10 kS/s, as many as control updates.
     let accel = &m.topics["/accel"];
     assert_eq!(accel.len(), control.len());
@@ -137,11 +160,70 @@ fn a_small_scan_completes_and_its_mcap_has_every_channel_and_the_provenance() {
     assert!(m.topics["/camera/phase"][0].1["value"]["moving_fraction"].is_number());
     let res = &m.topics["/scan/results"];
     assert!(res.iter().any(|(_, v)| v["results"][0]["freq_hz"] == 80.0));
-    // A clean run has no safety actions. The synthetic layer has no picture: no camera frames,
-    // no 3-D scene (both channels are declared; they fill on a backend with a bead layer).
+    // The observations carry the layer's ground truth: bead counts and the true gas region.
+    let phase = &m.topics["/camera/phase"];
+    let beads = phase[0].1["value"]["beads"].as_u64().unwrap();
+    assert!((250..350).contains(&beads), "tiny scene: {beads} beads");
+    for (_, p) in phase {
+        let v = &p["value"];
+        let f = v["moving_beads"].as_f64().unwrap() / beads as f64;
+        assert!((f - v["moving_fraction"].as_f64().unwrap()).abs() < 1e-12);
+        assert!(v["true_gas"]["area_cm2"].as_f64().unwrap() >= 0.0);
+    }
+    assert!(
+        phase
+            .iter()
+            .any(|(_, p)| p["value"]["moving_beads"].as_u64() > Some(0)),
+        "some trial saw moving beads"
+    );
+    // A clean run has no safety actions.
     assert!(m.topics["/safety"].is_empty());
-    assert!(m.topics["/camera/image"].is_empty());
-    assert!(m.topics["/layer/scene"].is_empty());
+    // Camera frames of the simulated camera: mono8, the configured size, decodable.
+    let frames = &m.topics["/camera/image"];
+    assert!(frames.len() >= 10, "{} frames", frames.len());
+    for (t, f) in frames {
+        assert_eq!(
+            (f["width"].as_u64(), f["height"].as_u64()),
+            (Some(128), Some(128))
+        );
+        assert_eq!(f["encoding"], "mono8");
+        assert_eq!(f["step"], 128);
+        let data = decode_base64(f["data"].as_str().unwrap());
+        assert_eq!(data.len(), 128 * 128);
+        let ts = &f["timestamp"];
+        let stamp_ns = ts["sec"].as_u64().unwrap() * 1_000_000_000 + ts["nsec"].as_u64().unwrap();
+        assert!(stamp_ns.abs_diff(*t) < 1_000, "message time is the frame's");
+    }
+    // Frames at most 2 per virtual second (the default rate).
+    for w in frames.windows(2) {
+        assert!(
+            w[1].0 - w[0].0 >= 499_000_000,
+            "{} ns apart",
+            w[1].0 - w[0].0
+        );
+    }
+    // Beads show as highlights on the dark plate: some pixels far above the plate level.
+    let last = decode_base64(frames[frames.len() - 1].1["data"].as_str().unwrap());
+    assert!(last.iter().filter(|&&p| p > 100).count() > 100);
+    // The layer in 3-D: every bead a sphere of the bead diameter, at most one update a second.
+    let scenes = &m.topics["/layer/scene"];
+    assert!(!scenes.is_empty());
+    for (_, u) in scenes {
+        let e = &u["entities"][0];
+        assert_eq!(e["frame_id"], "plate");
+        let spheres = e["spheres"].as_array().unwrap();
+        assert_eq!(spheres.len() as u64, beads);
+        let size = spheres[0]["size"]["x"].as_f64().unwrap();
+        assert!((size - 1.59e-3).abs() < 1e-9, "{size}");
+        for sp in spheres {
+            let p = &sp["pose"]["position"];
+            let r = p["x"].as_f64().unwrap().hypot(p["y"].as_f64().unwrap());
+            assert!(r < 0.02, "bead on the 2 cm plate: r = {r}");
+        }
+    }
+    for w in scenes.windows(2) {
+        assert!(w[1].0 - w[0].0 >= 999_000_000);
+    }
     // Provenance.
     assert_eq!(m.provenance["seed"], "3");
     assert_eq!(m.provenance["protocol"], SMALL_SCAN);
@@ -154,9 +236,12 @@ fn a_small_scan_completes_and_its_mcap_has_every_channel_and_the_provenance() {
 #[test]
 fn after_sigkill_the_mcap_reads_back_and_the_restarted_daemon_resumes_without_redoing_trials() {
     // Paced at 40× real time so the kill lands mid-run; chunks flushed every 50 ms.
-    let cfg = "[backend]\nkind = \"sim\"\nspeed = \"realtime\"\npace_factor = 40.0\n\
-               [recorder]\nchunk_bytes = 8192\nflush_ms = 50\n";
-    let mut d = Daemon::start(cfg);
+    let cfg = format!(
+        "[backend]\nkind = \"sim\"\nspeed = \"realtime\"\npace_factor = 40.0\n{}\
+         [recorder]\nchunk_bytes = 8192\nflush_ms = 50\n",
+        tiny_scene()
+    );
+    let mut d = Daemon::start(&cfg);
     let uid = d.submit(SMALL_SCAN, 5);
     let mut ev = Events::subscribe(&d);
     assert_eq!(d.call("queue_start", Value::Null)["success"], true);
@@ -184,7 +269,10 @@ fn after_sigkill_the_mcap_reads_back_and_the_restarted_daemon_resumes_without_re
         .count();
     assert!(finished_before >= 2);
 
-    d.extra = "[recorder]\nchunk_bytes = 8192\n".into();
+    d.extra = format!(
+        "[backend]\nkind = \"sim\"\n{}[recorder]\nchunk_bytes = 8192\n",
+        tiny_scene()
+    );
     d.spawn();
     let q = d.call("queue_get", Value::Null);
     let item = &q["items"][0];

@@ -14,7 +14,15 @@ pub fn shaker() -> Command {
     Command::new(env!("CARGO_BIN_EXE_shaker"))
 }
 
-/// A small scan: one frequency, short windows, few trials (synthetic layer, simulated shaker).
+/// The tiny bead scene of the tests (~290 beads on a 4 cm plate): a line for `[backend]`.
+pub fn tiny_scene() -> String {
+    format!(
+        "scene = {:?}\n",
+        concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/fixtures/tiny.toml")
+    )
+}
+
+/// A small scan: one frequency, short windows, few trials.
 pub const SMALL_SCAN: &str = r#"
 name = "small"
 frequencies_hz = [80]
@@ -331,6 +339,29 @@ pub fn read_mcap(path: &Path) -> Mcap {
             "run_end" => out.end = md.metadata,
             _ => {}
         }
+    }
+    out
+}
+
+/// Decodes standard padded base64 (RawImage data in JSON).
+pub fn decode_base64(s: &str) -> Vec<u8> {
+    let val = |c: u8| -> u32 {
+        match c {
+            b'A'..=b'Z' => (c - b'A') as u32,
+            b'a'..=b'z' => (c - b'a') as u32 + 26,
+            b'0'..=b'9' => (c - b'0') as u32 + 52,
+            b'+' => 62,
+            b'/' => 63,
+            _ => panic!("not base64: {c}"),
+        }
+    };
+    let b = s.as_bytes();
+    assert_eq!(b.len() % 4, 0, "padded base64");
+    let mut out = Vec::with_capacity(b.len() / 4 * 3);
+    for q in b.chunks(4) {
+        let pad = q.iter().filter(|&&c| c == b'=').count();
+        let n = q[..4 - pad].iter().fold(0u32, |n, &c| (n << 6) | val(c)) << (6 * pad);
+        out.extend_from_slice(&n.to_be_bytes()[1..4 - pad]);
     }
     out
 }

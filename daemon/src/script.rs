@@ -4,8 +4,9 @@
 //! in full ([`shaker_protocols::script::check`]: the dry run under every observation scenario)
 //! when it is queued and again when it starts, so a script that would leave the shaker's limits
 //! is refused before the drive moves, naming its line. It then runs on the same rig as a scan
-//! (the guarded simulated shaker under the service's set-point law, with the synthetic layer),
-//! every step checked again before it is taken. The safe points are a scan's: before each
+//! ([`crate::service::sim_rig`]: by default the simulated bead layer on the guarded simulated
+//! shaker; `set_coverage` rebuilds the layer at the new coverage), every step checked again
+//! before it is taken. The safe points are a scan's: before each
 //! quench and each search trial, where pauses land and aborts stop the run. The script text is
 //! recorded verbatim in the run's MCAP metadata (`protocol`), like any protocol file.
 //!
@@ -15,15 +16,15 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
 use serde_json::{Value, json};
-use shaker_protocols::rig::synthetic::PsychometricRig;
 use shaker_protocols::script::{
     BackendError, RigBackend, Script, ScriptConfig, ScriptErrorKind, ScriptStep, StepBackend,
     StepOutcome, TrialRecipe, limits_from,
 };
 
 use crate::service::guard::{RunFlags, Stop};
-use crate::service::job::{JobError, RunCtx, SimMaker};
-use crate::service::scan_job::{ScanProtocol, ShakerRig};
+use crate::service::job::{JobError, RunCtx};
+use crate::service::scan_job::ScanProtocol;
+use crate::service::sim_rig::SimRigs;
 use crate::service::sink::Sink;
 use crate::service::types::Event;
 use crate::service::watchdog::Heartbeat;
@@ -70,16 +71,17 @@ impl ScriptProtocol {
 
     pub fn run(&self, ctx: &mut RunCtx) -> Result<Value, JobError> {
         let cfg = config(ctx.config.safety.max_gamma_g);
-        let maker = ctx.sim_maker();
-        let limits = ScanProtocol::rig_limits(ctx.config.safety.max_gamma_g);
-        let rig = make_rig(&maker, ctx.seed, limits)?;
-        let (seed, m) = (ctx.seed, maker.clone());
+        let rigs = SimRigs::new(ctx)?;
+        let maker = rigs.maker().clone();
+        let rig = rigs
+            .make(0, None)
+            .map_err(|e| JobError::Failed(e.to_string()))?;
         let mut n = 0u64;
-        let backend = RigBackend::new(rig, TrialRecipe::default()).with_coverage(move |_c| {
-            // The synthetic layer has no coverage: a new layer (new seed) on a new shaker.
+        let backend = RigBackend::new(rig, TrialRecipe::default()).with_coverage(move |c| {
+            // A new layer at the new coverage (the synthetic layer has none: a new seed) on a
+            // new shaker.
             n += 1;
-            make_rig(&m, seed.wrapping_add(n), limits)
-                .map_err(|e| shaker_protocols::rig::RigError::Simulation(e.to_string()))
+            rigs.make(n, Some(c))
         });
         let safe = SafePoint {
             uid: ctx.uid.clone(),
@@ -134,20 +136,6 @@ fn flags_stop(f: &RunFlags) -> Option<Stop> {
     } else {
         f.abort_reason().map(Stop::Abort)
     }
-}
-
-fn make_rig(
-    maker: &SimMaker,
-    seed: u64,
-    limits: shaker_protocols::steps::Limits,
-) -> Result<ShakerRig<PsychometricRig>, JobError> {
-    let sh = maker.make()?;
-    Ok(ShakerRig::new(
-        sh,
-        PsychometricRig::paper_like(seed),
-        limits,
-        maker.sink().clone(),
-    ))
 }
 
 /// The service's safe point (as `RunCtx::safe_point`, on the handles a script's backend can

@@ -22,6 +22,13 @@
 //! where the perturbation lands (jittered by up to [`SimRigConfig::perturb_jitter_beads`] bead
 //! diameters, as a hand-made perturbation would be), by the shaker's noise, and by a random
 //! idle of up to 1 s after the quench that shifts the drive phase the layer meets.
+//!
+//! **The shaker is any [`SimPlant`]**: the simulated shaker itself (the CLI's `shaker scan
+//! --backend sim`), or the daemon's guarded simulated shaker, so that in the daemon every drive
+//! command and accelerometer block of the rig's own loop passes through the service's safety
+//! guard (control updates recorded, watchdog fed, abort and e-stop acted on). A [`LayerHook`]
+//! sees the layer after every control update (and at least every [`SimRig::set_layer_hook`]
+//! interval with the drive off): the daemon records camera frames and 3-D scenes from it.
 
 use std::f64::consts::TAU;
 use std::sync::Arc;
@@ -34,7 +41,9 @@ use shaker_sim::G;
 use shaker_sim::plate::HarmonicPlate;
 use shaker_sim::shaker::{ShakerParams, SimShaker};
 
-use crate::control::{ControlConfig, ControlLoop, LoopState, driver};
+use shaker_drivers::{Accelerometer, DriveSource};
+
+use crate::control::{ControlConfig, ControlLoop, ControlOutput, LoopState, driver};
 
 /// Resend the plate motion to the layer when the fundamental changed by more than this.
 pub const PLATE_RESEND_REL: f64 = 2e-3;
@@ -55,6 +64,51 @@ pub trait SimLayer: Clone + Send {
     fn moving_count(&self) -> usize;
     fn bead_diameter_m(&self) -> f64;
 }
+
+/// What the simulated rig needs from its shaker beyond the instrument traits: the simulator's
+/// clock, idling, the block length and the true plate motion (implemented by [`SimShaker`]; the
+/// daemon implements it for its guarded shaker).
+pub trait SimPlant: DriveSource + Accelerometer {
+    /// The simulator's clock, s.
+    fn time_s(&self) -> f64;
+    /// Lets `dt_s` pass without reading the accelerometer (the drive as it is).
+    fn advance(&mut self, dt_s: f64);
+    fn set_block_len(&mut self, block_len: usize);
+    /// The plate's true motion now (harmonics included).
+    fn true_plate(&self) -> HarmonicPlate;
+    /// The true fundamental now, g.
+    fn true_fundamental_g(&self) -> f64;
+    /// Told after every control update of the rig's loop (the daemon watches Γ against the
+    /// loop's setpoint here).
+    fn loop_updated(&mut self, _out: &ControlOutput) {}
+    /// The simulated layer is about to be advanced (compute time that is not the control
+    /// task's: the shaker's virtual clock stands still meanwhile).
+    fn world_begin(&mut self) {}
+    /// The layer caught up.
+    fn world_end(&mut self) {}
+}
+
+impl SimPlant for SimShaker {
+    fn time_s(&self) -> f64 {
+        SimShaker::time_s(self)
+    }
+    fn advance(&mut self, dt_s: f64) {
+        SimShaker::advance(self, dt_s)
+    }
+    fn set_block_len(&mut self, block_len: usize) {
+        SimShaker::set_block_len(self, block_len)
+    }
+    fn true_plate(&self) -> HarmonicPlate {
+        SimShaker::true_plate(self)
+    }
+    fn true_fundamental_g(&self) -> f64 {
+        SimShaker::true_fundamental_g(self)
+    }
+}
+
+/// Sees the layer and the rig time (s) after it moved; `replaced` after a quench swapped the
+/// layer for another.
+pub type LayerHook<L> = Box<dyn FnMut(&L, f64, bool) + Send>;
 
 /// Settings of a [`SimRig`].
 #[derive(Debug, Clone)]
@@ -101,10 +155,10 @@ pub struct SimRigStats {
 type LayerMaker<L> = Arc<dyn Fn(u64) -> L + Send + Sync>;
 
 /// The simulated rig (see the module docs).
-pub struct SimRig<L: SimLayer> {
+pub struct SimRig<L: SimLayer, P: SimPlant = SimShaker> {
     cfg: SimRigConfig,
     seed: u64,
-    shaker: SimShaker,
+    shaker: P,
     lp: Option<ControlLoop>,
     make_layer: LayerMaker<L>,
     /// Quenched layers, keyed by the quench they came from.
@@ -122,6 +176,7 @@ pub struct SimRig<L: SimLayer> {
     /// `set_drive` was called since the last `advance`.
     request_changed: bool,
     stats: SimRigStats,
+    hook: Option<(f64, LayerHook<L>)>,
 }
 
 fn interlock(e: impl std::fmt::Display) -> RigError {
@@ -164,8 +219,30 @@ impl<L: SimLayer> SimRig<L> {
         cfg: SimRigConfig,
         seed: u64,
     ) -> Result<Self, RigError> {
-        let mut shaker = SimShaker::new(cfg.shaker.clone(), seed)
+        let shaker = SimShaker::new(cfg.shaker.clone(), seed)
             .map_err(|e| RigError::Simulation(format!("shaker `{}`: {}", e.field, e.message)))?;
+        SimRig::on_plant(shaker, make_layer, cfg, seed)
+    }
+}
+
+impl<L: SimLayer, P: SimPlant> SimRig<L, P> {
+    /// A rig on the given shaker (`cfg.shaker` is then unused), its layers from
+    /// `make_layer(seed)`.
+    pub fn with_plant(
+        shaker: P,
+        make_layer: impl Fn(u64) -> L + Send + Sync + 'static,
+        cfg: SimRigConfig,
+        seed: u64,
+    ) -> Result<Self, RigError> {
+        Self::on_plant(shaker, Arc::new(make_layer), cfg, seed)
+    }
+
+    fn on_plant(
+        mut shaker: P,
+        make_layer: LayerMaker<L>,
+        cfg: SimRigConfig,
+        seed: u64,
+    ) -> Result<Self, RigError> {
         driver::make_safe(&mut shaker).map_err(interlock)?;
         let layer = make_layer(seed);
         let offset_s = shaker.time_s() - layer.time_s();
@@ -186,7 +263,28 @@ impl<L: SimLayer> SimRig<L> {
             deferred: false,
             request_changed: false,
             stats: SimRigStats::default(),
+            hook: None,
         })
+    }
+
+    /// Calls `hook` after every control update, and every `every_s` of rig time while no loop
+    /// runs (the layer is then advanced in pieces of at most `every_s`).
+    pub fn set_layer_hook(&mut self, every_s: f64, hook: LayerHook<L>) {
+        let every_s = if every_s.is_finite() && every_s > 0.0 {
+            every_s
+        } else {
+            1.0
+        };
+        self.hook = Some((every_s, hook));
+    }
+
+    /// The shaker the rig drives.
+    pub fn plant(&self) -> &P {
+        &self.shaker
+    }
+
+    pub fn plant_mut(&mut self) -> &mut P {
+        &mut self.shaker
     }
 
     pub fn stats(&self) -> SimRigStats {
@@ -232,8 +330,8 @@ impl<L: SimLayer> SimRig<L> {
             ..self.cfg.control.clone()
         };
         let mut lp = ControlLoop::new(cfg).map_err(interlock)?;
-        self.shaker
-            .set_block_len(lp.window_len(self.shaker.params().sample_rate_hz));
+        let rate = self.shaker.sample_rate_hz();
+        self.shaker.set_block_len(lp.window_len(rate));
         let t = self.shaker.time_s();
         driver::start(&mut lp, &mut self.shaker, t).map_err(interlock)?;
         self.lp = Some(lp);
@@ -258,14 +356,14 @@ impl<L: SimLayer> SimRig<L> {
     }
 }
 
-impl<L: SimLayer> Drop for SimRig<L> {
+impl<L: SimLayer, P: SimPlant> Drop for SimRig<L, P> {
     fn drop(&mut self) {
         // Drive → 0 whatever happens to the rig.
         let _ = driver::make_safe(&mut self.shaker);
     }
 }
 
-impl<L: SimLayer> Rig for SimRig<L> {
+impl<L: SimLayer, P: SimPlant> Rig for SimRig<L, P> {
     fn limits(&self) -> Limits {
         self.cfg.limits
     }
@@ -329,20 +427,39 @@ impl<L: SimLayer> Rig for SimRig<L> {
         self.request_changed = false;
         let until = self.shaker.time_s() + dt_s;
         let Some(lp) = self.lp.as_mut() else {
-            self.shaker.advance(dt_s);
-            let target = self.shaker.time_s() - self.offset_s;
-            let dt = target - self.layer.time_s();
-            self.layer.advance(dt);
+            // Drive off: in one piece, or in pieces of the hook's interval.
+            let piece = self.hook.as_ref().map_or(dt_s, |(every, _)| *every);
+            let mut left = dt_s;
+            while left > 1e-12 {
+                let step = left.min(piece);
+                left -= step;
+                self.shaker.advance(step);
+                let target = self.shaker.time_s() - self.offset_s;
+                let dt = target - self.layer.time_s();
+                self.shaker.world_begin();
+                self.layer.advance(dt);
+                self.shaker.world_end();
+                if let Some((_, h)) = self.hook.as_mut() {
+                    h(&self.layer, self.shaker.time_s(), false);
+                }
+            }
             return Ok(());
         };
         let layer = &mut self.layer;
         let offset = self.offset_s;
         let sent = &mut self.plate_g_sent;
-        let res = driver::run_for(lp, &mut self.shaker, until, |_out, _lp, sim| {
+        let hook = &mut self.hook;
+        let res = driver::run_for(lp, &mut self.shaker, until, |out, _lp, sim| {
+            sim.loop_updated(out);
             // The layer catches up on the plate it was given, then takes the new one.
             let dt = sim.time_s() - offset - layer.time_s();
             if dt > 0.0 {
+                sim.world_begin();
                 layer.advance(dt);
+                sim.world_end();
+            }
+            if let Some((_, h)) = hook.as_mut() {
+                h(layer, sim.time_s(), false);
             }
             let plate = sim.true_plate();
             let g = fundamental_g(&plate);
@@ -427,6 +544,9 @@ impl<L: SimLayer> Rig for SimRig<L> {
         // Lab time passes as for a real quench (drive off meanwhile: the shaker idles).
         self.shaker.advance(q.duration_s + 5.0);
         self.offset_s = self.shaker.time_s() - self.layer.time_s();
+        if let Some((_, h)) = self.hook.as_mut() {
+            h(&self.layer, self.shaker.time_s(), true);
+        }
         let idle = self.rng.random_range(0.0..1.0);
         self.advance(idle)
     }

@@ -95,9 +95,41 @@ pub struct SimBackendConfig {
     pub speed: SimSpeed,
     /// With `speed = "realtime"`: virtual seconds per wall second (1 = real time).
     pub pace_factor: f64,
-    /// Scene file for the simulated layer (protocols that observe the layer); none = small
-    /// built-in scene.
+    /// What answers for the beads: `beads` (the event-driven bead layer of `scene`, driven by
+    /// the simulated shaker's true plate motion) or `synthetic` (a psychometric stand-in with
+    /// known thresholds: fast, no picture; for tests of the queue and the searches).
+    pub layer: LayerKind,
+    /// Scene file of the bead layer (relative paths are relative to the config file); none =
+    /// the built-in small scene (`scenes/small.toml`, ~2,000 beads on a 10.6 cm plate).
     pub scene: Option<PathBuf>,
+    /// Quenched layers simulated in full per frequency; later quenches restore copies of them
+    /// (the simulator's shortcut, see `rig::sim`).
+    pub snapshots: usize,
+}
+
+/// The layer model of the simulated backend.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum LayerKind {
+    /// The simulated bead layer.
+    #[default]
+    Beads,
+    /// `shaker_protocols::rig::synthetic::PsychometricRig`.
+    Synthetic,
+}
+
+/// The built-in scene (used when the config names none).
+pub const BUILT_IN_SCENE: &str = include_str!("../../../scenes/small.toml");
+
+impl SimBackendConfig {
+    /// The bead layer's scene: the configured file, or the built-in small scene.
+    pub fn load_scene(&self) -> Result<shaker_sim::layer::Scene, String> {
+        match &self.scene {
+            Some(p) => shaker_sim::layer::Scene::from_file(p).map_err(|e| e.to_string()),
+            None => shaker_sim::layer::Scene::from_toml_str(BUILT_IN_SCENE)
+                .map_err(|e| format!("built-in scene: {e}")),
+        }
+    }
 }
 
 impl Default for SimBackendConfig {
@@ -106,7 +138,9 @@ impl Default for SimBackendConfig {
             seed: 1,
             speed: SimSpeed::Fast,
             pace_factor: 1.0,
+            layer: LayerKind::Beads,
             scene: None,
+            snapshots: 2,
         }
     }
 }
@@ -184,8 +218,14 @@ pub struct RecorderConfig {
     pub compression: String,
     /// Record every n-th raw accelerometer block (1 = all).
     pub accel_every: u32,
-    /// Write a 3-D scene update of the simulated layer every this many virtual seconds.
+    /// Write a 3-D scene update of the simulated layer (`/layer/scene`) at most every this many
+    /// virtual seconds, and only when it changed (beads moving, or a new layer after a quench).
     pub scene_every_s: f64,
+    /// Camera frames (`/camera/image`) per virtual second from the simulated camera over the
+    /// bead layer, while the drive is on or beads move; 0 = none.
+    pub frame_rate_hz: f64,
+    /// Side of the (square) camera frames, pixels.
+    pub frame_px: u32,
     /// Finish the open chunk and flush to the file at least this often (wall ms), so a killed
     /// daemon loses at most this much.
     pub flush_ms: u64,
@@ -198,6 +238,8 @@ impl Default for RecorderConfig {
             compression: "zstd".into(),
             accel_every: 1,
             scene_every_s: 1.0,
+            frame_rate_hz: 2.0,
+            frame_px: 512,
             flush_ms: 200,
         }
     }
@@ -211,12 +253,28 @@ impl Config {
             source,
         })?;
         let mut cfg = Self::from_toml_str(&text, path)?;
-        // Relative data dirs are relative to the config file, so the daemon can be started from
-        // anywhere.
-        if cfg.data_dir.is_relative()
-            && let Some(dir) = path.parent()
+        // Relative data dirs (and scene files) are relative to the config file, so the daemon
+        // can be started from anywhere.
+        if let Some(dir) = path.parent() {
+            if cfg.data_dir.is_relative() {
+                cfg.data_dir = dir.join(&cfg.data_dir);
+            }
+            if let BackendConfig::Sim(sim) = &mut cfg.backend
+                && let Some(scene) = &mut sim.scene
+                && scene.is_relative()
+            {
+                *scene = dir.join(&*scene);
+            }
+        }
+        // A bad scene is refused at start, not at the first run.
+        if let BackendConfig::Sim(sim) = &cfg.backend
+            && sim.layer == LayerKind::Beads
         {
-            cfg.data_dir = dir.join(&cfg.data_dir);
+            sim.load_scene().map_err(|message| ConfigError::Invalid {
+                path: path.to_owned(),
+                field: "backend.scene",
+                message,
+            })?;
         }
         Ok(cfg)
     }
@@ -263,13 +321,19 @@ impl Config {
                 ));
             }
         }
-        if let BackendConfig::Sim(sim) = &self.backend
-            && !(sim.pace_factor.is_finite() && sim.pace_factor > 0.0)
-        {
-            return Err(bad(
-                "backend.pace_factor",
-                format!("must be > 0, got {}", sim.pace_factor),
-            ));
+        if let BackendConfig::Sim(sim) = &self.backend {
+            if !(sim.pace_factor.is_finite() && sim.pace_factor > 0.0) {
+                return Err(bad(
+                    "backend.pace_factor",
+                    format!("must be > 0, got {}", sim.pace_factor),
+                ));
+            }
+            if !(1..=100).contains(&sim.snapshots) {
+                return Err(bad(
+                    "backend.snapshots",
+                    format!("must be in 1..=100, got {}", sim.snapshots),
+                ));
+            }
         }
         if let BackendConfig::Serial(serial) = &self.backend {
             serial.validate().map_err(|m| bad("backend", m))?;
@@ -299,6 +363,18 @@ impl Config {
         }
         if !(r.scene_every_s.is_finite() && r.scene_every_s > 0.0) {
             return Err(bad("recorder.scene_every_s", "must be > 0".into()));
+        }
+        if !(r.frame_rate_hz.is_finite() && (0.0..=60.0).contains(&r.frame_rate_hz)) {
+            return Err(bad(
+                "recorder.frame_rate_hz",
+                format!("must be in [0, 60] frames/s, got {}", r.frame_rate_hz),
+            ));
+        }
+        if !(16..=4096).contains(&r.frame_px) {
+            return Err(bad(
+                "recorder.frame_px",
+                format!("must be in 16..=4096 pixels, got {}", r.frame_px),
+            ));
         }
         Ok(())
     }

@@ -237,6 +237,9 @@ impl<S: DriveSource + Accelerometer> GuardedShaker<S> {
     pub fn target(&self) -> &Arc<Target> {
         &self.target
     }
+    pub fn heartbeat(&self) -> &Arc<Heartbeat> {
+        &self.heartbeat
+    }
     pub fn sink(&self) -> &Sink {
         &self.sink
     }
@@ -534,5 +537,9 @@ impl<S: DriveSource + Accelerometer> Accelerometer for GuardedShaker<S> {
 
     fn sample_rate_hz(&self) -> f64 {
         self.with_inner(|s| s.sample_rate_hz()).unwrap_or(0.0)
+    }
+
+    fn full_scale_g(&self) -> Option<f64> {
+        self.with_inner(|s| s.full_scale_g()).ok().flatten()
     }
 }

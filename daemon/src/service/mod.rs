@@ -17,6 +17,7 @@ pub mod law;
 pub mod recorder;
 pub mod runner;
 pub mod scan_job;
+pub mod sim_rig;
 pub mod sink;
 pub mod types;
 pub mod watchdog;

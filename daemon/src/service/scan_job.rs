@@ -1,18 +1,18 @@
 //! Scans in the queue: the protocols crate's scan runner on a rig the service drives.
 //!
-//! [`ShakerRig`] is the rig a scan runs against on the simulated backend: Γ is held by the
-//! control loop ([`super::law`]) on the guarded simulated shaker (so every control update, every
-//! accelerometer block and every safety action of a scan is real and recorded), and the layer's
-//! response comes from a layer model behind the protocols crate's [`Rig`] trait — today the
-//! synthetic psychometric layer (`shaker_protocols::rig::synthetic`), whose thresholds are known.
-//! The scan's observer journals every finished trial before the scan moves on and implements the
-//! safe point: pauses land there, aborts stop there.
+//! A scan runs on the rigs of [`super::sim_rig`]: by default the simulated bead layer on the
+//! guarded simulated shaker ([`super::sim_rig::BeadRig`]); with `[backend] layer = "synthetic"`
+//! [`ShakerRig`], where Γ is held by the control loop ([`super::law`]) on the guarded simulated
+//! shaker and the layer's response comes from a layer model behind the protocols crate's [`Rig`]
+//! trait (the synthetic psychometric layer, `shaker_protocols::rig::synthetic`, whose thresholds
+//! are known). Either way every control update, every accelerometer block and every safety action
+//! of a scan is real and recorded. The scan's observer journals every finished trial before the
+//! scan moves on and implements the safe point: pauses land there, aborts stop there.
 
 use std::sync::Mutex;
 
 use serde_json::{Value, json};
 use shaker_protocols::file::parse_scan;
-use shaker_protocols::rig::synthetic::PsychometricRig;
 use shaker_protocols::rig::{Observation, Rig, RigError};
 use shaker_protocols::scan::{
     RigFactory, SafePoint, ScanError, ScanEvent, ScanJson, ScanObserver, ScanOptions, ScanPlan,
@@ -21,8 +21,9 @@ use shaker_protocols::scan::{
 use shaker_protocols::steps::{Limits, Observable, PerturbKick};
 
 use super::guard::GuardedShaker;
-use super::job::{JobError, RunCtx, SimInstruments, SimMaker};
+use super::job::{JobError, RunCtx, SimInstruments};
 use super::law::{LawError, SetpointLaw};
+use super::sim_rig::{BackendRig, SimRigs};
 use super::sink::{RecItem, Sink};
 
 /// A parsed scan file.
@@ -59,9 +60,7 @@ impl ScanProtocol {
             .collect::<Result<_, _>>()
             .map_err(|e| JobError::Failed(format!("journaled trial unreadable: {e}")))?;
         let factory = Factory {
-            maker: ctx.sim_maker(),
-            seed: ctx.seed,
-            limits: Self::rig_limits(ctx.config.safety.max_gamma_g),
+            rigs: SimRigs::new(ctx)?,
         };
         let base = finished.len();
         let observer = Observer {
@@ -82,13 +81,15 @@ impl ScanProtocol {
         }
         match result {
             Ok(r) => Ok(serde_json::to_value(ScanJson::from(&r)).unwrap_or(Value::Null)),
-            Err(ScanError::Rig { source, .. }) => Err(match (factory.maker.stopped(), source) {
-                (Some(stop), _) => JobError::Stopped(stop),
-                (None, RigError::Interlock(m)) => {
-                    JobError::Stopped(super::guard::Stop::Interlock(m))
-                }
-                (None, source) => JobError::Failed(source.to_string()),
-            }),
+            Err(ScanError::Rig { source, .. }) => {
+                Err(match (factory.rigs.maker().stopped(), source) {
+                    (Some(stop), _) => JobError::Stopped(stop),
+                    (None, RigError::Interlock(m)) => {
+                        JobError::Stopped(super::guard::Stop::Interlock(m))
+                    }
+                    (None, source) => JobError::Failed(source.to_string()),
+                })
+            }
             Err(ScanError::Stopped) => Err(JobError::Failed("scan stopped".into())),
             Err(e) => Err(JobError::Failed(e.to_string())),
         }
@@ -96,28 +97,17 @@ impl ScanProtocol {
 }
 
 struct Factory {
-    maker: SimMaker,
-    seed: u64,
-    limits: Limits,
+    rigs: SimRigs,
 }
 
 impl RigFactory for Factory {
-    type Rig = ShakerRig<PsychometricRig>;
+    type Rig = BackendRig;
     fn limits(&self) -> Limits {
-        self.limits
+        self.rigs.limits()
     }
     fn make(&self, freq_hz: f64) -> Result<Self::Rig, RigError> {
-        let sh = self
-            .maker
-            .make()
-            .map_err(|e| RigError::Simulation(e.to_string()))?;
-        let layer = PsychometricRig::paper_like(self.seed ^ (freq_hz.to_bits() >> 3));
-        Ok(ShakerRig::new(
-            sh,
-            layer,
-            self.limits,
-            self.maker.sink().clone(),
-        ))
+        // Seeds depend on the frequency only (as the CLI's `SimRigFactory`).
+        self.rigs.make((freq_hz * 1000.0).round() as u64, None)
     }
 }
 

@@ -5,6 +5,10 @@
 //! and the last beat is older than the deadline it trips: it records why, calls the backend's kill
 //! switch (which sets the drive to 0 on the instrument without waiting for the control task) and
 //! leaves the tripped flag set so the guard refuses to drive again until the run ends.
+//!
+//! On the simulated backend the bead layer is computed on the control thread between control
+//! updates while the shaker's virtual clock stands still: that time is the simulated world's,
+//! not the control task's, so [`Heartbeat::world_begin`] / [`Heartbeat::world_end`] leave it out.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -19,6 +23,8 @@ pub struct Heartbeat {
     last_beat_ns: AtomicU64,
     drive_on: AtomicBool,
     tripped: AtomicBool,
+    /// The simulated world is being computed (virtual time stands still).
+    world: AtomicBool,
     deadline_ns: AtomicU64,
     trips: AtomicU64,
     reason: Mutex<String>,
@@ -41,6 +47,7 @@ impl Heartbeat {
             last_beat_ns: AtomicU64::new(0),
             drive_on: AtomicBool::new(false),
             tripped: AtomicBool::new(false),
+            world: AtomicBool::new(false),
             deadline_ns: AtomicU64::new(deadline.as_nanos() as u64),
             trips: AtomicU64::new(0),
             reason: Mutex::new(String::new()),
@@ -55,6 +62,17 @@ impl Heartbeat {
     /// Called by the control task at every update.
     pub fn beat(&self) {
         self.last_beat_ns.store(self.now_ns(), Ordering::Release);
+    }
+
+    /// The simulated world (the bead layer) is computed from now on: no deadline meanwhile.
+    pub fn world_begin(&self) {
+        self.world.store(true, Ordering::Release);
+    }
+
+    /// The world caught up: the deadline runs again from now.
+    pub fn world_end(&self) {
+        self.beat();
+        self.world.store(false, Ordering::Release);
     }
 
     pub fn set_drive_on(&self, on: bool) {
@@ -89,6 +107,7 @@ impl Heartbeat {
         }
         self.tripped.store(false, Ordering::Release);
         self.drive_on.store(false, Ordering::Release);
+        self.world.store(false, Ordering::Release);
         self.beat();
     }
 
@@ -112,7 +131,10 @@ impl Heartbeat {
 
     /// One watchdog check; returns true if it tripped now.
     pub fn check(&self) -> bool {
-        if !self.drive_on.load(Ordering::Acquire) || self.tripped() {
+        if !self.drive_on.load(Ordering::Acquire)
+            || self.tripped()
+            || self.world.load(Ordering::Acquire)
+        {
             return false;
         }
         let now = self.now_ns();
@@ -189,5 +211,19 @@ mod tests {
         assert!(hb.tripped());
         assert!(hb.trip_reason().contains("deadline"));
         assert!(!hb.check(), "trips once");
+    }
+
+    #[test]
+    fn time_spent_computing_the_simulated_world_is_not_a_missed_deadline() {
+        let hb = Heartbeat::new(Duration::from_millis(20));
+        hb.arm(None);
+        hb.set_drive_on(true);
+        hb.world_begin();
+        std::thread::sleep(Duration::from_millis(40));
+        assert!(!hb.check(), "world time is excluded");
+        hb.world_end();
+        assert!(!hb.check(), "the deadline restarts at world_end");
+        std::thread::sleep(Duration::from_millis(40));
+        assert!(hb.check(), "a stall after the world caught up still trips");
     }
 }
