@@ -682,3 +682,157 @@ fn an_interlock_can_pause_the_run_which_then_redoes_only_the_cut_trial() {
     assert_eq!(starts, [0, 1, 1], "trial 1 cut and redone, trial 0 not");
     assert_eq!(done, [0, 1]);
 }
+
+/// A free loopback TCP port (bound, then released for the daemon).
+fn free_port() -> u16 {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    l.local_addr().unwrap().port()
+}
+
+/// Starts `shaker daemon --config cfg` and waits for it to exit (it must, within 20 s).
+fn daemon_exits(cfg: &std::path::Path) -> std::process::Output {
+    let mut child = shaker()
+        .arg("daemon")
+        .arg("--config")
+        .arg(cfg)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if t0.elapsed() > Duration::from_secs(20) {
+            let _ = child.kill();
+            panic!("the daemon kept running");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+#[test]
+fn the_loopback_tcp_listener_serves_the_api_and_other_addresses_are_refused() {
+    use std::io::{BufRead, BufReader, Write};
+    let port = free_port();
+    let d = Daemon::start(&format!("[socket]\ntcp = \"127.0.0.1:{port}\"\n"));
+    let tcp = std::net::TcpStream::connect(("127.0.0.1", port)).unwrap();
+    tcp.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    let mut reader = BufReader::new(tcp.try_clone().unwrap());
+    let mut writer = tcp;
+    let mut call = |req: Value| -> Value {
+        let mut line = serde_json::to_vec(&req).unwrap();
+        line.push(b'\n');
+        writer.write_all(&line).unwrap();
+        let mut reply = String::new();
+        reader.read_line(&mut reply).unwrap();
+        serde_json::from_str(&reply).unwrap()
+    };
+    let st = call(json!({"method": "status"}));
+    assert_eq!(st["success"], true, "{st}");
+    assert_eq!(st["manager_state"], "idle");
+    // Submit and run over TCP; malformed input gets an error reply there too.
+    let r = call(json!({"method": "queue_item_add",
+        "params": {"item": {"protocol_text": hold_protocol(2, 0.5), "seed": 2}}}));
+    assert_eq!(r["success"], true, "{r}");
+    let uid = r["item"]["uid"].as_str().unwrap().to_string();
+    let bad = call(json!({"method": "no_such_method"}));
+    assert_eq!(bad["success"], false);
+    assert_eq!(call(json!({"method": "queue_start"}))["success"], true);
+    let t0 = std::time::Instant::now();
+    let entry = loop {
+        let h = call(json!({"method": "history_get"}));
+        if let Some(e) = h["items"].as_array().and_then(|a| a.first()) {
+            break e.clone();
+        }
+        assert!(t0.elapsed() < LONG, "run never finished");
+        std::thread::sleep(Duration::from_millis(25));
+    };
+    assert_eq!(entry["uid"], uid.as_str());
+    assert_eq!(entry["outcome"], "completed", "{entry}");
+    // The unix socket sees the same daemon.
+    assert_eq!(d.call("status", Value::Null)["history_counter"], 1);
+
+    // Non-loopback addresses: refused at start with the file, the field and why.
+    for addr in [
+        "0.0.0.0:7878",
+        "192.168.1.5:7878",
+        "[::]:7878",
+        "localhost:7878",
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = dir.path().join("shaker.toml");
+        std::fs::write(
+            &cfg,
+            format!("data_dir = \"data\"\n[socket]\ntcp = \"{addr}\"\n"),
+        )
+        .unwrap();
+        let out = daemon_exits(&cfg);
+        assert!(!out.status.success(), "{addr} accepted");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("shaker.toml") && err.contains("socket.tcp") && err.contains(addr),
+            "{addr}: {err}"
+        );
+        if addr != "localhost:7878" {
+            assert!(err.contains("not a loopback address"), "{err}");
+        }
+        assert!(!dir.path().join("data").join("shaker.sock").exists());
+    }
+}
+
+#[test]
+fn a_second_daemon_on_the_same_socket_or_data_dir_is_refused_and_the_first_runs_on() {
+    // The first daemon runs a paced hold while the others try to start.
+    let (d, uid, mut ev) = start_paced_hold("pace_factor = 4.0\n", 2, 1.0);
+    ev.until(LONG, |e| e["event"] == "run_started");
+    let journal_before = journal(&d).len();
+
+    // The same config: the data dir is locked.
+    let out = daemon_exits(&d.config_path());
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    let pid = d.child.as_ref().unwrap().id();
+    assert!(
+        err.contains(&format!(
+            "another shaker daemon (pid {pid}) is running on the data dir"
+        )),
+        "{err}"
+    );
+
+    // Another data dir, the same socket: refused, the socket left alone.
+    let other = tempfile::tempdir().unwrap();
+    let cfg = other.path().join("shaker.toml");
+    std::fs::write(
+        &cfg,
+        format!("data_dir = \"data\"\n[socket]\npath = {:?}\n", d.socket()),
+    )
+    .unwrap();
+    let out = daemon_exits(&cfg);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("another shaker daemon is listening on") && err.contains("shaker.sock"),
+        "{err}"
+    );
+    // Nothing of the refused daemons' in the first one's journal (they never replayed or
+    // closed its running attempt), and its socket still answers.
+    assert!(d.socket().exists());
+    let st = d.call("status", Value::Null);
+    assert_eq!(st["manager_state"], "running", "{st}");
+    let ended_early = journal(&d)[journal_before..]
+        .iter()
+        .any(|r| r["rec"] == "run_end");
+    assert!(
+        !ended_early,
+        "the running attempt was not closed by another daemon"
+    );
+    let h = d.wait_history(&uid, LONG);
+    assert_eq!(h["outcome"], "completed", "{h}");
+    assert_eq!(
+        d.call("history_get", Value::Null)["items"]
+            .as_array()
+            .unwrap()
+            .len(),
+        1
+    );
+}

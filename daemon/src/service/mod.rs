@@ -152,7 +152,7 @@ impl Shared {
                 json!({"success": true, "msg": "", "items": s.history,
                     "history_counter": s.history_counter})
             }
-            Request::QueueItemAdd { item } => self.queue_add(item),
+            Request::QueueItemAdd { item } => self.queue_add(item).await,
             Request::QueueItemRemove { uid } => self.queue_remove(&uid),
             Request::QueueItemMove { uid, pos } => self.queue_move(&uid, pos),
             Request::QueueStart => {
@@ -284,15 +284,26 @@ impl Shared {
         })
     }
 
-    fn queue_add(&self, new: api::NewItem) -> Value {
-        let protocol = match job::Protocol::parse(&new.protocol_text, new.protocol_path.as_deref())
-        {
-            Ok(p) => p,
-            Err(e) => return fail(format!("protocol refused: {e}")),
+    async fn queue_add(&self, new: api::NewItem) -> Value {
+        // Parsing and the limit check (for a script: the full dry run, up to seconds) run on
+        // the blocking pool, so a slow check never holds a reactor thread that status, abort
+        // and e-stop requests need.
+        let (text, path, safety) = (
+            new.protocol_text.clone(),
+            new.protocol_path.clone(),
+            self.config.safety.clone(),
+        );
+        let checked = tokio::task::spawn_blocking(move || {
+            let protocol = job::Protocol::parse(&text, path.as_deref())?;
+            protocol.check_limits(&safety)?;
+            Ok::<_, String>(protocol.kind())
+        })
+        .await;
+        let kind = match checked {
+            Ok(Ok(kind)) => kind,
+            Ok(Err(e)) => return fail(format!("protocol refused: {e}")),
+            Err(e) => return fail(format!("protocol check failed: {e}")),
         };
-        if let Err(e) = protocol.check_limits(&self.config.safety) {
-            return fail(format!("protocol refused: {e}"));
-        }
         let item = QueueItem {
             uid: self.new_uid(),
             name: new.name.unwrap_or_else(|| {
@@ -300,7 +311,7 @@ impl Shared {
                     .as_deref()
                     .and_then(|p| std::path::Path::new(p).file_stem())
                     .map(|s| s.to_string_lossy().into_owned())
-                    .unwrap_or_else(|| protocol.kind().into())
+                    .unwrap_or_else(|| kind.into())
             }),
             protocol_text: new.protocol_text,
             protocol_path: new.protocol_path,
@@ -574,7 +585,8 @@ fn bind_unix(path: &std::path::Path, mode: u32) -> Result<tokio::net::UnixListen
         }
         if std::os::unix::net::UnixStream::connect(path).is_ok() {
             return Err(ServiceError::Other(format!(
-                "another daemon is listening on {}",
+                "another shaker daemon is listening on {}; refusing to start (its socket is left \
+                 alone)",
                 path.display()
             )));
         }
@@ -602,7 +614,29 @@ async fn daemon_main(config: Config, config_text: String) -> Result<(), ServiceE
     std::fs::create_dir_all(config.runs_dir())
         .map_err(io(format!("creating {}", config.runs_dir().display())))?;
 
-    // Safety first: before anything else, the drive is forced off.
+    // One daemon per data dir (the journal has one writer) and per socket: a second one is
+    // refused before it touches the journal, the instruments or the first one's socket.
+    let _lock = lock_data_dir(&config.data_dir)?;
+    let mode = config
+        .socket_mode()
+        .map_err(|m| ServiceError::Other(format!("socket.mode: {m}")))?;
+    let socket_path = config.socket_path();
+    if let Some(dir) = socket_path.parent() {
+        std::fs::create_dir_all(dir).map_err(io(format!("creating {}", dir.display())))?;
+    }
+    let unix = bind_unix(&socket_path, mode)?;
+    // Ours from here: removed when the daemon ends, however it ends.
+    let _socket_file = SocketFile(socket_path.clone());
+    let tcp = match &config.socket.tcp {
+        Some(addr) => Some(
+            tokio::net::TcpListener::bind(addr)
+                .await
+                .map_err(io(format!("binding {addr}")))?,
+        ),
+        None => None,
+    };
+
+    // Safety first: before anything else moves, the drive is forced off.
     runner::force_drive_off(&config).map_err(ServiceError::Other)?;
 
     let replayed = Journal::replay(&config.journal_path())?;
@@ -619,23 +653,6 @@ async fn daemon_main(config: Config, config_text: String) -> Result<(), ServiceE
                 .append(&Record::RunEnd { entry: h.clone() })?;
         }
     }
-
-    let mode = config
-        .socket_mode()
-        .map_err(|m| ServiceError::Other(format!("socket.mode: {m}")))?;
-    let socket_path = config.socket_path();
-    if let Some(dir) = socket_path.parent() {
-        std::fs::create_dir_all(dir).map_err(io(format!("creating {}", dir.display())))?;
-    }
-    let unix = bind_unix(&socket_path, mode)?;
-    let tcp = match &config.socket.tcp {
-        Some(addr) => Some(
-            tokio::net::TcpListener::bind(addr)
-                .await
-                .map_err(io(format!("binding {addr}")))?,
-        ),
-        None => None,
-    };
 
     let heartbeat = Arc::new(Heartbeat::new(Duration::from_millis(
         config.safety.watchdog_ms,
@@ -769,8 +786,52 @@ async fn daemon_main(config: Config, config_text: String) -> Result<(), ServiceE
     let _ = tokio::task::spawn_blocking(move || recorder.join()).await;
     wd_stop.store(true, Ordering::SeqCst);
     let _ = wd.join();
-    let _ = std::fs::remove_file(&socket_path);
     Ok(())
+}
+
+/// The daemon's socket file, removed when dropped.
+struct SocketFile(std::path::PathBuf);
+
+impl Drop for SocketFile {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
+
+/// Takes the data dir's lock (`daemon.lock`, held until the process ends: the kernel releases
+/// it even after kill -9) and writes our pid into it.
+fn lock_data_dir(dir: &std::path::Path) -> Result<std::fs::File, ServiceError> {
+    use std::io::{Read, Seek, Write};
+    let path = dir.join("daemon.lock");
+    let mut f = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(&path)
+        .map_err(io(format!("opening {}", path.display())))?;
+    match f.try_lock() {
+        Ok(()) => {}
+        Err(std::fs::TryLockError::WouldBlock) => {
+            let mut pid = String::new();
+            let _ = f.read_to_string(&mut pid);
+            return Err(ServiceError::Other(format!(
+                "another shaker daemon (pid {}) is running on the data dir {}; refusing to start",
+                pid.trim(),
+                dir.display()
+            )));
+        }
+        Err(std::fs::TryLockError::Error(e)) => {
+            return Err(io(format!("locking {}", path.display()))(e));
+        }
+    }
+    let write = f
+        .set_len(0)
+        .and_then(|()| f.rewind())
+        .and_then(|()| writeln!(f, "{}", std::process::id()))
+        .and_then(|()| f.flush());
+    write.map_err(io(format!("writing {}", path.display())))?;
+    Ok(f)
 }
 
 async fn refuse(mut stream: tokio::net::UnixStream, msg: &str) {
