@@ -20,6 +20,7 @@ use shaker_protocols::script::{
     BackendError, RigBackend, Script, ScriptConfig, ScriptErrorKind, ScriptStep, StepBackend,
     StepOutcome, TrialRecipe, limits_from,
 };
+use shaker_protocols::steps::OutcomeRule;
 
 use crate::service::guard::{RunFlags, Stop};
 use crate::service::job::{JobError, RunCtx};
@@ -77,7 +78,7 @@ impl ScriptProtocol {
             .make(0, None)
             .map_err(|e| JobError::Failed(e.to_string()))?;
         let mut n = 0u64;
-        let backend = RigBackend::new(rig, TrialRecipe::default()).with_coverage(move |c| {
+        let backend = RigBackend::new(rig, recipe(&ctx.config.script)).with_coverage(move |c| {
             // A new layer at the new coverage (the synthetic layer has none: a new seed) on a
             // new shaker.
             n += 1;
@@ -124,6 +125,36 @@ impl ScriptProtocol {
                 })
             }
         }
+    }
+}
+
+/// The searches' trial recipe from the config.
+fn recipe(c: &crate::service::config::ScriptSearchConfig) -> TrialRecipe {
+    let d = TrialRecipe::default();
+    TrialRecipe {
+        ci95_width_g: c.ci95_width_g,
+        max_trials: c.max_trials,
+        settle_s: c.settle_s,
+        a_l_rule: match d.a_l_rule {
+            OutcomeRule::GasPersists {
+                gas_fraction,
+                min_gas_fraction,
+                ..
+            } => OutcomeRule::GasPersists {
+                persist_s: c.a_l_persist_s,
+                gas_fraction,
+                min_gas_fraction,
+            },
+            other => other,
+        },
+        a_c_rule: match d.a_c_rule {
+            OutcomeRule::SpontaneousMelt { gas_fraction, .. } => OutcomeRule::SpontaneousMelt {
+                window_s: c.a_c_window_s,
+                gas_fraction,
+            },
+            other => other,
+        },
+        ..d
     }
 }
 

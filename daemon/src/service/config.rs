@@ -44,6 +44,38 @@ pub struct Config {
     pub safety: SafetyConfig,
     /// Recording options.
     pub recorder: RecorderConfig,
+    /// How a script's `find_a_l` / `find_a_c` searches make their trials.
+    pub script: ScriptSearchConfig,
+}
+
+/// The search recipe of protocol scripts (a scan file states its own; a script's searches use
+/// these). Defaults are the paper's: a_l trials watch 60 s for the gas to persist, a_c trials
+/// 120 s for a spontaneous melt, each search runs until its 95 % interval is ≤ 0.01 g.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ScriptSearchConfig {
+    /// A search stops when its 95 % interval is this narrow, g ...
+    pub ci95_width_g: f64,
+    /// ... or after this many trials.
+    pub max_trials: usize,
+    /// How long an a_l trial watches whether the perturbed gas persists, s.
+    pub a_l_persist_s: f64,
+    /// How long an a_c trial waits for a spontaneous melt, s.
+    pub a_c_window_s: f64,
+    /// Settling time at Γ before a trial's kick or watch, s.
+    pub settle_s: f64,
+}
+
+impl Default for ScriptSearchConfig {
+    fn default() -> Self {
+        Self {
+            ci95_width_g: 0.01,
+            max_trials: 40,
+            a_l_persist_s: 60.0,
+            a_c_window_s: 120.0,
+            settle_s: 2.0,
+        }
+    }
 }
 
 impl Default for Config {
@@ -54,6 +86,7 @@ impl Default for Config {
             data_dir: PathBuf::from("shaker-data"),
             safety: SafetyConfig::default(),
             recorder: RecorderConfig::default(),
+            script: ScriptSearchConfig::default(),
         }
     }
 }
@@ -369,6 +402,22 @@ impl Config {
                 "recorder.frame_rate_hz",
                 format!("must be in [0, 60] frames/s, got {}", r.frame_rate_hz),
             ));
+        }
+        let sc = &self.script;
+        for (field, v) in [
+            ("script.ci95_width_g", sc.ci95_width_g),
+            ("script.a_l_persist_s", sc.a_l_persist_s),
+            ("script.a_c_window_s", sc.a_c_window_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(bad(field, format!("must be > 0, got {v}")));
+            }
+        }
+        if !(sc.settle_s.is_finite() && sc.settle_s >= 0.0) {
+            return Err(bad("script.settle_s", "must be ≥ 0".into()));
+        }
+        if !(1..=1000).contains(&sc.max_trials) {
+            return Err(bad("script.max_trials", "must be in 1..=1000".into()));
         }
         if !(16..=4096).contains(&r.frame_px) {
             return Err(bad(

@@ -607,7 +607,10 @@ pub fn run_daemon(config: Config, config_text: String) -> Result<(), ServiceErro
         .thread_name("shaker-api")
         .build()
         .map_err(io("starting the tokio runtime"))?;
-    rt.block_on(daemon_main(config, config_text))
+    let res = rt.block_on(daemon_main(config, config_text));
+    // A control thread that did not stop (see SHUTDOWN_WAIT) must not hold the exit.
+    rt.shutdown_timeout(Duration::from_secs(1));
+    res
 }
 
 async fn daemon_main(config: Config, config_text: String) -> Result<(), ServiceError> {
@@ -694,7 +697,7 @@ async fn daemon_main(config: Config, config_text: String) -> Result<(), ServiceE
         }),
         journal,
         flags: flags.clone(),
-        heartbeat,
+        heartbeat: heartbeat.clone(),
         events,
         runner: Mutex::new(run_tx.clone()),
         wake: Notify::new(),
@@ -778,16 +781,36 @@ async fn daemon_main(config: Config, config_text: String) -> Result<(), ServiceE
     let _ = run_tx.send(RunnerCmd::Exit);
     drop(run_tx);
     *shared.runner.lock().unwrap_or_else(|p| p.into_inner()) = std::sync::mpsc::channel().0;
-    let _ = tokio::task::spawn_blocking(move || runner.join()).await;
-    // The control thread is gone, so the hub's channel closes once it has applied the last events
-    // (the run's end is journaled there).
-    let _ = hub.await;
+    // The control thread stops at its next control update. One stuck in the simulated world
+    // never gets there: after SHUTDOWN_WAIT the drive is set to 0 out of band and the daemon
+    // exits without it (its run stays open in the journal and resumes as after a crash).
+    let joined = tokio::time::timeout(
+        SHUTDOWN_WAIT,
+        tokio::task::spawn_blocking(move || runner.join()),
+    )
+    .await;
+    if joined.is_ok() {
+        // The control thread is gone, so the hub's channel closes once it has applied the last
+        // events (the run's end is journaled there).
+        let _ = hub.await;
+    } else {
+        let reached = heartbeat.kill_now();
+        tracing::error!(
+            reached,
+            "the control thread did not stop within {SHUTDOWN_WAIT:?}; drive set to 0 out of \
+             band, exiting without it"
+        );
+        hub.abort();
+    }
     let _ = rec_tx.send(RecMsg::Shutdown);
     let _ = tokio::task::spawn_blocking(move || recorder.join()).await;
     wd_stop.store(true, Ordering::SeqCst);
     let _ = wd.join();
     Ok(())
 }
+
+/// How long shutdown waits for the control thread.
+const SHUTDOWN_WAIT: Duration = Duration::from_secs(10);
 
 /// The daemon's socket file, removed when dropped.
 struct SocketFile(std::path::PathBuf);

@@ -8,11 +8,16 @@
 //!
 //! On the simulated backend the bead layer is computed on the control thread between control
 //! updates while the shaker's virtual clock stands still: that time is the simulated world's,
-//! not the control task's, so [`Heartbeat::world_begin`] / [`Heartbeat::world_end`] leave it out.
+//! not the control task's, so [`Heartbeat::world_begin`] / [`Heartbeat::world_end`] leave it out
+//! of the deadline. A world that does not catch up within [`WORLD_DEADLINE`] (a simulation that
+//! no longer advances) trips the watchdog all the same, naming the layer.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+
+/// The longest the simulated world may take for one control update's worth of virtual time.
+pub const WORLD_DEADLINE: Duration = Duration::from_secs(20);
 
 /// A kill switch: drive to 0 out of band. Returns whether it reached the instrument.
 pub type KillSwitch = Box<dyn Fn() -> bool + Send>;
@@ -131,25 +136,35 @@ impl Heartbeat {
 
     /// One watchdog check; returns true if it tripped now.
     pub fn check(&self) -> bool {
-        if !self.drive_on.load(Ordering::Acquire)
-            || self.tripped()
-            || self.world.load(Ordering::Acquire)
-        {
+        if !self.drive_on.load(Ordering::Acquire) || self.tripped() {
             return false;
         }
         let now = self.now_ns();
         let last = self.last_beat_ns.load(Ordering::Acquire);
-        let deadline = self.deadline_ns.load(Ordering::Relaxed);
+        let world = self.world.load(Ordering::Acquire);
+        let deadline = if world {
+            WORLD_DEADLINE.as_nanos() as u64
+        } else {
+            self.deadline_ns.load(Ordering::Relaxed)
+        };
         let late = now.saturating_sub(last);
         if late <= deadline {
             return false;
         }
         if let Ok(mut r) = self.reason.lock() {
-            *r = format!(
-                "control task missed its deadline: no update for {:.0} ms (deadline {:.0} ms)",
-                late as f64 / 1e6,
-                deadline as f64 / 1e6
-            );
+            *r = if world {
+                format!(
+                    "the simulated bead layer did not catch up with the shaker within {:.0} s \
+                     (a stuck simulation)",
+                    late as f64 / 1e9
+                )
+            } else {
+                format!(
+                    "control task missed its deadline: no update for {:.0} ms (deadline {:.0} ms)",
+                    late as f64 / 1e6,
+                    deadline as f64 / 1e6
+                )
+            };
         }
         self.tripped.store(true, Ordering::Release);
         self.trips.fetch_add(1, Ordering::Relaxed);
