@@ -274,6 +274,14 @@ impl<S: DriveSource + Accelerometer> GuardedShaker<S> {
         self.update
     }
 
+    /// Lets `dt_s` pass on the instruments without reading the accelerometer (the simulator's
+    /// idle, drive off); paced like blocks, so a paced run's wall time follows virtual time.
+    pub fn idle(&mut self, dt_s: f64, clock: impl FnOnce(&mut S, f64) -> f64) {
+        let t = self.with_inner(|s| clock(s, dt_s)).unwrap_or(self.t_end_s);
+        let _ = self.pace(t);
+        self.heartbeat.beat();
+    }
+
     /// Drive to 0 and output off on the instrument itself (not through the loop).
     pub fn force_off(&mut self) {
         let _ = self.with_inner(|s| {
@@ -417,6 +425,14 @@ impl<S: DriveSource + Accelerometer> DriveSource for GuardedShaker<S> {
     fn set_output(&mut self, on: bool) -> Result<(), Self::Error> {
         if on && self.stopped.is_some() {
             return Err(self.err());
+        }
+        if on
+            && !self.output_on
+            && let Some((_, _, t0)) = &mut self.pacing
+        {
+            // A new drive starts a new schedule: lateness from a pause or from simulation time
+            // with the drive off is not made up by racing ahead.
+            *t0 = f64::NAN;
         }
         self.with_inner(|s| s.set_output(on))?
             .map_err(|e| BasicError::new(e.kind(), e.to_string()))?;

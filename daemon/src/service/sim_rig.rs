@@ -40,7 +40,10 @@ impl SimPlant for GuardedShaker<SimInstruments> {
             .unwrap_or_else(|_| GuardedShaker::time_s(self))
     }
     fn advance(&mut self, dt_s: f64) {
-        let _ = self.with_inner(|s| s.advance(dt_s));
+        self.idle(dt_s, |s, dt| {
+            s.advance(dt);
+            s.time_s()
+        });
     }
     fn set_block_len(&mut self, block_len: usize) {
         let _ = self.with_inner(|s| s.set_block_len(block_len));
