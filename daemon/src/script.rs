@@ -6,7 +6,8 @@
 //! is refused before the drive moves, naming its line. It then runs on the same rig as a scan
 //! ([`crate::service::sim_rig`]: by default the simulated bead layer on the guarded simulated
 //! shaker; `set_coverage` rebuilds the layer at the new coverage), every step checked again
-//! before it is taken. The safe points are a scan's: before each
+//! before it is taken. The searches' trial recipe (`find_a_l` / `find_a_c`: 95 % interval, trial
+//! budget, windows) comes from the config's `[script]` section. The safe points are a scan's: before each
 //! quench and each search trial, where pauses land and aborts stop the run. The script text is
 //! recorded verbatim in the run's MCAP metadata (`protocol`), like any protocol file.
 //!

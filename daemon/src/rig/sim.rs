@@ -739,6 +739,41 @@ mod tests {
     }
 
     #[test]
+    fn the_layer_hook_sees_every_update_each_idle_interval_and_each_new_layer() {
+        use std::sync::Mutex;
+        let seen: Arc<Mutex<Vec<(f64, bool)>>> = Arc::default();
+        let mut r = rig();
+        let s = seen.clone();
+        r.set_layer_hook(
+            0.5,
+            Box::new(move |l: &Toy, t, replaced| {
+                s.lock().unwrap().push((t, replaced));
+                // The layer has caught up with the rig's clock when the hook sees it.
+                assert!(l.t > 0.0 || t == 0.0);
+            }),
+        );
+        // Drive off: 2 s in pieces of at most 0.5 s.
+        r.advance(2.0).unwrap();
+        assert_eq!(seen.lock().unwrap().len(), 4);
+        r.quench(&Quench::paper(80.0)).unwrap();
+        assert!(seen.lock().unwrap().iter().any(|&(_, replaced)| replaced));
+        // Drive on: once per control update (50 ms blocks).
+        r.set_drive(80.0, 0.5).unwrap();
+        let before = seen.lock().unwrap().len();
+        r.advance(1.0).unwrap();
+        let n = seen.lock().unwrap().len() - before;
+        assert!(
+            (19..=21).contains(&n),
+            "{n} hook calls in 1 s of 50 ms updates"
+        );
+        let v = seen.lock().unwrap();
+        assert!(
+            v.windows(2).all(|w| w[1].0 >= w[0].0),
+            "rig time never goes back"
+        );
+    }
+
+    #[test]
     fn quenches_reuse_snapshots_and_keep_lab_time() {
         let mut r = rig();
         let q = Quench::paper(80.0);

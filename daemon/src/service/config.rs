@@ -492,6 +492,55 @@ mod tests {
     }
 
     #[test]
+    fn the_layer_and_the_scene_are_checked_at_load() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("shaker.toml");
+        // Default: the bead layer on the built-in scene, which must parse.
+        std::fs::write(&path, "").unwrap();
+        let c = Config::from_file(&path).unwrap();
+        let BackendConfig::Sim(sim) = &c.backend else {
+            panic!("not the sim backend")
+        };
+        assert_eq!(sim.layer, LayerKind::Beads);
+        assert!(sim.load_scene().unwrap().bead_count() > 1000);
+        // A scene path is relative to the config file; a missing one is refused at load.
+        std::fs::write(&path, "[backend]\nkind = \"sim\"\nscene = \"nope.toml\"\n").unwrap();
+        let e = Config::from_file(&path).unwrap_err().to_string();
+        assert!(
+            e.contains("backend.scene") && e.contains("nope.toml"),
+            "{e}"
+        );
+        // ... unless the layer is the synthetic one, which has no scene.
+        std::fs::write(
+            &path,
+            "[backend]\nkind = \"sim\"\nlayer = \"synthetic\"\nscene = \"nope.toml\"\n",
+        )
+        .unwrap();
+        assert!(Config::from_file(&path).is_ok());
+        std::fs::write(dir.path().join("bad.toml"), "[beads]\ncoverage = 2.0\n").unwrap();
+        std::fs::write(&path, "[backend]\nkind = \"sim\"\nscene = \"bad.toml\"\n").unwrap();
+        let e = Config::from_file(&path).unwrap_err().to_string();
+        assert!(e.contains("beads.coverage"), "{e}");
+        for (text, field) in [
+            ("[recorder]\nframe_px = 8\n", "recorder.frame_px"),
+            (
+                "[recorder]\nframe_rate_hz = 100.0\n",
+                "recorder.frame_rate_hz",
+            ),
+            ("[script]\nmax_trials = 0\n", "script.max_trials"),
+            (
+                "[backend]\nkind = \"sim\"\nsnapshots = 0\n",
+                "backend.snapshots",
+            ),
+        ] {
+            let e = Config::from_toml_str(text, Path::new("s.toml"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(field), "{text}: {e}");
+        }
+    }
+
+    #[test]
     fn speed_and_backend_parse() {
         let c = Config::from_toml_str(
             "[backend]\nkind = \"sim\"\nspeed = \"realtime\"\npace_factor = 4.0\nseed = 9\n",
