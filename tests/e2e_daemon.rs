@@ -836,3 +836,68 @@ fn a_second_daemon_on_the_same_socket_or_data_dir_is_refused_and_the_first_runs_
         1
     );
 }
+
+#[test]
+fn on_the_bead_layer_estop_and_the_watchdog_act_through_the_rigs_own_loop() {
+    // A scan on the simulated bead layer (the simulated rig's own control loop on the guarded
+    // shaker), paced so the requests land while a trial holds Γ.
+    for (request, kind, reason) in [
+        ("estop", "estop", "e-stop"),
+        ("stall_control", "watchdog", "missed its deadline"),
+    ] {
+        let mut d = Daemon::start(&format!(
+            "[backend]\nkind = \"sim\"\nspeed = \"realtime\"\npace_factor = 2.0\n{}\
+             [recorder]\nframe_px = 64\n[safety]\nwatchdog_ms = 150\nallow_fault_injection = true\n",
+            tiny_scene()
+        ));
+        let uid = d.submit(SMALL_SCAN, 3);
+        let mut ev = Events::subscribe(&d);
+        assert_eq!(d.call("queue_start", Value::Null)["success"], true);
+        ev.until(LONG, |e| e["event"] == "step" && e["step"] == "observe");
+        let last = ev.until(LONG, |e| {
+            e["event"] == "control" && e["drive_volts"].as_f64() > Some(0.1)
+        });
+        let last_update = last["update"].as_u64().unwrap();
+        let mark = ev.seen.len();
+        let r = if request == "estop" {
+            d.call("estop", Value::Null)
+        } else {
+            d.call(
+                "inject_fault",
+                json!({"fault": {"kind": "stall_control", "ms": 600}}),
+            )
+        };
+        assert_eq!(r["success"], true, "{r}");
+        let stop = ev.until(LONG, |e| e["event"] == "safety" && e["kind"] == kind);
+        let stop_update = stop["update"].as_u64().unwrap();
+        if request == "estop" {
+            // The update that stopped the drive is published right after the safety event.
+            ev.until(LONG, |e| {
+                e["event"] == "control" && e["update"] == stop_update
+            });
+        }
+        let e = d.wait_history(&uid, LONG);
+        assert_eq!(e["outcome"], "aborted", "{e}");
+        assert!(e["reason"].as_str().unwrap().contains(reason), "{e}");
+        if request == "estop" {
+            // Drive 0 at the first or second update after the request.
+            assert!(
+                stop_update <= last_update + 2,
+                "{stop_update} vs {last_update}"
+            );
+            let zero = control_after(&ev, mark)
+                .into_iter()
+                .find(|u| u["drive_volts"] == 0.0);
+            assert!(zero.is_some_and(|z| z["update"].as_u64() <= Some(last_update + 2)));
+        } else {
+            assert_eq!(d.call("status", Value::Null)["watchdog_trips"], 1);
+        }
+        let m = read_mcap(std::path::Path::new(e["recording"].as_str().unwrap()));
+        assert!(m.topics["/safety"].iter().any(|(_, v)| v["kind"] == kind));
+        let last_rec = &m.topics["/control"].last().unwrap().1;
+        assert_eq!(last_rec["drive_volts"], 0.0);
+        assert_eq!(last_rec["output_on"], false);
+        assert!(!m.topics["/camera/image"].is_empty());
+        assert!(d.terminate());
+    }
+}
