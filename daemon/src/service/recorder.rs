@@ -240,11 +240,13 @@ impl Recording {
                 moving,
             } => {
                 let d = *bead_diameter_m;
+                // Positions to 1 µm (a bead is 1.59 mm): a third fewer bytes per scene.
+                let um = |v: f64| (v * 1e6).round() / 1e6;
                 let spheres: Vec<Value> = positions_m
                     .iter()
                     .zip(moving.iter().chain(std::iter::repeat(&false)))
                     .map(|(p, &m)| {
-                        json!({"pose": {"position": {"x": p[0], "y": p[1], "z": p[2]},
+                        json!({"pose": {"position": {"x": um(p[0]), "y": um(p[1]), "z": um(p[2])},
                             "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
                             "size": {"x": d, "y": d, "z": d},
                             "color": if m { json!({"r": 1.0, "g": 0.3, "b": 0.1, "a": 1.0}) }

@@ -210,9 +210,15 @@ impl BeadRig {
             sh.target().set_gamma_g(0.0);
             sh.publish_drive_state(0.0);
             let update = sh.updates();
+            // The loop's own abort, or a drive the rig refused (limits): both switch off.
+            let kind = if reason.starts_with("control loop aborted") {
+                "loop_abort"
+            } else {
+                "interlock"
+            };
             self.sink.event(Event::Safety {
                 uid: Some(self.sink.uid().to_owned()),
-                kind: "loop_abort".into(),
+                kind: kind.into(),
                 reason: reason.clone(),
                 update: Some(update),
             });
