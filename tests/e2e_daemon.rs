@@ -841,13 +841,13 @@ fn a_second_daemon_on_the_same_socket_or_data_dir_is_refused_and_the_first_runs_
 fn on_the_bead_layer_estop_and_the_watchdog_act_through_the_rigs_own_loop() {
     // A scan on the simulated bead layer (the simulated rig's own control loop on the guarded
     // shaker), paced so the requests land while a trial holds Γ.
-    for (request, kind, reason) in [
-        ("estop", "estop", "e-stop"),
-        ("stall_control", "watchdog", "missed its deadline"),
+    for (request, kind, reason, watchdog_ms) in [
+        ("estop", "estop", "e-stop", 500),
+        ("stall_control", "watchdog", "missed its deadline", 150),
     ] {
         let mut d = Daemon::start(&format!(
             "[backend]\nkind = \"sim\"\nspeed = \"realtime\"\npace_factor = 2.0\n{}\
-             [recorder]\nframe_px = 64\n[safety]\nwatchdog_ms = 150\nallow_fault_injection = true\n",
+             [recorder]\nframe_px = 64\n[safety]\nwatchdog_ms = {watchdog_ms}\nallow_fault_injection = true\n",
             tiny_scene()
         ));
         let uid = d.submit(SMALL_SCAN, 3);

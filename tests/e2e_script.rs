@@ -486,16 +486,19 @@ fn a_slow_script_check_does_not_hold_the_api() {
         worst = worst.max(t0.elapsed());
         std::thread::sleep(Duration::from_millis(10));
     }
+    let mut quickest = Duration::MAX;
     for h in submits {
         let (r, took) = h.join().unwrap();
         assert_eq!(r["success"], true, "{r}");
-        assert!(
-            took > Duration::from_millis(300),
-            "the check was slow: {took:?}"
-        );
+        quickest = quickest.min(took);
     }
     assert!(
-        worst < Duration::from_millis(250),
-        "status took {worst:?} during the checks"
+        quickest > Duration::from_millis(300),
+        "the checks were slow: {quickest:?}"
+    );
+    // Held by a check, status would wait about as long as the check; it must not come close.
+    assert!(
+        worst < quickest / 3,
+        "status took {worst:?} during checks of {quickest:?}"
     );
 }
