@@ -369,7 +369,7 @@ fn a_pause_lands_at_a_safe_point_of_a_running_script_and_resume_carries_on() {
     let (_daemon, sock) = start_daemon_with(dir.path(), &cfg);
     // Three trials; the safe points are before each quench.
     let script = "set_freq_hz(80.0);\nfor i in 0..3 {\n  quench();\n  set_accel_g(0.9);\n  \
-                  wait_s(4);\n  record(\"moving_fraction\", observe().moving_fraction);\n}\n";
+                  wait_s(20);\n  record(\"moving_fraction\", observe().moving_fraction);\n}\n";
     let mut ev = std::os::unix::net::UnixStream::connect(&sock).unwrap();
     ev.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
     ev.write_all(b"{\"method\":\"subscribe\"}\n").unwrap();
