@@ -15,7 +15,11 @@ const LONG: Duration = Duration::from_secs(60);
 
 #[test]
 fn a_small_scan_completes_and_its_mcap_has_every_channel_and_the_provenance() {
-    let d = Daemon::start("[recorder]\nchunk_bytes = 16384\n");
+    // The default layer (the simulated beads), on the tiny scene; frames small and fast.
+    let d = Daemon::start(&format!(
+        "[backend]\nkind = \"sim\"\n{}[recorder]\nchunk_bytes = 16384\nframe_px = 128\n",
+        tiny_scene()
+    ));
     let scan = d.dir.path().join("small.toml");
     std::fs::write(&scan, SMALL_SCAN).unwrap();
     // The client commands, as a user types them.
@@ -97,15 +101,34 @@ fn a_small_scan_completes_and_its_mcap_has_every_channel_and_the_provenance() {
         );
         assert!(w[1].0 >= w[0].0, "log times monotonic");
     }
-    let at_quench: Vec<f64> = control
-        .iter()
-        .filter(|(_, v)| v["gamma_target_g"] == 2.0)
-        .map(|(_, v)| v["gamma_measured_g"].as_f64().unwrap())
-        .collect();
-    let settled = &at_quench[at_quench.len() / 2..];
-    let mean = settled.iter().sum::<f64>() / settled.len() as f64;
-    // The law holds 2 g to well within the ±10 % interlock band (measured by block lock-in).
-    assert!((mean - 2.0).abs() < 0.02, "quench Γ {mean}");
+    // Γ held: in every stretch of ≥ 2 s at one set point (a trial's hold), the second half's
+    // mean measured Γ (block lock-in) is within 1 % of it, far inside the ±10 % interlock band
+    // (the loop's settle band is 1 %; the block lock-in's own error is of order 1/(cycles per
+    // block) ≈ 0.25 % at 80 Hz).
+    let mut holds = 0;
+    let mut i = 0;
+    while i < control.len() {
+        let target = control[i].1["gamma_target_g"].as_f64().unwrap();
+        let mut j = i;
+        while j < control.len() && control[j].1["gamma_target_g"].as_f64() == Some(target) {
+            j += 1;
+        }
+        if target > 0.5 && j - i >= 40 {
+            let half = &control[(i + j) / 2..j];
+            let mean = half
+                .iter()
+                .map(|(_, v)| v["gamma_measured_g"].as_f64().unwrap())
+                .sum::<f64>()
+                / half.len() as f64;
+            assert!(
+                (mean - target).abs() < 0.01 * target,
+                "held {mean} g at {target} g"
+            );
+            holds += 1;
+        }
+        i = j;
+    }
+    assert!(holds >= n_trials, "{holds} holds for {n_trials} trials");
     // Raw blocks: 500 samples at 10 kS/s, as many as control updates.
     let accel = &m.topics["/accel"];
     assert_eq!(accel.len(), control.len());
@@ -137,11 +160,70 @@ fn a_small_scan_completes_and_its_mcap_has_every_channel_and_the_provenance() {
     assert!(m.topics["/camera/phase"][0].1["value"]["moving_fraction"].is_number());
     let res = &m.topics["/scan/results"];
     assert!(res.iter().any(|(_, v)| v["results"][0]["freq_hz"] == 80.0));
-    // A clean run has no safety actions. The synthetic layer has no picture: no camera frames,
-    // no 3-D scene (both channels are declared; they fill on a backend with a bead layer).
+    // The observations carry the layer's ground truth: bead counts and the true gas region.
+    let phase = &m.topics["/camera/phase"];
+    let beads = phase[0].1["value"]["beads"].as_u64().unwrap();
+    assert!((250..350).contains(&beads), "tiny scene: {beads} beads");
+    for (_, p) in phase {
+        let v = &p["value"];
+        let f = v["moving_beads"].as_f64().unwrap() / beads as f64;
+        assert!((f - v["moving_fraction"].as_f64().unwrap()).abs() < 1e-12);
+        assert!(v["true_gas"]["area_cm2"].as_f64().unwrap() >= 0.0);
+    }
+    assert!(
+        phase
+            .iter()
+            .any(|(_, p)| p["value"]["moving_beads"].as_u64() > Some(0)),
+        "some trial saw moving beads"
+    );
+    // A clean run has no safety actions.
     assert!(m.topics["/safety"].is_empty());
-    assert!(m.topics["/camera/image"].is_empty());
-    assert!(m.topics["/layer/scene"].is_empty());
+    // Camera frames of the simulated camera: mono8, the configured size, decodable.
+    let frames = &m.topics["/camera/image"];
+    assert!(frames.len() >= 10, "{} frames", frames.len());
+    for (t, f) in frames {
+        assert_eq!(
+            (f["width"].as_u64(), f["height"].as_u64()),
+            (Some(128), Some(128))
+        );
+        assert_eq!(f["encoding"], "mono8");
+        assert_eq!(f["step"], 128);
+        let data = decode_base64(f["data"].as_str().unwrap());
+        assert_eq!(data.len(), 128 * 128);
+        let ts = &f["timestamp"];
+        let stamp_ns = ts["sec"].as_u64().unwrap() * 1_000_000_000 + ts["nsec"].as_u64().unwrap();
+        assert!(stamp_ns.abs_diff(*t) < 1_000, "message time is the frame's");
+    }
+    // Frames at most 2 per virtual second (the default rate).
+    for w in frames.windows(2) {
+        assert!(
+            w[1].0 - w[0].0 >= 499_000_000,
+            "{} ns apart",
+            w[1].0 - w[0].0
+        );
+    }
+    // Beads show as highlights on the dark plate: some pixels far above the plate level.
+    let last = decode_base64(frames[frames.len() - 1].1["data"].as_str().unwrap());
+    assert!(last.iter().filter(|&&p| p > 100).count() > 100);
+    // The layer in 3-D: every bead a sphere of the bead diameter, at most one update a second.
+    let scenes = &m.topics["/layer/scene"];
+    assert!(!scenes.is_empty());
+    for (_, u) in scenes {
+        let e = &u["entities"][0];
+        assert_eq!(e["frame_id"], "plate");
+        let spheres = e["spheres"].as_array().unwrap();
+        assert_eq!(spheres.len() as u64, beads);
+        let size = spheres[0]["size"]["x"].as_f64().unwrap();
+        assert!((size - 1.59e-3).abs() < 1e-9, "{size}");
+        for sp in spheres {
+            let p = &sp["pose"]["position"];
+            let r = p["x"].as_f64().unwrap().hypot(p["y"].as_f64().unwrap());
+            assert!(r < 0.02, "bead on the 2 cm plate: r = {r}");
+        }
+    }
+    for w in scenes.windows(2) {
+        assert!(w[1].0 - w[0].0 >= 999_000_000);
+    }
     // Provenance.
     assert_eq!(m.provenance["seed"], "3");
     assert_eq!(m.provenance["protocol"], SMALL_SCAN);
@@ -154,9 +236,12 @@ fn a_small_scan_completes_and_its_mcap_has_every_channel_and_the_provenance() {
 #[test]
 fn after_sigkill_the_mcap_reads_back_and_the_restarted_daemon_resumes_without_redoing_trials() {
     // Paced at 40× real time so the kill lands mid-run; chunks flushed every 50 ms.
-    let cfg = "[backend]\nkind = \"sim\"\nspeed = \"realtime\"\npace_factor = 40.0\n\
-               [recorder]\nchunk_bytes = 8192\nflush_ms = 50\n";
-    let mut d = Daemon::start(cfg);
+    let cfg = format!(
+        "[backend]\nkind = \"sim\"\nspeed = \"realtime\"\npace_factor = 40.0\n{}\
+         [recorder]\nchunk_bytes = 8192\nflush_ms = 50\n",
+        tiny_scene()
+    );
+    let mut d = Daemon::start(&cfg);
     let uid = d.submit(SMALL_SCAN, 5);
     let mut ev = Events::subscribe(&d);
     assert_eq!(d.call("queue_start", Value::Null)["success"], true);
@@ -184,7 +269,10 @@ fn after_sigkill_the_mcap_reads_back_and_the_restarted_daemon_resumes_without_re
         .count();
     assert!(finished_before >= 2);
 
-    d.extra = "[recorder]\nchunk_bytes = 8192\n".into();
+    d.extra = format!(
+        "[backend]\nkind = \"sim\"\n{}[recorder]\nchunk_bytes = 8192\n",
+        tiny_scene()
+    );
     d.spawn();
     let q = d.call("queue_get", Value::Null);
     let item = &q["items"][0];
@@ -593,4 +681,223 @@ fn an_interlock_can_pause_the_run_which_then_redoes_only_the_cut_trial() {
         .collect();
     assert_eq!(starts, [0, 1, 1], "trial 1 cut and redone, trial 0 not");
     assert_eq!(done, [0, 1]);
+}
+
+/// A free loopback TCP port (bound, then released for the daemon).
+fn free_port() -> u16 {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    l.local_addr().unwrap().port()
+}
+
+/// Starts `shaker daemon --config cfg` and waits for it to exit (it must, within 20 s).
+fn daemon_exits(cfg: &std::path::Path) -> std::process::Output {
+    let mut child = shaker()
+        .arg("daemon")
+        .arg("--config")
+        .arg(cfg)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if t0.elapsed() > Duration::from_secs(20) {
+            let _ = child.kill();
+            panic!("the daemon kept running");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+#[test]
+fn the_loopback_tcp_listener_serves_the_api_and_other_addresses_are_refused() {
+    use std::io::{BufRead, BufReader, Write};
+    let port = free_port();
+    let d = Daemon::start(&format!("[socket]\ntcp = \"127.0.0.1:{port}\"\n"));
+    let tcp = std::net::TcpStream::connect(("127.0.0.1", port)).unwrap();
+    tcp.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    let mut reader = BufReader::new(tcp.try_clone().unwrap());
+    let mut writer = tcp;
+    let mut call = |req: Value| -> Value {
+        let mut line = serde_json::to_vec(&req).unwrap();
+        line.push(b'\n');
+        writer.write_all(&line).unwrap();
+        let mut reply = String::new();
+        reader.read_line(&mut reply).unwrap();
+        serde_json::from_str(&reply).unwrap()
+    };
+    let st = call(json!({"method": "status"}));
+    assert_eq!(st["success"], true, "{st}");
+    assert_eq!(st["manager_state"], "idle");
+    // Submit and run over TCP; malformed input gets an error reply there too.
+    let r = call(json!({"method": "queue_item_add",
+        "params": {"item": {"protocol_text": hold_protocol(2, 0.5), "seed": 2}}}));
+    assert_eq!(r["success"], true, "{r}");
+    let uid = r["item"]["uid"].as_str().unwrap().to_string();
+    let bad = call(json!({"method": "no_such_method"}));
+    assert_eq!(bad["success"], false);
+    assert_eq!(call(json!({"method": "queue_start"}))["success"], true);
+    let t0 = std::time::Instant::now();
+    let entry = loop {
+        let h = call(json!({"method": "history_get"}));
+        if let Some(e) = h["items"].as_array().and_then(|a| a.first()) {
+            break e.clone();
+        }
+        assert!(t0.elapsed() < LONG, "run never finished");
+        std::thread::sleep(Duration::from_millis(25));
+    };
+    assert_eq!(entry["uid"], uid.as_str());
+    assert_eq!(entry["outcome"], "completed", "{entry}");
+    // The unix socket sees the same daemon.
+    assert_eq!(d.call("status", Value::Null)["history_counter"], 1);
+
+    // Non-loopback addresses: refused at start with the file, the field and why.
+    for addr in [
+        "0.0.0.0:7878",
+        "192.168.1.5:7878",
+        "[::]:7878",
+        "localhost:7878",
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = dir.path().join("shaker.toml");
+        std::fs::write(
+            &cfg,
+            format!("data_dir = \"data\"\n[socket]\ntcp = \"{addr}\"\n"),
+        )
+        .unwrap();
+        let out = daemon_exits(&cfg);
+        assert!(!out.status.success(), "{addr} accepted");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("shaker.toml") && err.contains("socket.tcp") && err.contains(addr),
+            "{addr}: {err}"
+        );
+        if addr != "localhost:7878" {
+            assert!(err.contains("not a loopback address"), "{err}");
+        }
+        assert!(!dir.path().join("data").join("shaker.sock").exists());
+    }
+}
+
+#[test]
+fn a_second_daemon_on_the_same_socket_or_data_dir_is_refused_and_the_first_runs_on() {
+    // The first daemon runs a paced hold while the others try to start.
+    let (d, uid, mut ev) = start_paced_hold("pace_factor = 4.0\n", 2, 1.0);
+    ev.until(LONG, |e| e["event"] == "run_started");
+    let journal_before = journal(&d).len();
+
+    // The same config: the data dir is locked.
+    let out = daemon_exits(&d.config_path());
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    let pid = d.child.as_ref().unwrap().id();
+    assert!(
+        err.contains(&format!(
+            "another shaker daemon (pid {pid}) is running on the data dir"
+        )),
+        "{err}"
+    );
+
+    // Another data dir, the same socket: refused, the socket left alone.
+    let other = tempfile::tempdir().unwrap();
+    let cfg = other.path().join("shaker.toml");
+    std::fs::write(
+        &cfg,
+        format!("data_dir = \"data\"\n[socket]\npath = {:?}\n", d.socket()),
+    )
+    .unwrap();
+    let out = daemon_exits(&cfg);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("another shaker daemon is listening on") && err.contains("shaker.sock"),
+        "{err}"
+    );
+    // Nothing of the refused daemons' in the first one's journal (they never replayed or
+    // closed its running attempt), and its socket still answers.
+    assert!(d.socket().exists());
+    let st = d.call("status", Value::Null);
+    assert_eq!(st["manager_state"], "running", "{st}");
+    let ended_early = journal(&d)[journal_before..]
+        .iter()
+        .any(|r| r["rec"] == "run_end");
+    assert!(
+        !ended_early,
+        "the running attempt was not closed by another daemon"
+    );
+    let h = d.wait_history(&uid, LONG);
+    assert_eq!(h["outcome"], "completed", "{h}");
+    assert_eq!(
+        d.call("history_get", Value::Null)["items"]
+            .as_array()
+            .unwrap()
+            .len(),
+        1
+    );
+}
+
+#[test]
+fn on_the_bead_layer_estop_and_the_watchdog_act_through_the_rigs_own_loop() {
+    // A scan on the simulated bead layer (the simulated rig's own control loop on the guarded
+    // shaker), paced so the requests land while a trial holds Γ.
+    for (request, kind, reason, watchdog_ms) in [
+        ("estop", "estop", "e-stop", 500),
+        ("stall_control", "watchdog", "missed its deadline", 150),
+    ] {
+        let mut d = Daemon::start(&format!(
+            "[backend]\nkind = \"sim\"\nspeed = \"realtime\"\npace_factor = 2.0\n{}\
+             [recorder]\nframe_px = 64\n[safety]\nwatchdog_ms = {watchdog_ms}\nallow_fault_injection = true\n",
+            tiny_scene()
+        ));
+        let uid = d.submit(SMALL_SCAN, 3);
+        let mut ev = Events::subscribe(&d);
+        assert_eq!(d.call("queue_start", Value::Null)["success"], true);
+        ev.until(LONG, |e| e["event"] == "step" && e["step"] == "observe");
+        let last = ev.until(LONG, |e| {
+            e["event"] == "control" && e["drive_volts"].as_f64() > Some(0.1)
+        });
+        let last_update = last["update"].as_u64().unwrap();
+        let mark = ev.seen.len();
+        let r = if request == "estop" {
+            d.call("estop", Value::Null)
+        } else {
+            d.call(
+                "inject_fault",
+                json!({"fault": {"kind": "stall_control", "ms": 600}}),
+            )
+        };
+        assert_eq!(r["success"], true, "{r}");
+        let stop = ev.until(LONG, |e| e["event"] == "safety" && e["kind"] == kind);
+        let stop_update = stop["update"].as_u64().unwrap();
+        if request == "estop" {
+            // The update that stopped the drive is published right after the safety event.
+            ev.until(LONG, |e| {
+                e["event"] == "control" && e["update"] == stop_update
+            });
+        }
+        let e = d.wait_history(&uid, LONG);
+        assert_eq!(e["outcome"], "aborted", "{e}");
+        assert!(e["reason"].as_str().unwrap().contains(reason), "{e}");
+        if request == "estop" {
+            // Drive 0 at the first or second update after the request.
+            assert!(
+                stop_update <= last_update + 2,
+                "{stop_update} vs {last_update}"
+            );
+            let zero = control_after(&ev, mark)
+                .into_iter()
+                .find(|u| u["drive_volts"] == 0.0);
+            assert!(zero.is_some_and(|z| z["update"].as_u64() <= Some(last_update + 2)));
+        } else {
+            assert_eq!(d.call("status", Value::Null)["watchdog_trips"], 1);
+        }
+        let m = read_mcap(std::path::Path::new(e["recording"].as_str().unwrap()));
+        assert!(m.topics["/safety"].iter().any(|(_, v)| v["kind"] == kind));
+        let last_rec = &m.topics["/control"].last().unwrap().1;
+        assert_eq!(last_rec["drive_volts"], 0.0);
+        assert_eq!(last_rec["output_on"], false);
+        assert!(!m.topics["/camera/image"].is_empty());
+        assert!(d.terminate());
+    }
 }

@@ -44,6 +44,38 @@ pub struct Config {
     pub safety: SafetyConfig,
     /// Recording options.
     pub recorder: RecorderConfig,
+    /// How a script's `find_a_l` / `find_a_c` searches make their trials.
+    pub script: ScriptSearchConfig,
+}
+
+/// The search recipe of protocol scripts (a scan file states its own; a script's searches use
+/// these). Defaults are the paper's: a_l trials watch 60 s for the gas to persist, a_c trials
+/// 120 s for a spontaneous melt, each search runs until its 95 % interval is ≤ 0.01 g.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ScriptSearchConfig {
+    /// A search stops when its 95 % interval is this narrow, g ...
+    pub ci95_width_g: f64,
+    /// ... or after this many trials.
+    pub max_trials: usize,
+    /// How long an a_l trial watches whether the perturbed gas persists, s.
+    pub a_l_persist_s: f64,
+    /// How long an a_c trial waits for a spontaneous melt, s.
+    pub a_c_window_s: f64,
+    /// Settling time at Γ before a trial's kick or watch, s.
+    pub settle_s: f64,
+}
+
+impl Default for ScriptSearchConfig {
+    fn default() -> Self {
+        Self {
+            ci95_width_g: 0.01,
+            max_trials: 40,
+            a_l_persist_s: 60.0,
+            a_c_window_s: 120.0,
+            settle_s: 2.0,
+        }
+    }
 }
 
 impl Default for Config {
@@ -54,6 +86,7 @@ impl Default for Config {
             data_dir: PathBuf::from("shaker-data"),
             safety: SafetyConfig::default(),
             recorder: RecorderConfig::default(),
+            script: ScriptSearchConfig::default(),
         }
     }
 }
@@ -95,9 +128,41 @@ pub struct SimBackendConfig {
     pub speed: SimSpeed,
     /// With `speed = "realtime"`: virtual seconds per wall second (1 = real time).
     pub pace_factor: f64,
-    /// Scene file for the simulated layer (protocols that observe the layer); none = small
-    /// built-in scene.
+    /// What answers for the beads: `beads` (the event-driven bead layer of `scene`, driven by
+    /// the simulated shaker's true plate motion) or `synthetic` (a psychometric stand-in with
+    /// known thresholds: fast, no picture; for tests of the queue and the searches).
+    pub layer: LayerKind,
+    /// Scene file of the bead layer (relative paths are relative to the config file); none =
+    /// the built-in small scene (`scenes/small.toml`, ~2,000 beads on a 10.6 cm plate).
     pub scene: Option<PathBuf>,
+    /// Quenched layers simulated in full per frequency; later quenches restore copies of them
+    /// (the simulator's shortcut, see `rig::sim`).
+    pub snapshots: usize,
+}
+
+/// The layer model of the simulated backend.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum LayerKind {
+    /// The simulated bead layer.
+    #[default]
+    Beads,
+    /// `shaker_protocols::rig::synthetic::PsychometricRig`.
+    Synthetic,
+}
+
+/// The built-in scene (used when the config names none).
+pub const BUILT_IN_SCENE: &str = include_str!("../../../scenes/small.toml");
+
+impl SimBackendConfig {
+    /// The bead layer's scene: the configured file, or the built-in small scene.
+    pub fn load_scene(&self) -> Result<shaker_sim::layer::Scene, String> {
+        match &self.scene {
+            Some(p) => shaker_sim::layer::Scene::from_file(p).map_err(|e| e.to_string()),
+            None => shaker_sim::layer::Scene::from_toml_str(BUILT_IN_SCENE)
+                .map_err(|e| format!("built-in scene: {e}")),
+        }
+    }
 }
 
 impl Default for SimBackendConfig {
@@ -106,7 +171,9 @@ impl Default for SimBackendConfig {
             seed: 1,
             speed: SimSpeed::Fast,
             pace_factor: 1.0,
+            layer: LayerKind::Beads,
             scene: None,
+            snapshots: 2,
         }
     }
 }
@@ -184,8 +251,14 @@ pub struct RecorderConfig {
     pub compression: String,
     /// Record every n-th raw accelerometer block (1 = all).
     pub accel_every: u32,
-    /// Write a 3-D scene update of the simulated layer every this many virtual seconds.
+    /// Write a 3-D scene update of the simulated layer (`/layer/scene`) at most every this many
+    /// virtual seconds, and only when it changed (beads moving, or a new layer after a quench).
     pub scene_every_s: f64,
+    /// Camera frames (`/camera/image`) per virtual second from the simulated camera over the
+    /// bead layer, while the drive is on or beads move; 0 = none.
+    pub frame_rate_hz: f64,
+    /// Side of the (square) camera frames, pixels.
+    pub frame_px: u32,
     /// Finish the open chunk and flush to the file at least this often (wall ms), so a killed
     /// daemon loses at most this much.
     pub flush_ms: u64,
@@ -198,6 +271,8 @@ impl Default for RecorderConfig {
             compression: "zstd".into(),
             accel_every: 1,
             scene_every_s: 1.0,
+            frame_rate_hz: 2.0,
+            frame_px: 512,
             flush_ms: 200,
         }
     }
@@ -211,12 +286,28 @@ impl Config {
             source,
         })?;
         let mut cfg = Self::from_toml_str(&text, path)?;
-        // Relative data dirs are relative to the config file, so the daemon can be started from
-        // anywhere.
-        if cfg.data_dir.is_relative()
-            && let Some(dir) = path.parent()
+        // Relative data dirs (and scene files) are relative to the config file, so the daemon
+        // can be started from anywhere.
+        if let Some(dir) = path.parent() {
+            if cfg.data_dir.is_relative() {
+                cfg.data_dir = dir.join(&cfg.data_dir);
+            }
+            if let BackendConfig::Sim(sim) = &mut cfg.backend
+                && let Some(scene) = &mut sim.scene
+                && scene.is_relative()
+            {
+                *scene = dir.join(&*scene);
+            }
+        }
+        // A bad scene is refused at start, not at the first run.
+        if let BackendConfig::Sim(sim) = &cfg.backend
+            && sim.layer == LayerKind::Beads
         {
-            cfg.data_dir = dir.join(&cfg.data_dir);
+            sim.load_scene().map_err(|message| ConfigError::Invalid {
+                path: path.to_owned(),
+                field: "backend.scene",
+                message,
+            })?;
         }
         Ok(cfg)
     }
@@ -263,13 +354,19 @@ impl Config {
                 ));
             }
         }
-        if let BackendConfig::Sim(sim) = &self.backend
-            && !(sim.pace_factor.is_finite() && sim.pace_factor > 0.0)
-        {
-            return Err(bad(
-                "backend.pace_factor",
-                format!("must be > 0, got {}", sim.pace_factor),
-            ));
+        if let BackendConfig::Sim(sim) = &self.backend {
+            if !(sim.pace_factor.is_finite() && sim.pace_factor > 0.0) {
+                return Err(bad(
+                    "backend.pace_factor",
+                    format!("must be > 0, got {}", sim.pace_factor),
+                ));
+            }
+            if !(1..=100).contains(&sim.snapshots) {
+                return Err(bad(
+                    "backend.snapshots",
+                    format!("must be in 1..=100, got {}", sim.snapshots),
+                ));
+            }
         }
         if let BackendConfig::Serial(serial) = &self.backend {
             serial.validate().map_err(|m| bad("backend", m))?;
@@ -299,6 +396,34 @@ impl Config {
         }
         if !(r.scene_every_s.is_finite() && r.scene_every_s > 0.0) {
             return Err(bad("recorder.scene_every_s", "must be > 0".into()));
+        }
+        if !(r.frame_rate_hz.is_finite() && (0.0..=60.0).contains(&r.frame_rate_hz)) {
+            return Err(bad(
+                "recorder.frame_rate_hz",
+                format!("must be in [0, 60] frames/s, got {}", r.frame_rate_hz),
+            ));
+        }
+        let sc = &self.script;
+        for (field, v) in [
+            ("script.ci95_width_g", sc.ci95_width_g),
+            ("script.a_l_persist_s", sc.a_l_persist_s),
+            ("script.a_c_window_s", sc.a_c_window_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(bad(field, format!("must be > 0, got {v}")));
+            }
+        }
+        if !(sc.settle_s.is_finite() && sc.settle_s >= 0.0) {
+            return Err(bad("script.settle_s", "must be ≥ 0".into()));
+        }
+        if !(1..=1000).contains(&sc.max_trials) {
+            return Err(bad("script.max_trials", "must be in 1..=1000".into()));
+        }
+        if !(16..=4096).contains(&r.frame_px) {
+            return Err(bad(
+                "recorder.frame_px",
+                format!("must be in 16..=4096 pixels, got {}", r.frame_px),
+            ));
         }
         Ok(())
     }
@@ -364,6 +489,55 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("loopback"), "{e}");
+    }
+
+    #[test]
+    fn the_layer_and_the_scene_are_checked_at_load() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("shaker.toml");
+        // Default: the bead layer on the built-in scene, which must parse.
+        std::fs::write(&path, "").unwrap();
+        let c = Config::from_file(&path).unwrap();
+        let BackendConfig::Sim(sim) = &c.backend else {
+            panic!("not the sim backend")
+        };
+        assert_eq!(sim.layer, LayerKind::Beads);
+        assert!(sim.load_scene().unwrap().bead_count() > 1000);
+        // A scene path is relative to the config file; a missing one is refused at load.
+        std::fs::write(&path, "[backend]\nkind = \"sim\"\nscene = \"nope.toml\"\n").unwrap();
+        let e = Config::from_file(&path).unwrap_err().to_string();
+        assert!(
+            e.contains("backend.scene") && e.contains("nope.toml"),
+            "{e}"
+        );
+        // ... unless the layer is the synthetic one, which has no scene.
+        std::fs::write(
+            &path,
+            "[backend]\nkind = \"sim\"\nlayer = \"synthetic\"\nscene = \"nope.toml\"\n",
+        )
+        .unwrap();
+        assert!(Config::from_file(&path).is_ok());
+        std::fs::write(dir.path().join("bad.toml"), "[beads]\ncoverage = 2.0\n").unwrap();
+        std::fs::write(&path, "[backend]\nkind = \"sim\"\nscene = \"bad.toml\"\n").unwrap();
+        let e = Config::from_file(&path).unwrap_err().to_string();
+        assert!(e.contains("beads.coverage"), "{e}");
+        for (text, field) in [
+            ("[recorder]\nframe_px = 8\n", "recorder.frame_px"),
+            (
+                "[recorder]\nframe_rate_hz = 100.0\n",
+                "recorder.frame_rate_hz",
+            ),
+            ("[script]\nmax_trials = 0\n", "script.max_trials"),
+            (
+                "[backend]\nkind = \"sim\"\nsnapshots = 0\n",
+                "backend.snapshots",
+            ),
+        ] {
+            let e = Config::from_toml_str(text, Path::new("s.toml"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(field), "{text}: {e}");
+        }
     }
 
     #[test]
