@@ -131,7 +131,7 @@ pub fn run(args: LayerArgs) -> anyhow::Result<()> {
     let steps = (args.duration / args.sample_every).round() as u64;
     for k in 1..=steps {
         let target = t0 + k as f64 * args.sample_every;
-        layer.advance(target - layer.time_s());
+        layer.try_advance(target - layer.time_s())?;
         series.push(Sample {
             t: layer.time_s() - t0,
             moving: layer.moving_count(),

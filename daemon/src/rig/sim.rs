@@ -54,6 +54,10 @@ pub trait SimLayer: Clone + Send {
     }
     fn moving_count(&self) -> usize;
     fn bead_diameter_m(&self) -> f64;
+    /// Why the layer can no longer advance (an engine stall), if it cannot.
+    fn fault(&self) -> Option<String> {
+        None
+    }
 }
 
 /// Settings of a [`SimRig`].
@@ -333,7 +337,10 @@ impl<L: SimLayer> Rig for SimRig<L> {
             let target = self.shaker.time_s() - self.offset_s;
             let dt = target - self.layer.time_s();
             self.layer.advance(dt);
-            return Ok(());
+            return self
+                .layer
+                .fault()
+                .map_or(Ok(()), |f| Err(RigError::Simulation(f)));
         };
         let layer = &mut self.layer;
         let offset = self.offset_s;
@@ -353,6 +360,10 @@ impl<L: SimLayer> Rig for SimRig<L> {
         });
         let state = lp.state();
         let reason = lp.abort_reason().map(|r| r.to_string());
+        if let Some(f) = self.layer.fault() {
+            let _ = self.switch_off();
+            return Err(RigError::Simulation(f));
+        }
         match res {
             Err(e) => {
                 let _ = self.switch_off();
@@ -494,6 +505,9 @@ impl SimLayer for shaker_sim::layer::Layer {
     }
     fn bead_diameter_m(&self) -> f64 {
         shaker_sim::layer::Layer::bead_diameter_m(self)
+    }
+    fn fault(&self) -> Option<String> {
+        shaker_sim::layer::Layer::stall(self).map(|e| e.to_string())
     }
 }
 

@@ -47,6 +47,16 @@ const CHATTER_LOCK_PERIODS: f64 = 1e-3;
 const LOCK_SPEED_FLOOR: f64 = 1e-9;
 /// Minimum normal separation speed after a bead–bead collision (m/s).
 const SEPARATION_FLOOR_M_PER_S: f64 = 1e-9;
+/// Hop window (drive periods) for sustained contacts, which hard spheres can only represent as
+/// ever shorter hops: a free bead that hits a plate-riding bead again within the window leaves
+/// it with at least the speed of a hop lasting the window (`separate_from_plate_bead`), and a
+/// bead sliding along the wall leaves it on a chord at least that long (`wall`). At 80 Hz the
+/// stacked bead's hop is ~1e-7 m high (1e-4 d): negligible energy, a bounded event rate.
+const MIN_HOP_PERIODS: f64 = 1e-2;
+/// Two riding beads that collide again within this many drive periods are jammed (see
+/// `collide`). Far below any free flight between neighbours at gas speeds (1e-4 periods at
+/// 80 Hz is 1.25 µs: 0.1 m/s covers 1e-4 d in it).
+const JAM_PERIODS: f64 = 1e-4;
 
 #[derive(Debug, Clone, Copy)]
 struct Event {
@@ -73,6 +83,28 @@ impl Ord for Event {
     fn cmp(&self, o: &Self) -> std::cmp::Ordering {
         o.t.total_cmp(&self.t)
     }
+}
+
+/// Default window of the stall guard (events); see [`Layer::try_advance`].
+pub const STALL_WINDOW_EVENTS: u64 = 1_000_000;
+/// Default limit of the stall guard: events per bead per simulated second over the window.
+pub const STALL_EVENTS_PER_BEAD_S: f64 = 1e6;
+
+/// The event engine stopped advancing the clock: `events` events took only `span_s` of
+/// simulated time (a collision sequence the engine does not resolve; a bug to report with the
+/// scene and seed).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error(
+    "bead layer stalled at t = {t_s} s: {events} events in {span_s:e} s of simulated time \
+     (limit {limit_per_bead_s:e} events per bead per second)"
+)]
+pub struct StallError {
+    /// Simulated time where the layer stopped (s).
+    pub t_s: f64,
+    pub events: u64,
+    /// Simulated time those events covered (s).
+    pub span_s: f64,
+    pub limit_per_bead_s: f64,
 }
 
 /// What [`Layer::quench`] did.
@@ -107,6 +139,11 @@ pub struct Layer {
     counter: Vec<u32>,
     cell_of: Vec<u32>,
     last_coll: Vec<f64>,
+    /// Partner of the bead's last bead–bead collision (u32::MAX: none).
+    last_partner: Vec<u32>,
+    /// Exit speed (relative to the plate) at the end of a summed chatter stretch; NaN: none
+    /// (see `plate_impact`).
+    chatter_exit: Vec<f64>,
     roll_t: Vec<f64>,
     /// Time of the bead's next own trajectory change (plate impact, take-off, rolling update):
     /// nothing is predicted beyond it, since the bead re-predicts everything there.
@@ -124,6 +161,9 @@ pub struct Layer {
     kick_gen: u32,
     kick_rate_max_hz: f64,
     positions_cache: OnceLock<Vec<[f64; 3]>>,
+    /// (window events, max events per bead per simulated second) of the stall guard.
+    stall_guard: (u64, f64),
+    stall: Option<StallError>,
     scratch_pairs: Vec<(f64, usize)>,
 }
 
@@ -154,6 +194,8 @@ impl Layer {
             counter: vec![0; pos.len()],
             cell_of: vec![0; pos.len()],
             last_coll: vec![f64::NEG_INFINITY; pos.len()],
+            last_partner: vec![u32::MAX; pos.len()],
+            chatter_exit: vec![f64::NAN; pos.len()],
             roll_t: vec![0.0; pos.len()],
             horizon: vec![f64::INFINITY; pos.len()],
             search_from: vec![f64::NEG_INFINITY; pos.len()],
@@ -168,6 +210,8 @@ impl Layer {
             kick_gen: 0,
             kick_rate_max_hz: 0.0,
             positions_cache: OnceLock::new(),
+            stall_guard: (STALL_WINDOW_EVENTS, STALL_EVENTS_PER_BEAD_S),
+            stall: None,
             scratch_pairs: Vec::new(),
         };
         for i in 0..layer.pos.len() {
@@ -228,21 +272,70 @@ impl Layer {
         self.apply_plate(plate);
     }
 
-    /// Advances the simulation by `dt_s` seconds of simulated time.
+    /// Advances the simulation by `dt_s` seconds of simulated time. If the engine stalls (see
+    /// [`Layer::try_advance`]) the layer stops at the stall, the error is logged and kept
+    /// ([`Layer::stall`]) and the call returns: it never spins forever.
     pub fn advance(&mut self, dt_s: f64) {
+        if let Err(e) = self.try_advance(dt_s) {
+            tracing::error!("{e}");
+        }
+    }
+
+    /// Advances by `dt_s` seconds, or stops with [`StallError`] if the events stop advancing
+    /// the clock: more than `max_events_per_bead_s` × beads events per simulated second over a
+    /// window of `window_events` events (defaults [`STALL_WINDOW_EVENTS`],
+    /// [`STALL_EVENTS_PER_BEAD_S`]; see [`Layer::set_stall_guard`]), which no physical
+    /// sequence of this engine reaches (the worst seen, summed chatter at α → 1 and
+    /// sustained contacts, stay below 2e5 per bead per second for the bead involved). The
+    /// layer is left consistent at the stall time, with the error also kept in
+    /// [`Layer::stall`].
+    pub fn try_advance(&mut self, dt_s: f64) -> Result<(), StallError> {
         if dt_s.is_nan() || dt_s <= 0.0 {
-            return;
+            return Ok(());
         }
         self.positions_cache = OnceLock::new();
         let t_end = self.now + dt_s;
+        let (window_events, per_bead_s) = self.stall_guard;
+        let min_span_s = window_events as f64 / (per_bead_s * self.len().max(1) as f64);
+        let (mut w_events, mut w_t) = (self.events, self.now);
         while let Some(ev) = self.heap.peek().copied() {
             if ev.t > t_end {
                 break;
             }
             self.heap.pop();
             self.process(ev);
+            if self.events - w_events >= window_events {
+                let span_s = ev.t - w_t;
+                // A NaN or backward clock is a stall too.
+                if span_s.is_nan() || span_s < min_span_s {
+                    if ev.t.is_finite() && ev.t > self.now {
+                        self.now = ev.t;
+                    }
+                    let e = StallError {
+                        t_s: self.now,
+                        events: self.events - w_events,
+                        span_s,
+                        limit_per_bead_s: per_bead_s,
+                    };
+                    self.stall = Some(e.clone());
+                    return Err(e);
+                }
+                (w_events, w_t) = (self.events, ev.t);
+            }
         }
         self.now = t_end;
+        Ok(())
+    }
+
+    /// The last stall of [`Layer::try_advance`] (None if the engine never stalled).
+    pub fn stall(&self) -> Option<&StallError> {
+        self.stall.as_ref()
+    }
+
+    /// Sets the stall guard of [`Layer::try_advance`]: a stall is more than
+    /// `max_events_per_bead_s` × beads events per simulated second over `window_events` events.
+    pub fn set_stall_guard(&mut self, window_events: u64, max_events_per_bead_s: f64) {
+        self.stall_guard = (window_events.max(1), max_events_per_bead_s);
     }
 
     /// Simulated time (s).
@@ -266,7 +359,11 @@ impl Layer {
         let t0 = self.now;
         let cap = self.scene.quench.max_cooling_s;
         while self.moving > 0 && self.now - t0 < cap {
-            self.advance(0.05_f64.min(cap - (self.now - t0)).max(1e-6));
+            if let Err(e) = self.try_advance(0.05_f64.min(cap - (self.now - t0)).max(1e-6)) {
+                // A stall does not move the clock on: stop cooling (the report says not asleep).
+                tracing::error!("quench: {e}");
+                break;
+            }
         }
         QuenchReport {
             cooling_s: self.now - t0,
@@ -536,6 +633,15 @@ impl Layer {
         }
     }
 
+    /// True if riding bead `i` is slower than the speed rolling resistance removes within the
+    /// hop window (`MIN_HOP_PERIODS`): it would stop within the window, after rolling at most
+    /// v²/(2μ) (< 3e-9 m with the scenes' μ = 0.02 g at 80 Hz), so it is stopped at once.
+    fn rolls_to_rest(&self, i: usize) -> bool {
+        let mu = self.scene.materials.rolling_resistance_g * G;
+        let window = MIN_HOP_PERIODS * self.drive.period_s();
+        self.vel[i][0].hypot(self.vel[i][1]) <= mu * window
+    }
+
     /// True if a bead riding at rest at `x` can never be lifted by the plate alone.
     #[inline]
     fn plate_holds(&self, x: f64) -> bool {
@@ -624,6 +730,7 @@ impl Layer {
             if self.mode[i] != ASLEEP {
                 self.sync(i, now);
                 self.search_from[i] = f64::NEG_INFINITY;
+                self.chatter_exit[i] = f64::NAN;
                 self.counter[i] = self.counter[i].wrapping_add(1);
             }
         }
@@ -710,6 +817,7 @@ impl Layer {
         self.vel[i][0] += horizontal[0];
         self.vel[i][1] += horizontal[1];
         self.search_from[i] = f64::NEG_INFINITY;
+        self.chatter_exit[i] = f64::NAN;
         self.counter[i] = self.counter[i].wrapping_add(1);
         self.predict(i, t);
     }
@@ -768,21 +876,57 @@ impl Layer {
         let (zp, vp, ap) = self.drive.zva(t);
         let (zpl, vpl, apl) = (s * zp, s * vp, s * ap);
         let alpha = self.scene.materials.alpha_plate;
+        let kt = self.scene.materials.plate_tangential_restitution;
         let u_in = self.vel[i][2] - vpl;
-        let u_out = if u_in < 0.0 {
-            let kt = self.scene.materials.plate_tangential_restitution;
+        let mut u_out = if u_in < 0.0 {
             self.vel[i][0] *= kt;
             self.vel[i][1] *= kt;
             -alpha * u_in
         } else {
             u_in
         };
+        // The end of a summed chatter stretch (below): the bead leaves as the last hop did.
+        if !self.chatter_exit[i].is_nan() {
+            u_out = self.chatter_exit[i];
+            self.chatter_exit[i] = f64::NAN;
+        }
         self.pos[i][2] = self.radius_m + zpl;
         self.search_from[i] = f64::NEG_INFINITY;
         if self.locks(u_out, apl, alpha) {
             self.mode[i] = RIDING;
             self.roll_t[i] = t;
         } else {
+            let hold = G + apl;
+            let window = CHATTER_LOCK_PERIODS * self.drive.period_s();
+            if hold > 1e-6 && 2.0 * u_out < hold * window {
+                // Hops shorter than the lock window, in a chatter too long to lock (α near 1):
+                // the plate's acceleration is constant over the window to the same accuracy
+                // the lock assumes, so the K hops that fit in it form the geometric series
+                // u_k = α^k u and are taken as one hop of the same duration S_K (apex
+                // hold·S_K²/8 < 1e-9 m), landing with the K-th hop's exit speed and the
+                // tangential restitution of the K impacts. Unsummed, such chatter costs one event
+                // per hop 2u/(g + a_p), unbounded as u → 0 (a hang for α → 1).
+                let x = hold * window / (2.0 * u_out);
+                let k = if alpha < 1.0 {
+                    let arg = 1.0 - x * (1.0 - alpha);
+                    // arg > 0 here: otherwise the whole series fits in the window, and `locks`
+                    // has locked the bead.
+                    (arg.ln() / alpha.ln()).floor().max(1.0)
+                } else {
+                    x.floor().max(1.0)
+                };
+                let ak = alpha.powf(k);
+                let span = if alpha < 1.0 {
+                    2.0 * u_out * (1.0 - ak) / (hold * (1.0 - alpha))
+                } else {
+                    2.0 * u_out * k / hold
+                };
+                let kt_rest = kt.powf(k - 1.0);
+                self.vel[i][0] *= kt_rest;
+                self.vel[i][1] *= kt_rest;
+                self.chatter_exit[i] = u_out * ak;
+                u_out = 0.5 * hold * span;
+            }
             self.vel[i][2] = vpl + u_out;
         }
         self.bump_and_predict(i, t);
@@ -843,11 +987,25 @@ impl Layer {
         let rr = p[0].hypot(p[1]);
         if rr > 0.0 {
             let n = [p[0] / rr, p[1] / rr];
-            let vn = self.vel[i][0] * n[0] + self.vel[i][1] * n[1];
+            let v = self.vel[i];
+            let vn = v[0] * n[0] + v[1] * n[1];
             if vn > 0.0 {
-                let k = (1.0 + self.scene.materials.alpha_wall) * vn;
+                // Leave inward at α·vn, but never slower than the floor: a bead sliding along
+                // the curved wall meets it again after a chord of duration 2R·u/v_t², which
+                // would shrink geometrically with α (a Zeno sequence; with a rounding-level u the
+                // same wall event was found again at the same time, forever). The floor keeps
+                // every chord at least a hop window long; its sagitta (~R·(u/v_t)²/2) is far
+                // below round-off-level geometry (< 1e-12 m for the scenes here).
+                let vt2 = (v[0] * v[0] + v[1] * v[1] - vn * vn).max(0.0);
+                let window = MIN_HOP_PERIODS * self.drive.period_s();
+                let floor =
+                    (window * vt2 / (2.0 * self.wall_radius_m)).max(SEPARATION_FLOOR_M_PER_S);
+                let k = vn + (self.scene.materials.alpha_wall * vn).max(floor);
                 self.vel[i][0] -= k * n[0];
                 self.vel[i][1] -= k * n[1];
+            }
+            if self.mode[i] == RIDING && self.rolls_to_rest(i) {
+                self.vel[i] = [0.0; 3]; // see `rolls_to_rest`
             }
             if rr > self.wall_radius_m {
                 let f = self.wall_radius_m / rr;
@@ -965,12 +1123,28 @@ impl Layer {
                 }
             }
         }
+        // A repeat within the stacking window (see `MIN_HOP_PERIODS`), checked before the
+        // times are overwritten.
+        let stack_window = MIN_HOP_PERIODS * self.drive.period_s();
+        let repeat = t - self.last_coll[i] < stack_window || t - self.last_coll[j] < stack_window;
+        let jam_window = JAM_PERIODS * self.drive.period_s();
+        let (recent_i, recent_j) = (
+            t - self.last_coll[i] < jam_window,
+            t - self.last_coll[j] < jam_window,
+        );
+        // Both were in a collision just now, or the same pair meets again.
+        let again_i = recent_i && (recent_j || self.last_partner[i] == j as u32);
+        let again_j = recent_j && self.last_partner[j] == i as u32;
+        let jammed = on_plate[0] && on_plate[1] && (again_i || again_j);
         self.last_coll[i] = t;
         self.last_coll[j] = t;
+        self.last_partner[i] = j as u32;
+        self.last_partner[j] = i as u32;
         for (idx, &b) in [i, j].iter().enumerate() {
             let p = if idx == 0 { pi } else { pj };
             let v = new_v[idx];
             self.search_from[b] = f64::NEG_INFINITY;
+            self.chatter_exit[b] = f64::NAN;
             if on_plate[idx] {
                 let s = self.rock(p[0]);
                 let (_, vp, ap) = self.drive.zva(t);
@@ -988,8 +1162,71 @@ impl Layer {
                 self.vel[b] = v;
             }
         }
+        if on_plate[0] != on_plate[1] && len > 0.0 {
+            self.separate_from_plate_bead(i, j, t, n, repeat, stack_window);
+        }
+        if self.mode[i] == RIDING
+            && self.mode[j] == RIDING
+            && (jammed || self.rolls_to_rest(i) && self.rolls_to_rest(j))
+        {
+            // Jammed: two riding beads meet within `JAM_PERIODS` of each one's previous
+            // collision (or the same pair again), i.e. they are pressed together inside a
+            // cluster or against the wall: hard spheres then resolve a bead sliding into that
+            // corner as an endless sequence of collisions at one instant (each removes only the
+            // small normal part of the sliding velocity). Plate friction stops such a jam: the
+            // pair comes to rest (its momentum goes to the plate).
+            // Both left rolling slower than the hop window's worth of rolling resistance (see
+            // `rolls_to_rest`): stopped now. Otherwise a touching cluster of riding beads passes
+            // floor-level speeds (SEPARATION_FLOOR_M_PER_S) around at ever shorter intervals —
+            // millions of events before rolling resistance has stopped them all.
+            self.vel[i] = [0.0; 3];
+            self.vel[j] = [0.0; 3];
+        }
         self.bump_and_predict(i, t);
         self.bump_and_predict(j, t);
+    }
+
+    /// After a collision between a free bead and a bead on the plate: the riding bead's vertical
+    /// velocity was reset to the plate's (or clamped to leave upward), which can leave the pair
+    /// approaching or barely separating. The free bead then gets the missing normal speed (the
+    /// plate backs its partner). For a repeat within the stacking window — a free bead resting
+    /// on a plate-riding one, which hard spheres can only represent as ever shorter hops, the
+    /// plate's dissipation making the sequence collapse (a Zeno sequence that never reaches the
+    /// end of the step) — the floor is the speed whose hop against the largest relative
+    /// acceleration g + s·a_max lasts at least the window: the next contact of the pair is then
+    /// at least `stack_window` later, whatever the plate does.
+    fn separate_from_plate_bead(
+        &mut self,
+        i: usize,
+        j: usize,
+        t: f64,
+        n: [f64; 3],
+        repeat: bool,
+        stack_window: f64,
+    ) {
+        let (vi, vj) = (self.vel_at(i, t), self.vel_at(j, t));
+        let vn = (0..3).map(|k| (vi[k] - vj[k]) * n[k]).sum::<f64>();
+        let floor = if repeat {
+            let s = self.rock(self.pos[i][0]).max(self.rock(self.pos[j][0]));
+            0.5 * (G + s * self.drive.a_max) * stack_window
+        } else {
+            SEPARATION_FLOOR_M_PER_S
+        };
+        if vn >= floor {
+            return;
+        }
+        let extra = floor - vn;
+        // n points from j to i: i moves along +n, j along −n.
+        let (b, sign) = if self.mode[i] == FREE {
+            (i, 1.0)
+        } else if self.mode[j] == FREE {
+            (j, -1.0)
+        } else {
+            return; // both still on the plate: the contact is left horizontally by the rounds
+        };
+        for (v, nk) in self.vel[b].iter_mut().zip(n) {
+            *v += sign * extra * nk;
+        }
     }
 
     // ----- prediction -------------------------------------------------------------------------
@@ -1073,8 +1310,19 @@ impl Layer {
         if c >= 0.0 && b > 0.0 {
             return Some(t);
         }
-        let disc = (b * b - a * c).max(0.0);
-        Some(t + (-b + disc.sqrt()) / a)
+        // Scaled by |v|² so that b² and a·c cannot underflow for tiny speeds (a bead slowed by
+        // many chatter impacts): unscaled, b² → 0 once made (−b + √disc)/a = −b/a < 0, an event
+        // in the past, re-found forever.
+        let (bs, cs) = (b / a, c / a);
+        let disc = (bs * bs - cs).max(0.0);
+        let root = disc.sqrt();
+        // The larger root, without cancellation: for b > 0 (outward) it is −c/(b + √disc).
+        let tau = if bs > 0.0 {
+            -cs / (bs + root)
+        } else {
+            root - bs
+        };
+        (tau.is_finite() && tau >= 0.0).then_some(t + tau.max(0.0))
     }
 
     fn predict_cell(&mut self, i: usize, t: f64) {
