@@ -588,14 +588,24 @@ impl Layer {
         match self.mode[i] {
             FREE => [v[0], v[1], v[2] - G * (t - self.t_loc[i])],
             RIDING => {
-                let (_, vp) = self.drive.zv(t);
-                [v[0], v[1], self.rock(self.pos_at(i, t)[0]) * vp]
+                let (zp, vp) = self.drive.zv(t);
+                let x = self.pos[i][0] + v[0] * (t - self.t_loc[i]);
+                [v[0], v[1], self.surface_vz(x, v[0], zp, vp)]
             }
             _ => {
                 let (_, vp) = self.drive.zv(t);
                 [0.0, 0.0, self.rock(self.pos[i][0]) * vp]
             }
         }
+    }
+
+    /// Vertical velocity of the plate surface under a bead at `x` moving at `vx`: d/dt of
+    /// s(x)·z_p, including the rocking mode's slope (a riding bead that rolls across a rocking
+    /// plate rises and falls with it; without that term a take-off left the bead at the plate's
+    /// velocity but not the surface's, and the surface could overtake it by ~1e-9 m).
+    #[inline]
+    fn surface_vz(&self, x: f64, vx: f64, zp: f64, vp: f64) -> f64 {
+        self.rock(x) * vp + self.scene.plate.rocking * vx / self.plate_radius_m * zp
     }
 
     /// Brings bead `i`'s stored state to time `t`.
@@ -874,7 +884,8 @@ impl Layer {
         self.sync(i, t);
         let s = self.rock(self.pos[i][0]);
         let (zp, vp, ap) = self.drive.zva(t);
-        let (zpl, vpl, apl) = (s * zp, s * vp, s * ap);
+        let vpl = self.surface_vz(self.pos[i][0], self.vel[i][0], zp, vp);
+        let (zpl, apl) = (s * zp, s * ap);
         let alpha = self.scene.materials.alpha_plate;
         let kt = self.scene.materials.plate_tangential_restitution;
         let u_in = self.vel[i][2] - vpl;
@@ -896,6 +907,10 @@ impl Layer {
             self.mode[i] = RIDING;
             self.roll_t[i] = t;
         } else {
+            // Never leave at exactly the plate's speed: with the plate falling away faster than
+            // g the gap then opens only quadratically, h'(t) = 0, and the root search returns
+            // the same impact at the same time, forever.
+            u_out = u_out.max(SEPARATION_FLOOR_M_PER_S);
             let hold = G + apl;
             let window = CHATTER_LOCK_PERIODS * self.drive.period_s();
             if hold > 1e-6 && 2.0 * u_out < hold * window {
@@ -1076,8 +1091,11 @@ impl Layer {
         // than a separation floor so that a grazing contact cannot be found again at once.
         let sep =
             |vn: f64, a: f64| if vn < 0.0 { -a * vn } else { vn }.max(SEPARATION_FLOOR_M_PER_S);
-        let (_, vp, _) = self.drive.zva(t);
-        let vpl = [self.rock(pi[0]) * vp, self.rock(pj[0]) * vp];
+        let (zp, vp, _) = self.drive.zva(t);
+        let vpl = [
+            self.surface_vz(pi[0], vi[0], zp, vp),
+            self.surface_vz(pj[0], vj[0], zp, vp),
+        ];
         let alpha_p = self.scene.materials.alpha_plate;
         let mut new_v = [vi, vj];
         // A bead on the plate pushed below the plate's velocity meets the plate at once (impact
@@ -1147,8 +1165,8 @@ impl Layer {
             self.chatter_exit[b] = f64::NAN;
             if on_plate[idx] {
                 let s = self.rock(p[0]);
-                let (_, vp, ap) = self.drive.zva(t);
-                let (vpl, apl) = (s * vp, s * ap);
+                let (zp, vp, ap) = self.drive.zva(t);
+                let (vpl, apl) = (self.surface_vz(p[0], v[0], zp, vp), s * ap);
                 // Not pushed down (see above): it stays on the plate or leaves it upward.
                 let u_out = (v[2] - vpl).max(0.0);
                 if self.locks(u_out, apl, self.scene.materials.alpha_plate) {
@@ -1433,13 +1451,18 @@ impl Layer {
         // One free (f), one on the plate (q): F(τ) = |Δh|² + Δz² − d², Δz = z_f(τ) − r − s z_p.
         let (q, sign) = if fi { (j, 1.0) } else { (i, -1.0) };
         let (pf, vf) = if fi { (pi, vi) } else { (pj, vj) };
-        let s = self.rock(self.pos_at(q, t)[0]);
+        // The riding partner's amplitude factor follows its x: s(τ) = s0 + ds·τ.
+        let pq = self.pos_at(q, t);
+        let s0 = self.rock(pq[0]);
+        let ds = self.scene.plate.rocking * self.vel[q][0] / self.plate_radius_m;
+        let s = 1.0 + self.scene.plate.rocking.abs(); // bound on s (|x| ≤ R)
         let r = self.radius_m;
         let drive = &self.drive;
-        let dz0 = pf[2] - r - s * drive.zv(t).0;
-        let d1 = vf[2].abs() + G * span + s * drive.v_max;
+        let dz0 = pf[2] - r - s0 * drive.zv(t).0;
+        let d1 = vf[2].abs() + G * span + s * drive.v_max + ds.abs() * drive.x_max_m;
         let d0 = dz0.abs() + vf[2].abs() * span + 0.5 * G * span * span + 2.0 * s * drive.x_max_m;
-        let bound = 2.0 * a + 2.0 * d1 * d1 + 2.0 * d0 * (G + s * drive.a_max);
+        let d2 = G + s * drive.a_max + 2.0 * ds.abs() * drive.v_max;
+        let bound = 2.0 * a + 2.0 * d1 * d1 + 2.0 * d0 * d2;
         let dh0 = [sign * dh[0], sign * dh[1]];
         let dv0 = [sign * dvh[0], sign * dvh[1]];
         let h = |tt: f64| {
@@ -1447,8 +1470,9 @@ impl Layer {
             let hx = dh0[0] + dv0[0] * tau;
             let hy = dh0[1] + dv0[1] * tau;
             let (zp, vp) = drive.zv(tt);
-            let dz = pf[2] + vf[2] * tau - 0.5 * G * tau * tau - r - s * zp;
-            let dzv = vf[2] - G * tau - s * vp;
+            let sq = s0 + ds * tau;
+            let dz = pf[2] + vf[2] * tau - 0.5 * G * tau * tau - r - sq * zp;
+            let dzv = vf[2] - G * tau - ds * zp - sq * vp;
             (
                 hx * hx + hy * hy + dz * dz - d * d,
                 2.0 * (hx * dv0[0] + hy * dv0[1] + dz * dzv),
@@ -1481,18 +1505,24 @@ impl Layer {
         let tau0 = t - self.t_loc[i];
         let z0 = p[2] + v[2] * tau0 - 0.5 * G * tau0 * tau0;
         let vz0 = v[2] - G * tau0;
-        let s = self.rock(p[0] + v[0] * tau0);
+        // The local amplitude factor s = 1 + rocking·x/R changes along the flight: s(τ) =
+        // s0 + ds·τ (taking s at the start only put beads that fly across a rocking plate up
+        // to ~1e-7 m into it).
+        let s0 = self.rock(p[0] + v[0] * tau0);
+        let ds = self.scene.plate.rocking * v[0] / self.plate_radius_m;
+        // |x| ≤ R inside the wall, so s never exceeds this.
+        let s_hi = 1.0 + self.scene.plate.rocking.abs();
         let r = self.radius_m;
         let drive = &self.drive;
         // The bead is surely down by the time it reaches the plate's lowest reach.
-        let h_low = (z0 - r + s * drive.x_max_m).max(0.0);
+        let h_low = (z0 - r + s_hi * drive.x_max_m).max(0.0);
         let t_low = t + (vz0 + (vz0 * vz0 + 2.0 * G * h_low).sqrt()) / G;
         if drive.still {
             let h0 = (z0 - r).max(0.0);
             return t + (vz0 + (vz0 * vz0 + 2.0 * G * h0).sqrt()) / G;
         }
         // Nor can it touch before it comes down to the top of the plate's reach (analytic).
-        let t_top = t + self.free_above_time(z0, vz0, r + s * drive.x_max_m);
+        let t_top = t + self.free_above_time(z0, vz0, r + s_hi * drive.x_max_m);
         let start = self.search_from[i].max(t_top);
         if start >= t_low {
             return t_low;
@@ -1500,12 +1530,15 @@ impl Layer {
         let h = |tt: f64| {
             let tau = tt - t;
             let (zp, vp) = drive.zv(tt);
+            let s = s0 + ds * tau;
             (
                 z0 + vz0 * tau - 0.5 * G * tau * tau - r - s * zp,
-                vz0 - G * tau - s * vp,
+                vz0 - G * tau - ds * zp - s * vp,
             )
         };
-        first_root_leaving(h, start, t_low + 1e-12, G + s * drive.a_max).unwrap_or(t_low)
+        // h'' = −g − 2 ds·v_p − s·a_p.
+        let bound = G + s_hi * drive.a_max + 2.0 * ds.abs() * drive.v_max;
+        first_root_leaving(h, start, t_low + 1e-12, bound).unwrap_or(t_low)
     }
 
     /// Next time the local plate's downward acceleration reaches g, within two periods.

@@ -324,8 +324,8 @@ mod stress {
         // No hang: events per bead per drive period stay bounded. Chatter costs at most one
         // plate event per 1e-3 period (shorter hops are summed, `plate_impact`), sustained
         // contacts one per 1e-2 period (`MIN_HOP_PERIODS`), so 1000 is the engine's ceiling for
-        // them; a Zeno sequence exceeds it by orders of magnitude. Seen: ≤ 80 in 12,000
-        // release-mode draws (examples/layer_stress_search.rs, draw seeds 1, 5–7), 171 in one
+        // them; a Zeno sequence exceeds it by orders of magnitude. Seen: ≤ 110 in 12,000
+        // release-mode draws (examples/layer_stress_search.rs, draw seeds 1–4), 171 in one
         // dense near-elastic draw (α = 0.9992: ~170 hops per period that never lock).
         let per_bead_period =
             layer.events() as f64 / (layer.len() as f64 * 0.05 * steps as f64 * freq);
@@ -339,7 +339,7 @@ mod stress {
     /// The draws that hung (or crawled) before the fixes, one per mechanism, in the order found
     /// with `cargo run --release -p shaker-sim --example layer_stress_search` (draw seed 1–4):
     /// (coverage, Γ, α, f, rocking, seed).
-    const HUNG: [(f64, f64, f64, f64, f64, u64); 6] = [
+    const HUNG: [(f64, f64, f64, f64, f64, u64); 7] = [
         // A free bead resting on a plate-riding one: ever shorter hops, effective restitution
         // α_plate (a Zeno sequence; `separate_from_plate_bead`).
         (
@@ -398,11 +398,54 @@ mod stress {
             0.027117499351869936,
             237,
         ),
+        // An impact at exactly the plate's speed while the plate falls away faster than g: the
+        // gap opens quadratically, h' = 0, the same impact found again at once (`plate_impact`;
+        // found with draw seed 1 while fixing the penetration below).
+        (
+            0.8208721671207584,
+            1.6840362571774994,
+            0.9091647035559205,
+            37.576478839008146,
+            0.09048301048069901,
+            793,
+        ),
+    ];
+
+    /// Draws that put beads up to 8e-8 m into a rocking plate (draw seeds 1 and 2): the plate
+    /// searches took the amplitude factor s(x) at the start of a flight, and a riding bead's
+    /// vertical speed lacked the rocking slope term (`next_plate_contact`, `surface_vz`).
+    const PENETRATED: [(f64, f64, f64, f64, f64, u64); 3] = [
+        (
+            0.552829602271194,
+            2.805463722498261,
+            0.9009274867131039,
+            38.63786179539672,
+            0.07629778757342619,
+            116,
+        ),
+        (
+            0.7324052476323502,
+            1.043826023812366,
+            0.8827003992061735,
+            39.63230488664532,
+            0.06024279608000214,
+            323,
+        ),
+        (
+            0.4043150320692479,
+            1.6690228862323613,
+            0.5782419824556202,
+            48.87511924917487,
+            0.0777627801124094,
+            93,
+        ),
     ];
 
     #[test]
-    fn draws_that_hung_now_stay_bounded() {
-        for (k, &(coverage, gamma, alpha, freq, rocking, seed)) in HUNG.iter().enumerate() {
+    fn draws_that_failed_now_pass() {
+        for (k, &(coverage, gamma, alpha, freq, rocking, seed)) in
+            HUNG.iter().chain(&PENETRATED).enumerate()
+        {
             if let Err(e) = run_case(coverage, gamma, alpha, freq, rocking, seed) {
                 panic!("case {k}: {e}");
             }
@@ -411,15 +454,15 @@ mod stress {
 
     proptest! {
         // Modest cases (≤ 150 beads, 0.15 s): the suite's CPU budget is small; the point is the
-        // spread of parameters, not duration. Not pinned: every run draws new scenes, so CI keeps
-        // exploring the space (a failure is saved by proptest under proptest-regressions/ and
-        // its seed printed). That is safe now: the five mechanisms that hung were fixed and
-        // 12,000 release-mode draws from these ranges (4 draw seeds of
-        // examples/layer_stress_search.rs) all pass, and the stall guard turns any new hang into
-        // a failure within a fraction of a second rather than a stuck suite.
+        // spread of parameters, not duration (256 cases: ~2–5 s in the test profile).
+        // Not pinned: every run draws new scenes, so CI keeps exploring the space (a failure is
+        // saved by proptest under proptest-regressions/, with the case printed). That is safe
+        // now: the six mechanisms that hung and the rocking-plate penetration were fixed, the
+        // final engine passes 12,000 release-mode draws from these ranges (draw seeds 1–4 of
+        // examples/layer_stress_search.rs), and the stall guard turns any new hang into a
+        // failure within a fraction of a second rather than a stuck suite.
         #![proptest_config(ProptestConfig {
             cases: 256,
-            rng_seed: proptest::test_runner::RngSeed::Fixed(20261213),
             ..ProptestConfig::default()
         })]
         #[test]
