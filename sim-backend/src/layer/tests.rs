@@ -488,19 +488,31 @@ fn ten_million_events_keep_geometry() {
     let s = Scene::from_file(concat!(env!("CARGO_MANIFEST_DIR"), "/../scenes/small.toml")).unwrap();
     let mut layer = Layer::new(&s, 3);
     layer.set_drive(80.0, 2.0);
+    let start = std::time::Instant::now();
+    let mut worst = [0.0f64; 3];
     while layer.events() < 10_000_000 {
-        layer.advance(1.0);
-        assert!(
-            layer.max_overlap_m() < 1e-10,
-            "overlap {}",
-            layer.max_overlap_m()
-        );
-        assert!(layer.max_plate_penetration_m() < 1e-10);
-        assert!(layer.max_wall_excess_m() < 1e-12);
+        layer.try_advance(1.0).unwrap();
+        let now = [
+            layer.max_overlap_m(),
+            layer.max_plate_penetration_m(),
+            layer.max_wall_excess_m(),
+        ];
+        for (w, x) in worst.iter_mut().zip(now) {
+            *w = w.max(x);
+        }
+        assert!(now[0] < 1e-10, "overlap {}", now[0]);
+        assert!(now[1] < 1e-10, "below plate {}", now[1]);
+        assert!(now[2] < 1e-12, "wall {}", now[2]);
     }
     eprintln!(
-        "{} events in {} s simulated",
+        "{} events in {} s simulated, {} beads, {:.1} s wall; worst at the 1 s checks: overlap \
+         {:e} m, plate penetration {:e} m, wall excess {:e} m",
         layer.events(),
-        layer.time_s()
+        layer.time_s(),
+        layer.len(),
+        start.elapsed().as_secs_f64(),
+        worst[0],
+        worst[1],
+        worst[2]
     );
 }
