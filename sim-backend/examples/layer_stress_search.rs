@@ -77,7 +77,17 @@ fn main() {
                 layer.max_wall_excess_m(),
             );
             let finite = layer.positions_m().iter().flatten().all(|c| c.is_finite());
-            if o >= 1e-10 || p >= 1e-10 || w >= 1e-12 || !finite {
+            // The overlap tolerance of `layer::tests::stress::run_case` (riding beads meet
+            // horizontally on the rocking plate).
+            let x_max: f64 = layer
+                .plate_motion()
+                .harmonics
+                .iter()
+                .map(|h| h.amplitude_m.abs())
+                .sum();
+            let d = layer.bead_diameter_m();
+            let o_tol = 1e-10 + (rocking * d * x_max / layer.plate_radius_m()).powi(2) / (2.0 * d);
+            if o >= o_tol || p >= 1e-10 || w >= 1e-12 || !finite {
                 println!(
                     "GEOMETRY {desc} at t={}: overlap {o:e} plate {p:e} wall {w:e} finite {finite}",
                     layer.time_s()

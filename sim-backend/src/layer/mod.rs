@@ -1423,7 +1423,9 @@ impl Layer {
         let b = dh[0] * dvh[0] + dh[1] * dvh[1];
         if !fi && !fj {
             // Both on the plate: their heights differ by at most rocking·|Δx|/R·X (< 1e-7 d for
-            // the scenes here), so the contact is taken as horizontal.
+            // the shipped scenes), so the contact is taken as horizontal; neighbours that met in
+            // 3-D can then stand up to (rocking·d·X/R)²/(2d) closer than d (1e-15 m on the small
+            // scene at 2 g; ~1e-9 m on the stress tests' 1.2 cm plates).
             return quadratic_contact([dh[0], dh[1], 0.0], [dvh[0], dvh[1], 0.0], d)
                 .map(|tau| t + tau)
                 .filter(|&x| x < limit);

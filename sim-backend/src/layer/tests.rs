@@ -277,10 +277,10 @@ mod stress {
     use super::*;
     use proptest::prelude::*;
 
-    /// Stall guard for the stress cases: 2e5 events at over 3e5 per bead per simulated second
-    /// (2× the property's bound below at 150 Hz) fail the case within a fraction of a second
+    /// Stall guard for the stress cases: 2e5 events at over 1e6 per bead per simulated second
+    /// (3× the property's bound below at 150 Hz) fail the case within a fraction of a second
     /// instead of hanging the suite.
-    const GUARD: (u64, f64) = (200_000, 3e5);
+    const GUARD: (u64, f64) = (200_000, 1e6);
 
     /// One stress case: the scene, drive and kick of the property; checks after each of three
     /// 0.05 s steps; returns the events per bead per drive period.
@@ -304,6 +304,15 @@ mod stress {
         layer.set_drive(freq, gamma);
         layer.perturb_near(0.0, 0.0, 0.3);
         let steps = 3;
+        let x_max: f64 = layer
+            .plate_motion()
+            .harmonics
+            .iter()
+            .map(|h| h.amplitude_m.abs())
+            .sum();
+        let d = layer.bead_diameter_m();
+        let overlap_tol =
+            1e-10 + (rocking * d * x_max / layer.plate_radius_m()).powi(2) / (2.0 * d);
         for _ in 0..steps {
             if let Err(e) = layer.try_advance(0.05) {
                 return Err(TestCaseError::fail(e.to_string()));
@@ -312,10 +321,15 @@ mod stress {
                 prop_assert!(p.iter().all(|c| c.is_finite()));
             }
             // Tolerances: contact times are exact to round-off, so 1e-10 m (1e-7 d) is
-            // generous for overlaps and penetration; the wall is a projection (1e-12 m).
+            // generous for overlaps and penetration; the wall is a projection (1e-12 m). Plus,
+            // for overlaps, the model's one approximation: two beads riding the plate meet
+            // horizontally although their heights differ by up to rocking·d/R·X (X the plate's
+            // amplitude), so neighbours that touched in 3-D can later stand up to
+            // (rocking·d·X/R)²/(2d) closer than d — 1e-15 m on the small scene at 2 g, but up to
+            // ~4e-8 m on these 1.2 cm plates at 30 Hz, 3 g, rocking 0.1.
             prop_assert!(
-                layer.max_overlap_m() < 1e-10,
-                "overlap {}",
+                layer.max_overlap_m() < overlap_tol,
+                "overlap {} (tolerance {overlap_tol:e})",
                 layer.max_overlap_m()
             );
             prop_assert!(layer.max_plate_penetration_m() < 1e-10);
@@ -323,14 +337,15 @@ mod stress {
         }
         // No hang: events per bead per drive period stay bounded. Chatter costs at most one
         // plate event per 1e-3 period (shorter hops are summed, `plate_impact`), sustained
-        // contacts one per 1e-2 period (`MIN_HOP_PERIODS`), so 1000 is the engine's ceiling for
-        // them; a Zeno sequence exceeds it by orders of magnitude. Seen: ≤ 110 in 12,000
-        // release-mode draws (examples/layer_stress_search.rs, draw seeds 1–4), 171 in one
-        // dense near-elastic draw (α = 0.9992: ~170 hops per period that never lock).
+        // contacts one per 1e-2 period (`MIN_HOP_PERIODS`): 1000 for the plate, and as much again
+        // allowed for collisions in a dense near-elastic layer; a Zeno sequence exceeds it by
+        // orders of magnitude. Seen in 30,000 release-mode draws (examples/layer_stress_search.rs,
+        // draw seeds 1–10): ≤ 110 for all but dense near-elastic draws, 554 at most (α = 0.9996,
+        // coverage 0.85: hops that never lock).
         let per_bead_period =
             layer.events() as f64 / (layer.len() as f64 * 0.05 * steps as f64 * freq);
         prop_assert!(
-            per_bead_period < 1000.0,
+            per_bead_period < 2000.0,
             "{per_bead_period} events per bead per period"
         );
         Ok(per_bead_period)
@@ -414,7 +429,7 @@ mod stress {
     /// Draws that put beads up to 8e-8 m into a rocking plate (draw seeds 1 and 2): the plate
     /// searches took the amplitude factor s(x) at the start of a flight, and a riding bead's
     /// vertical speed lacked the rocking slope term (`next_plate_contact`, `surface_vz`).
-    const PENETRATED: [(f64, f64, f64, f64, f64, u64); 3] = [
+    const PENETRATED: [(f64, f64, f64, f64, f64, u64); 4] = [
         (
             0.552829602271194,
             2.805463722498261,
@@ -439,6 +454,16 @@ mod stress {
             0.0777627801124094,
             93,
         ),
+        // Not a bug: two riding neighbours 2e-10 m closer than d on a rocking plate, within the
+        // horizontal-contact bound of 1e-9 m for this draw (draw seed 6; see `run_case`).
+        (
+            0.8268949776441721,
+            1.3477034752630361,
+            0.5540664328808264,
+            38.36227291769063,
+            0.05983111445210221,
+            529,
+        ),
     ];
 
     #[test]
@@ -458,7 +483,7 @@ mod stress {
         // Not pinned: every run draws new scenes, so CI keeps exploring the space (a failure is
         // saved by proptest under proptest-regressions/, with the case printed). That is safe
         // now: the six mechanisms that hung and the rocking-plate penetration were fixed, the
-        // final engine passes 12,000 release-mode draws from these ranges (draw seeds 1–4 of
+        // final engine passes 30,000 release-mode draws from these ranges (draw seeds 1–10 of
         // examples/layer_stress_search.rs), and the stall guard turns any new hang into a
         // failure within a fraction of a second rather than a stuck suite.
         #![proptest_config(ProptestConfig {
