@@ -337,10 +337,11 @@ impl<L: SimLayer> Rig for SimRig<L> {
             let target = self.shaker.time_s() - self.offset_s;
             let dt = target - self.layer.time_s();
             self.layer.advance(dt);
-            return self
-                .layer
-                .fault()
-                .map_or(Ok(()), |f| Err(RigError::Simulation(f)));
+            if let Some(f) = self.layer.fault() {
+                let _ = self.switch_off();
+                return Err(RigError::Simulation(f));
+            }
+            return Ok(());
         };
         let layer = &mut self.layer;
         let offset = self.offset_s;
@@ -547,6 +548,8 @@ mod tests {
         m: f64,
         accel_g: f64,
         max_seen_g: f64,
+        /// The toy "stalls" (reports a fault) past this time.
+        fault_at_s: f64,
     }
 
     impl Toy {
@@ -557,6 +560,7 @@ mod tests {
                 m: 0.0,
                 accel_g: 0.0,
                 max_seen_g: 0.0,
+                fault_at_s: f64::INFINITY,
             }
         }
     }
@@ -601,10 +605,40 @@ mod tests {
         fn bead_diameter_m(&self) -> f64 {
             1.59e-3
         }
+        fn fault(&self) -> Option<String> {
+            (self.t > self.fault_at_s).then(|| format!("toy stalled at {} s", self.t))
+        }
     }
 
     fn rig() -> SimRig<Toy> {
         SimRig::new(|_| Toy::new(), SimRigConfig::default(), 7).unwrap()
+    }
+
+    #[test]
+    fn a_stalled_layer_fails_the_rig_with_the_drive_off() {
+        let stalling = || {
+            let cfg = SimRigConfig::default();
+            SimRig::new(
+                |_| Toy {
+                    fault_at_s: 0.5,
+                    ..Toy::new()
+                },
+                cfg,
+                7,
+            )
+            .unwrap()
+        };
+        // Drive off (no control loop running), then through the loop.
+        let mut r = stalling();
+        let e = r.advance(1.0).unwrap_err();
+        assert!(matches!(e, RigError::Simulation(_)), "{e}");
+        let mut r = stalling();
+        let e = r
+            .set_accel_from_below(80.0, 0.93, 0.5)
+            .and_then(|_| r.advance(1.0))
+            .unwrap_err();
+        assert!(matches!(e, RigError::Simulation(_)), "{e}");
+        assert_eq!(r.commanded_accel_g(), 0.0);
     }
 
     #[test]
