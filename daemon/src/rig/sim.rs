@@ -63,6 +63,10 @@ pub trait SimLayer: Clone + Send {
     }
     fn moving_count(&self) -> usize;
     fn bead_diameter_m(&self) -> f64;
+    /// Why the layer can no longer advance (an engine stall), if it cannot.
+    fn fault(&self) -> Option<String> {
+        None
+    }
 }
 
 /// What the simulated rig needs from its shaker beyond the instrument traits: the simulator's
@@ -439,6 +443,10 @@ impl<L: SimLayer, P: SimPlant> Rig for SimRig<L, P> {
                 self.shaker.world_begin();
                 self.layer.advance(dt);
                 self.shaker.world_end();
+                if let Some(f) = self.layer.fault() {
+                    let _ = self.switch_off();
+                    return Err(RigError::Simulation(f));
+                }
                 if let Some((_, h)) = self.hook.as_mut() {
                     h(&self.layer, self.shaker.time_s(), false);
                 }
@@ -470,6 +478,10 @@ impl<L: SimLayer, P: SimPlant> Rig for SimRig<L, P> {
         });
         let state = lp.state();
         let reason = lp.abort_reason().map(|r| r.to_string());
+        if let Some(f) = self.layer.fault() {
+            let _ = self.switch_off();
+            return Err(RigError::Simulation(f));
+        }
         match res {
             Err(e) => {
                 let _ = self.switch_off();
@@ -615,6 +627,9 @@ impl SimLayer for shaker_sim::layer::Layer {
     fn bead_diameter_m(&self) -> f64 {
         shaker_sim::layer::Layer::bead_diameter_m(self)
     }
+    fn fault(&self) -> Option<String> {
+        shaker_sim::layer::Layer::stall(self).map(|e| e.to_string())
+    }
 }
 
 /// The scan backend `sim`: rigs on the bead layer of `scene_path`.
@@ -653,6 +668,8 @@ mod tests {
         m: f64,
         accel_g: f64,
         max_seen_g: f64,
+        /// The toy "stalls" (reports a fault) past this time.
+        fault_at_s: f64,
     }
 
     impl Toy {
@@ -663,6 +680,7 @@ mod tests {
                 m: 0.0,
                 accel_g: 0.0,
                 max_seen_g: 0.0,
+                fault_at_s: f64::INFINITY,
             }
         }
     }
@@ -707,10 +725,40 @@ mod tests {
         fn bead_diameter_m(&self) -> f64 {
             1.59e-3
         }
+        fn fault(&self) -> Option<String> {
+            (self.t > self.fault_at_s).then(|| format!("toy stalled at {} s", self.t))
+        }
     }
 
     fn rig() -> SimRig<Toy> {
         SimRig::new(|_| Toy::new(), SimRigConfig::default(), 7).unwrap()
+    }
+
+    #[test]
+    fn a_stalled_layer_fails_the_rig_with_the_drive_off() {
+        let stalling = || {
+            let cfg = SimRigConfig::default();
+            SimRig::new(
+                |_| Toy {
+                    fault_at_s: 0.5,
+                    ..Toy::new()
+                },
+                cfg,
+                7,
+            )
+            .unwrap()
+        };
+        // Drive off (no control loop running), then through the loop.
+        let mut r = stalling();
+        let e = r.advance(1.0).unwrap_err();
+        assert!(matches!(e, RigError::Simulation(_)), "{e}");
+        let mut r = stalling();
+        let e = r
+            .set_accel_from_below(80.0, 0.93, 0.5)
+            .and_then(|_| r.advance(1.0))
+            .unwrap_err();
+        assert!(matches!(e, RigError::Simulation(_)), "{e}");
+        assert_eq!(r.commanded_accel_g(), 0.0);
     }
 
     #[test]
