@@ -1,4 +1,6 @@
-//! Diagnostic probe (not a test): gas at 2 g, then drop to Γ and print mode statistics.
+//! Diagnostic probe (not a test): a 2 g gas dropped straight to Γ (no switch-off), with the
+//! beads per mode (asleep, riding, in flight) and their horizontal speeds each second.
+//! Run: `cargo run --release -p shaker-sim --example gas_drop_probe -- SCENE GAMMA SECONDS`.
 use shaker_sim::layer::{Layer, Scene};
 fn main() {
     let a: Vec<String> = std::env::args().collect();
