@@ -110,7 +110,15 @@ fn a_small_scan_completes_and_its_mcap_has_every_channel_and_the_provenance() {
     while i < control.len() {
         let target = control[i].1["gamma_target_g"].as_f64().unwrap();
         let mut j = i;
-        while j < control.len() && control[j].1["gamma_target_g"].as_f64() == Some(target) {
+        // A stretch is contiguous in time: a gap (the drive off between trials) ends it, so the
+        // first update of the next start, still tagged with the old target, is not part of it.
+        while j < control.len()
+            && control[j].1["gamma_target_g"].as_f64() == Some(target)
+            && (j == i
+                || control[j].1["t_s"].as_f64().unwrap()
+                    - control[j - 1].1["t_s"].as_f64().unwrap()
+                    < 1.0)
+        {
             j += 1;
         }
         if target > 0.5 && j - i >= 40 {
@@ -122,7 +130,17 @@ fn a_small_scan_completes_and_its_mcap_has_every_channel_and_the_provenance() {
                 / half.len() as f64;
             assert!(
                 (mean - target).abs() < 0.01 * target,
-                "held {mean} g at {target} g"
+                "held {mean} g at {target} g over updates {i}..{j}: {:?}",
+                control[i..j]
+                    .iter()
+                    .skip((j - i).saturating_sub(12))
+                    .map(|(_, v)| (
+                        v["t_s"].as_f64(),
+                        v["gamma_measured_g"].as_f64(),
+                        v["output_on"].as_bool(),
+                        v["drive_volts"].as_f64()
+                    ))
+                    .collect::<Vec<_>>()
             );
             holds += 1;
         }
