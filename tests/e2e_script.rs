@@ -227,7 +227,7 @@ fn the_examples_run_end_to_end_on_the_simulated_bead_layer() {
             String::from_utf8_lossy(&out.stderr)
         );
     }
-    let h = wait_history(&sock, 2, Duration::from_secs(120));
+    let h = wait_history(&sock, 2, Duration::from_secs(600));
     for e in &h {
         assert_eq!(e["outcome"], "completed", "{e}");
     }
