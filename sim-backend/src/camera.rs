@@ -19,7 +19,8 @@ use rand_distr::{Distribution, StandardNormal};
 use shaker_drivers::{Camera, Frame, error::BasicError};
 
 pub use truth::{
-    GasRegionSpec, Snapshot, TrueGas, pair_moving_flags, true_gas_area_cm2, true_gas_region,
+    GasRegionSpec, Snapshot, TrueGas, displaced_flags, pair_moving_flags, true_gas_area_cm2,
+    true_gas_region,
 };
 
 /// Settings of the simulated camera.
@@ -178,6 +179,61 @@ impl SimCamera {
         )
     }
 
+    /// The smallest horizontal displacement of one bead (m) whose noiseless difference image
+    /// has a pixel brighter than `threshold_dn`: what this camera can resolve at all.
+    ///
+    /// Found by bisection on renders of a single bead (no noise) at the image centre, moved
+    /// along a row and along a diagonal (the smaller of the two is taken, since beads move in
+    /// every direction). It depends on the scale: a bead 7 px across (small plate at 512 px)
+    /// shows a shift of ~0.07 diameters, one 2.4 px across (the paper's 0.65 mm/px) ~0.2.
+    pub fn resolvable_displacement_m(&self, bead_diameter_m: f64, threshold_dn: u8) -> f64 {
+        let quiet = CameraConfig {
+            width_px: 64,
+            height_px: 64,
+            mm_per_px: Some(self.mm_per_px),
+            noise_dn: 0.0,
+            ..self.cfg.clone()
+        };
+        // A plate large enough to cover the patch, so the background is uniform.
+        let Ok(mut cam) = SimCamera::new(quiet, 1.0) else {
+            return f64::NAN;
+        };
+        let z = 0.5 * bead_diameter_m;
+        let base = cam.render(0.0, &[[0.0, 0.0, z]], bead_diameter_m);
+        let mut peak_diff = |dx: f64, dy: f64| -> u8 {
+            let moved = cam.render(0.0, &[[dx, dy, z]], bead_diameter_m);
+            base.pixels
+                .iter()
+                .zip(&moved.pixels)
+                .map(|(&p, &q)| p.abs_diff(q))
+                .max()
+                .unwrap_or(0)
+        };
+        let mut best = bead_diameter_m;
+        for (ux, uy) in [
+            (1.0, 0.0),
+            (
+                std::f64::consts::FRAC_1_SQRT_2,
+                std::f64::consts::FRAC_1_SQRT_2,
+            ),
+        ] {
+            let (mut lo, mut hi) = (0.0, bead_diameter_m);
+            if peak_diff(hi * ux, hi * uy) <= threshold_dn {
+                continue;
+            }
+            for _ in 0..30 {
+                let mid = 0.5 * (lo + hi);
+                if peak_diff(mid * ux, mid * uy) > threshold_dn {
+                    hi = mid;
+                } else {
+                    lo = mid;
+                }
+            }
+            best = best.min(hi);
+        }
+        best
+    }
+
     /// Renders one frame at time `t_s` from bead centres (m, from the plate centre).
     pub fn render(&mut self, t_s: f64, positions_m: &[[f64; 3]], bead_diameter_m: f64) -> Frame {
         let (w, h) = (self.cfg.width_px as usize, self.cfg.height_px as usize);
@@ -334,6 +390,22 @@ mod tests {
         // 320 mm × 1.04 over 512 px.
         assert!((cam.mm_per_px() - 0.65).abs() < 1e-12);
         assert_eq!(cam.config().frame_rate_hz, 2.0);
+    }
+
+    #[test]
+    fn the_resolvable_displacement_shrinks_with_finer_pixels() {
+        let paper = SimCamera::new(CameraConfig::default(), R).unwrap();
+        let small = SimCamera::new(CameraConfig::default(), 0.053).unwrap();
+        let (dp, ds) = (
+            paper.resolvable_displacement_m(D, 40),
+            small.resolvable_displacement_m(D, 40),
+        );
+        // Finer pixels (0.22 vs 0.65 mm) resolve a smaller shift; both well under a diameter
+        // and above nothing (the threshold is 40 DN of highlights peaking at ~60–160 DN).
+        assert!(ds < dp, "{ds} vs {dp}");
+        assert!(ds > 0.01 * D && dp < 0.5 * D, "{ds} {dp}");
+        // A higher threshold needs a larger shift.
+        assert!(small.resolvable_displacement_m(D, 80) > ds);
     }
 
     #[test]

@@ -15,7 +15,8 @@ use shaker_protocols::front::{
 };
 use shaker_protocols::phase::{PhaseConfig, PhaseDetector};
 use shaker_sim::camera::{
-    BeadScene, CameraConfig, GasRegionSpec, SimCamera, Snapshot, pair_moving_flags, true_gas_region,
+    BeadScene, CameraConfig, GasRegionSpec, SimCamera, Snapshot, displaced_flags,
+    pair_moving_flags, true_gas_region,
 };
 
 #[derive(Debug, clap::Args)]
@@ -59,6 +60,10 @@ pub struct FrontArgs {
     pub fit_min_cm2: Option<f64>,
     #[arg(long)]
     pub fit_max_cm2: Option<f64>,
+    /// The ground truth counts a bead as moving if it was displaced between the two frames by
+    /// more than this (mm); default: the smallest shift the camera resolves at the threshold.
+    #[arg(long)]
+    pub truth_min_move_mm: Option<f64>,
     /// Print JSON on stdout.
     #[arg(long)]
     pub json: bool,
@@ -83,6 +88,11 @@ pub struct FrontPoint {
     pub perimeter_cm: f64,
     pub true_area_cm2: f64,
     pub true_perimeter_cm: f64,
+    /// Beads the truth counts as moved (displaced by more than `true_min_displacement_mm`).
+    pub true_moved_beads: usize,
+    /// Area by the simulator's awake flags (awake at either frame or displaced by 1 % of a
+    /// diameter): not the truth, shown for comparison.
+    pub awake_area_cm2: f64,
     /// The pipeline's moving-fraction indicator.
     pub moving_fraction: f64,
     /// Fraction of beads the simulator says move (later frame).
@@ -98,6 +108,9 @@ pub struct FrontOptions {
     pub duration_s: f64,
     /// Write PNGs here.
     pub frames_dir: Option<PathBuf>,
+    /// The truth's displacement cut (m); `None` = what the camera resolves at the detector's
+    /// threshold ([`SimCamera::resolvable_displacement_m`]).
+    pub truth_min_displacement_m: Option<f64>,
 }
 
 /// A measurement: the series plus what was used to get it.
@@ -107,6 +120,8 @@ pub struct FrontRun {
     pub mm_per_px: f64,
     pub closing_radius_px: u8,
     pub frames: u64,
+    /// The truth's displacement cut used (m).
+    pub true_min_displacement_m: f64,
 }
 
 /// Films `scene` for `duration_s` from its current time and measures every consecutive pair.
@@ -126,6 +141,9 @@ pub fn measure_front<S: BeadScene>(scene: &mut S, opts: &FrontOptions) -> anyhow
         wall_margin_m: det.config().wall_margin_mm * 1e-3,
         ..GasRegionSpec::default()
     };
+    let min_move_m = opts
+        .truth_min_displacement_m
+        .unwrap_or_else(|| cam.resolvable_displacement_m(d, det.config().diff_threshold_dn));
     if let Some(dir) = &opts.frames_dir {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
@@ -159,17 +177,35 @@ pub fn measure_front<S: BeadScene>(scene: &mut S, opts: &FrontOptions) -> anyhow
             positions_m: scene.positions_m(),
             moving: &moving,
         };
-        // A bead that moved at all between the frames (1 % of a diameter) counts as moving.
-        let pair = pair_moving_flags(before, after, 0.01 * d);
+        // Truth: the beads displaced by more than the camera can resolve (see the module docs).
+        let moved = displaced_flags(&prev_pos, scene.positions_m(), min_move_m);
         let truth = true_gas_region(
             &[
                 Snapshot {
                     positions_m: &prev_pos,
-                    moving: &pair,
+                    moving: &moved,
                 },
                 Snapshot {
                     positions_m: scene.positions_m(),
-                    moving: &pair,
+                    moving: &moved,
+                },
+            ],
+            d,
+            plate_r,
+            &spec,
+        );
+        // The earlier definition (awake at either frame, or displaced by 1 % of a diameter),
+        // kept for comparison: it counts motionless awake beads as gas.
+        let awake = pair_moving_flags(before, after, 0.01 * d);
+        let awake_truth = true_gas_region(
+            &[
+                Snapshot {
+                    positions_m: &prev_pos,
+                    moving: &awake,
+                },
+                Snapshot {
+                    positions_m: scene.positions_m(),
+                    moving: &awake,
                 },
             ],
             d,
@@ -201,6 +237,8 @@ pub fn measure_front<S: BeadScene>(scene: &mut S, opts: &FrontOptions) -> anyhow
             perimeter_cm: g.perimeter_cm,
             true_area_cm2: truth.area_cm2,
             true_perimeter_cm: truth.perimeter_cm,
+            true_moved_beads: truth.moving_beads,
+            awake_area_cm2: awake_truth.area_cm2,
             moving_fraction: g.moving_fraction,
             true_moving_fraction: moving.iter().filter(|&&m| m).count() as f64 / n as f64,
             regions: g.regions,
@@ -215,6 +253,7 @@ pub fn measure_front<S: BeadScene>(scene: &mut S, opts: &FrontOptions) -> anyhow
         mm_per_px: cam.mm_per_px(),
         closing_radius_px: k,
         frames: cam.frames_rendered(),
+        true_min_displacement_m: min_move_m,
     })
 }
 
@@ -286,6 +325,7 @@ struct Report<'a> {
     fps: f64,
     mm_per_px: f64,
     closing_radius_px: u8,
+    true_min_displacement_mm: f64,
     plate_area_cm2: f64,
     #[serde(flatten)]
     fits: &'a FrontFits,
@@ -319,6 +359,7 @@ pub fn run(args: FrontArgs) -> anyhow::Result<()> {
         },
         duration_s: args.duration,
         frames_dir: args.frames.clone(),
+        truth_min_displacement_m: args.truth_min_move_mm.map(|mm| mm * 1e-3),
     };
     let run = measure_front(&mut layer, &opts)?;
     let plate_r = layer.plate_radius_m();
@@ -345,6 +386,7 @@ pub fn run(args: FrontArgs) -> anyhow::Result<()> {
         fps: args.fps,
         mm_per_px: run.mm_per_px,
         closing_radius_px: run.closing_radius_px,
+        true_min_displacement_mm: run.true_min_displacement_m * 1e3,
         plate_area_cm2,
         fits: &fits,
         wall_time_s: started.elapsed().as_secs_f64(),
@@ -541,6 +583,7 @@ mod tests {
             phase: PhaseConfig::default(),
             duration_s: 18.0,
             frames_dir: None,
+            truth_min_displacement_m: None,
         };
         let run = measure_front(&mut scene, &opts).unwrap();
         assert_eq!(run.points.len(), 36);
@@ -599,6 +642,7 @@ mod tests {
             phase: PhaseConfig::default(),
             duration_s: 1.0,
             frames_dir: Some(dir.clone()),
+            truth_min_displacement_m: None,
         };
         let run = measure_front(&mut scene, &opts).unwrap();
         for name in [
@@ -618,8 +662,71 @@ mod tests {
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
-    /// The real layer, filmed: image area against ground truth on the small scene. Minutes of
-    /// CPU; run with `cargo test --release -p shaker-daemon --lib sim_front -- --ignored`.
+    /// The real (event-driven) layer, filmed: a front started by a kick on a 3.5 cm plate (the
+    /// small scene's beads and settings, ~880 beads) at 80 Hz, 0.93 g, grows past 20 cm² (of
+    /// 38 cm²) within a few seconds; once it has, the image-derived area must agree with the
+    /// ground truth (beads displaced by more than the camera resolves) within 10 % at every
+    /// frame pair, the criterion. The perimeter is only checked loosely (within 35 %
+    /// on average): the simulated front is ragged on the bead scale and the two estimators see
+    /// that raggedness differently (docs/physics.md, camera section).
+    #[test]
+    fn tiny_layer_image_area_matches_truth() {
+        let text = include_str!("../../../scenes/small.toml");
+        let tiny = text.replace("radius_cm = 5.3", "radius_cm = 3.5");
+        assert_ne!(
+            tiny, text,
+            "scenes/small.toml no longer sets radius_cm = 5.3"
+        );
+        let scene = shaker_sim::layer::Scene::from_toml_str(&tiny).unwrap();
+        let mut layer = shaker_sim::layer::Layer::new(&scene, 1);
+        layer.set_drive(80.0, 0.93);
+        layer.perturb_near(0.0, 0.0, 0.3).unwrap();
+        let opts = FrontOptions {
+            camera: CameraConfig::default(),
+            phase: PhaseConfig::default(),
+            duration_s: 6.0,
+            frames_dir: None,
+            truth_min_displacement_m: None,
+        };
+        let run = measure_front(&mut layer, &opts).unwrap();
+        let big: Vec<&FrontPoint> = run
+            .points
+            .iter()
+            .filter(|p| p.true_area_cm2 > 20.0)
+            .collect();
+        for p in &run.points {
+            eprintln!(
+                "t {:.1} A {:.2} true {:.2} (awake {:.2}) P {:.1} true {:.1}",
+                p.t,
+                p.area_cm2,
+                p.true_area_cm2,
+                p.awake_area_cm2,
+                p.perimeter_cm,
+                p.true_perimeter_cm
+            );
+        }
+        assert!(
+            big.len() >= 3,
+            "the front reached 20 cm² at only {} pairs",
+            big.len()
+        );
+        for p in &big {
+            assert!((p.area_cm2 / p.true_area_cm2 - 1.0).abs() < 0.10, "{p:?}");
+        }
+        let fronts: Vec<&&FrontPoint> = big.iter().filter(|p| p.true_perimeter_cm > 5.0).collect();
+        if !fronts.is_empty() {
+            let rel = fronts
+                .iter()
+                .map(|p| (p.perimeter_cm / p.true_perimeter_cm - 1.0).abs())
+                .sum::<f64>()
+                / fronts.len() as f64;
+            assert!(rel < 0.35, "mean perimeter disagreement {rel}");
+        }
+    }
+
+    /// The real layer, filmed: image area against ground truth on the small scene (30 s, the
+    /// whole plate melts). About a minute of CPU in release; run with
+    /// `cargo test --release -p shaker-daemon --lib sim_front -- --ignored`.
     #[test]
     #[ignore]
     fn real_layer_image_area_matches_truth() {
@@ -637,6 +744,7 @@ mod tests {
             closing_mm: 4.0,
             fit_min_cm2: None,
             fit_max_cm2: None,
+            truth_min_move_mm: None,
             json: false,
             frames: None,
             plot: None,
@@ -647,6 +755,7 @@ mod tests {
             phase: PhaseConfig::default(),
             duration_s: args.duration,
             frames_dir: None,
+            truth_min_displacement_m: None,
         };
         let run = measure_front(&mut layer, &opts).unwrap();
         let big: Vec<&FrontPoint> = run

@@ -83,6 +83,26 @@ pub fn pair_moving_flags(
         .collect()
 }
 
+/// Which beads moved during a frame pair, by displacement alone: horizontal displacement
+/// between the two positions larger than `min_displacement_m`.
+///
+/// This is the ground truth's definition of "moving". The simulator's awake flag is not used: a
+/// bead riding the plate is awake while it creeps by micrometres, and where the local plate
+/// acceleration exceeds g (Γ·(1 + rocking) > 1) whole regions are awake yet motionless, so
+/// neither a camera nor the paper's difference images would call them gas.
+pub fn displaced_flags(
+    before: &[[f64; 3]],
+    after: &[[f64; 3]],
+    min_displacement_m: f64,
+) -> Vec<bool> {
+    let lim2 = min_displacement_m * min_displacement_m;
+    before
+        .iter()
+        .zip(after)
+        .map(|(p, q)| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) > lim2)
+        .collect()
+}
+
 /// Area (cm²) of the true gaseous region; see [`true_gas_region`].
 pub fn true_gas_area_cm2(
     snapshots: &[Snapshot<'_>],
@@ -358,6 +378,14 @@ mod tests {
             1e-5,
         );
         assert_eq!(flags, vec![false, true, true]);
+    }
+
+    #[test]
+    fn displacement_alone_decides_who_moved() {
+        let a = [[0.0, 0.0, 0.0], [0.01, 0.0, 0.0], [0.02, 0.0, 0.0]];
+        let b = [[0.0, 0.0, 1e-3], [0.0102, 0.0, 0.0], [0.02, 1e-4, 0.0]];
+        // Vertical motion does not count; 0.2 mm does, 0.1 mm does not at a 0.15 mm cut.
+        assert_eq!(displaced_flags(&a, &b, 1.5e-4), vec![false, true, false]);
     }
 
     #[test]
