@@ -9,6 +9,7 @@
 
 pub mod file;
 pub mod front;
+pub mod front_velocity;
 pub mod phase;
 pub mod rig;
 pub mod scan;
