@@ -6,6 +6,7 @@ use clap::{Parser, Subcommand};
 
 pub mod client;
 pub mod daemon_cmd;
+pub mod front;
 pub mod output;
 pub mod scan;
 pub mod sim_bead;
@@ -29,6 +30,8 @@ pub enum Command {
     Sim(SimCommand),
     /// Run a hysteresis scan (a protocol file) and report a_l(f), a_c(f).
     Scan(scan::ScanArgs),
+    /// Measure the front velocity β at (f, Γ) points from a protocol file, through the camera.
+    Front(front::FrontProtocolArgs),
     /// Run the shaker service.
     Daemon(daemon_cmd::DaemonArgs),
     #[command(flatten)]
@@ -75,6 +78,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             SimCommand::Instruments(a) => sim_instruments::run(a),
         },
         Command::Scan(a) => scan::run(a),
+        Command::Front(a) => front::run(a),
         Command::Daemon(a) => daemon_cmd::run(a),
         Command::Client(c) => client::run(c),
     }

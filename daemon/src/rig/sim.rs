@@ -27,10 +27,14 @@ use std::f64::consts::TAU;
 use std::sync::Arc;
 
 use rand::{RngExt, SeedableRng, rngs::StdRng};
+use shaker_drivers::Frame;
+use shaker_protocols::front_velocity::CameraRig;
+use shaker_protocols::phase::{PhaseConfig, PhaseDetector};
 use shaker_protocols::rig::{Observation, Rig, RigError};
 use shaker_protocols::scan::RigFactory;
 use shaker_protocols::steps::{Limits, Observable, PerturbKick, Quench};
 use shaker_sim::G;
+use shaker_sim::camera::{CameraConfig, SimCamera};
 use shaker_sim::plate::HarmonicPlate;
 use shaker_sim::shaker::{ShakerParams, SimShaker};
 
@@ -54,6 +58,15 @@ pub trait SimLayer: Clone + Send {
     }
     fn moving_count(&self) -> usize;
     fn bead_diameter_m(&self) -> f64;
+    /// Bead centres (m from the plate centre), for the camera; a layer without positions
+    /// cannot be filmed.
+    fn positions_m(&self) -> &[[f64; 3]] {
+        &[]
+    }
+    /// Plate radius (m), for the camera; 0 = unknown (cannot be filmed).
+    fn plate_radius_m(&self) -> f64 {
+        0.0
+    }
 }
 
 /// Settings of a [`SimRig`].
@@ -71,6 +84,8 @@ pub struct SimRigConfig {
     pub max_cooling_s: f64,
     /// Smallest request that starts a new loop at once, g (see the module docs).
     pub loop_start_g: f64,
+    /// The simulated camera (its noise seed is replaced by the rig's seed).
+    pub camera: CameraConfig,
 }
 
 impl Default for SimRigConfig {
@@ -86,6 +101,7 @@ impl Default for SimRigConfig {
             perturb_jitter_beads: 1.0,
             max_cooling_s: 60.0,
             loop_start_g: 0.4,
+            camera: CameraConfig::default(),
         }
     }
 }
@@ -122,6 +138,8 @@ pub struct SimRig<L: SimLayer> {
     /// `set_drive` was called since the last `advance`.
     request_changed: bool,
     stats: SimRigStats,
+    /// Made on the first frame asked for (a rig that films nothing renders nothing).
+    camera: Option<SimCamera>,
 }
 
 fn interlock(e: impl std::fmt::Display) -> RigError {
@@ -186,6 +204,7 @@ impl<L: SimLayer> SimRig<L> {
             deferred: false,
             request_changed: false,
             stats: SimRigStats::default(),
+            camera: None,
         })
     }
 
@@ -398,9 +417,30 @@ impl<L: SimLayer> Rig for SimRig<L> {
                     settled: m == 0 && self.lp.is_none(),
                 })
             }
-            Observable::PhaseDetector => Err(RigError::Unsupported {
-                what: "the phase detector on the simulated rig (camera pipeline not merged)",
-            }),
+            Observable::PhaseDetector => {
+                // Two frames one frame interval apart, as the lab's detector sees the layer.
+                let a = self.capture_frame()?;
+                self.advance(1.0 / self.frame_rate_hz())?;
+                let b = self.capture_frame()?;
+                let r_mm = self.plate_radius_mm();
+                let det = PhaseDetector::new(PhaseConfig {
+                    plate_radius_mm: Some(r_mm),
+                    ..PhaseConfig::default()
+                })
+                .map_err(|e| RigError::Simulation(e.to_string()))?;
+                let g = det
+                    .detect(&a, &b)
+                    .map_err(|e| RigError::Simulation(e.to_string()))?;
+                let plate_cm2 = std::f64::consts::PI * (r_mm / 10.0).powi(2);
+                Ok(Observation {
+                    t_s: b.t_s,
+                    moving_fraction: (g.area_cm2 / plate_cm2).min(1.0),
+                    gas_area_cm2: Some(g.area_cm2),
+                    all_asleep: g.area_cm2 == 0.0,
+                    // A camera cannot know that nothing will start by itself.
+                    settled: false,
+                })
+            }
         }
     }
 
@@ -429,6 +469,36 @@ impl<L: SimLayer> Rig for SimRig<L> {
         self.offset_s = self.shaker.time_s() - self.layer.time_s();
         let idle = self.rng.random_range(0.0..1.0);
         self.advance(idle)
+    }
+}
+
+impl<L: SimLayer> CameraRig for SimRig<L> {
+    fn capture_frame(&mut self) -> Result<Frame, RigError> {
+        if self.camera.is_none() {
+            let cfg = CameraConfig {
+                seed: self.seed ^ 0xca3e_7a,
+                ..self.cfg.camera.clone()
+            };
+            let cam = SimCamera::new(cfg, self.layer.plate_radius_m())
+                .map_err(|e| RigError::Simulation(format!("camera on the simulated layer: {e}")))?;
+            self.camera = Some(cam);
+        }
+        let t = self.shaker.time_s();
+        let (pos, d) = (self.layer.positions_m(), self.layer.bead_diameter_m());
+        match self.camera.as_mut() {
+            Some(cam) => Ok(cam.render(t, pos, d)),
+            None => Err(RigError::Unsupported {
+                what: "a camera on this simulated layer",
+            }),
+        }
+    }
+
+    fn frame_rate_hz(&self) -> f64 {
+        self.cfg.camera.frame_rate_hz
+    }
+
+    fn plate_radius_mm(&self) -> f64 {
+        self.layer.plate_radius_m() * 1e3
     }
 }
 
@@ -494,6 +564,12 @@ impl SimLayer for shaker_sim::layer::Layer {
     }
     fn bead_diameter_m(&self) -> f64 {
         shaker_sim::layer::Layer::bead_diameter_m(self)
+    }
+    fn positions_m(&self) -> &[[f64; 3]] {
+        shaker_sim::layer::Layer::positions_m(self)
+    }
+    fn plate_radius_m(&self) -> f64 {
+        shaker_sim::layer::Layer::plate_radius_m(self)
     }
 }
 
@@ -639,6 +715,39 @@ mod tests {
         r.advance(3.0).unwrap();
         let g = r.true_fundamental_g();
         assert!((g - 0.2).abs() < 0.01 * 0.2, "{g}");
+    }
+
+    /// The rig films the real layer (a 3.5 cm plate with the small scene's beads): at rest with
+    /// the drive off the phase detector sees no gas; 3 s after a kick at 0.93 g it sees the
+    /// front (the tiny-layer test in `cli::sim_front` checks such areas against the truth).
+    #[test]
+    fn the_phase_detector_films_the_real_layer() {
+        let text = include_str!("../../../scenes/small.toml")
+            .replace("radius_cm = 5.3", "radius_cm = 3.5");
+        let scene = shaker_sim::layer::Scene::from_toml_str(&text).unwrap();
+        let mut rig = SimRig::new(
+            move |s| shaker_sim::layer::Layer::new(&scene, s),
+            SimRigConfig::default(),
+            1,
+        )
+        .unwrap();
+        let still = rig.observe(Observable::PhaseDetector).unwrap();
+        assert_eq!(still.gas_area_cm2, Some(0.0), "{still:?}");
+        assert!(still.t_s > 0.0, "observing takes a frame interval");
+        rig.set_accel_from_below(80.0, 0.93, 2.0).unwrap();
+        rig.perturb(&PerturbKick {
+            x_cm: 0.0,
+            y_cm: 0.0,
+            speed_m_per_s: 0.3,
+        })
+        .unwrap();
+        rig.advance(3.0).unwrap();
+        let obs = rig.observe(Observable::PhaseDetector).unwrap();
+        let a = obs.gas_area_cm2.unwrap();
+        assert!(a > 5.0 && obs.moving_fraction > 0.1, "{obs:?}");
+        assert!(!obs.settled);
+        let f = rig.capture_frame().unwrap();
+        assert_eq!((f.width, f.height), (512, 512));
     }
 
     #[test]
