@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use shaker_drivers::Frame;
 
-use crate::file::{ApproachSettings, FileError, FrontPoint, QuenchSettings, SimSettings, span_of};
+use crate::file::{ApproachSettings, FileError, QuenchSettings, SimSettings, span_of};
 use crate::front::{BetaConfig, FrontSample, FrontTracker, fit_beta};
 use crate::phase::{PhaseConfig, PhaseDetector, PhaseError};
 use crate::rig::{Rig, RigError};
@@ -29,6 +29,25 @@ pub trait CameraRig: Rig {
     /// Plate radius (mm), the plate centred in the image: sets the wall exclusion and the
     /// paper's fit range scaled to the plate.
     fn plate_radius_mm(&self) -> f64;
+    /// Switches the camera's frame rate (the paper's slow camera runs at 2 frames/s, its fast
+    /// one at 30–60); a camera with a fixed rate refuses.
+    fn set_frame_rate_hz(&mut self, _fps: f64) -> Result<(), RigError> {
+        Err(RigError::Unsupported {
+            what: "changing the camera's frame rate",
+        })
+    }
+}
+
+/// One (f, Γ) point of the protocol.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrontPoint {
+    pub freq_hz: f64,
+    pub accel_g: f64,
+    /// Camera frame rate for this point (frames/s); unset = the rig's. A fast front needs a
+    /// fast camera, so that enough frames fall inside the fit range.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frame_rate_hz: Option<f64>,
 }
 
 /// The β fit's settings; unset fields take the paper's values scaled to the plate.
@@ -92,6 +111,7 @@ pub enum FrontProtocolError {
 pub struct FrontPointResult {
     pub freq_hz: f64,
     pub accel_g: f64,
+    pub frame_rate_hz: f64,
     /// Front velocity (cm/s), if it could be fitted.
     pub beta_cm_per_s: Option<f64>,
     pub beta_err_cm_per_s: Option<f64>,
@@ -203,6 +223,18 @@ pub fn parse_front_velocity(
             "no (f, Γ) points".into(),
         ));
     }
+    for (i, p) in f.points.iter().enumerate() {
+        if let Some(fps) = p.frame_rate_hz
+            && !(fps.is_finite() && fps > 0.0 && fps <= 60.0)
+        {
+            let field = format!("points[{i}].frame_rate_hz");
+            return Err(at(
+                span_of(text, &field).map(|s| line_of(text, s.start)),
+                Some(field),
+                format!("must be in (0, 60] frames/s, got {fps}"),
+            ));
+        }
+    }
     if !(f.observe_s.is_finite() && f.observe_s > 0.0) {
         return Err(at(
             span_of(text, "observe_s").map(|s| line_of(text, s.start)),
@@ -264,6 +296,9 @@ pub fn measure_point<R: CameraRig + ?Sized>(
 ) -> Result<FrontPointResult, FrontProtocolError> {
     let lim = file.limits.tighter(&rig.limits());
     check_steps(&file.steps(p), &lim, "front-velocity point: ")?;
+    if let Some(fps) = p.frame_rate_hz {
+        rig.set_frame_rate_hz(fps)?;
+    }
     let fps = rig.frame_rate_hz();
     let plate_r_mm = rig.plate_radius_mm();
     let detector = PhaseDetector::new(PhaseConfig {
@@ -326,6 +361,7 @@ fn film_point<R: CameraRig + ?Sized>(
     Ok(FrontPointResult {
         freq_hz: p.freq_hz,
         accel_g: p.accel_g,
+        frame_rate_hz: fps,
         beta_cm_per_s: fit.as_ref().ok().map(|f| f.beta_cm_per_s),
         beta_err_cm_per_s: fit.as_ref().ok().map(|f| f.beta_err_cm_per_s),
         beta_points: fit.as_ref().map(|f| f.points_used).unwrap_or(0),

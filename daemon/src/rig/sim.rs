@@ -476,7 +476,7 @@ impl<L: SimLayer> CameraRig for SimRig<L> {
     fn capture_frame(&mut self) -> Result<Frame, RigError> {
         if self.camera.is_none() {
             let cfg = CameraConfig {
-                seed: self.seed ^ 0xca3e_7a,
+                seed: self.seed ^ 0x00ca_3e7a,
                 ..self.cfg.camera.clone()
             };
             let cam = SimCamera::new(cfg, self.layer.plate_radius_m())
@@ -499,6 +499,19 @@ impl<L: SimLayer> CameraRig for SimRig<L> {
 
     fn plate_radius_mm(&self) -> f64 {
         self.layer.plate_radius_m() * 1e3
+    }
+
+    fn set_frame_rate_hz(&mut self, fps: f64) -> Result<(), RigError> {
+        if !(fps.is_finite() && fps > 0.0 && fps <= 60.0) {
+            return Err(RigError::Simulation(format!(
+                "camera frame rate {fps}: must be in (0, 60] frames/s"
+            )));
+        }
+        if fps != self.cfg.camera.frame_rate_hz {
+            self.cfg.camera.frame_rate_hz = fps;
+            self.camera = None;
+        }
+        Ok(())
     }
 }
 

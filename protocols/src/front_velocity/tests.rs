@@ -187,6 +187,7 @@ fn missing_frames_are_skipped_not_measured() {
     f.points = vec![FrontPoint {
         freq_hz: 80.0,
         accel_g: 0.96,
+        frame_rate_hz: None,
     }];
     let mut rig = ScriptedRig::new(Some(7));
     let res = run_front_velocity(&mut rig, &f, |_| {}).unwrap();
@@ -214,6 +215,15 @@ fn over_limit_points_are_refused_before_anything_moves() {
     assert_eq!(rig.quenches, 0);
 }
 
+/// The shipped example parses and passes the lab limits.
+#[test]
+fn the_example_file_is_valid() {
+    let text = include_str!("../../../examples/front-velocity.toml");
+    let f = parse_front_velocity(text, Path::new("front-velocity.toml"), &Limits::lab()).unwrap();
+    assert!(!f.points.is_empty());
+    assert!(f.sim.is_some());
+}
+
 #[test]
 fn bad_files_name_line_and_field() {
     let text = FILE.replace("observe_s = 16.0", "observe_s = \"long\"");
@@ -223,6 +233,21 @@ fn bad_files_name_line_and_field() {
     let text = FILE.replace("observe_s = 16.0", "observe_s = -1.0");
     let e = parse_front_velocity(&text, Path::new("fv.toml"), &Limits::lab()).unwrap_err();
     assert_eq!(e.field.as_deref(), Some("observe_s"), "{e}");
+    let text = FILE.replace(
+        "accel_g = 0.92 }",
+        "accel_g = 0.92, frame_rate_hz = 100.0 }",
+    );
+    let e = parse_front_velocity(&text, Path::new("fv.toml"), &Limits::lab()).unwrap_err();
+    assert_eq!(e.field.as_deref(), Some("points[1].frame_rate_hz"), "{e}");
+    assert_eq!(e.line, Some(5), "{e}");
+    // The scripted camera has a fixed rate: a point asking for another is refused.
+    let text = FILE.replace("accel_g = 0.92 }", "accel_g = 0.92, frame_rate_hz = 6.0 }");
+    let f = parse_front_velocity(&text, Path::new("fv.toml"), &Limits::lab()).unwrap();
+    let mut rig = ScriptedRig::new(None);
+    assert!(matches!(
+        run_front_velocity(&mut rig, &f, |_| {}),
+        Err(FrontProtocolError::Rig(RigError::Unsupported { .. }))
+    ));
     let text = format!("{FILE}\n[phase]\nclosing_radius_mm = -2.0\n");
     let e = parse_front_velocity(&text, Path::new("fv.toml"), &Limits::lab()).unwrap_err();
     assert_eq!(e.field.as_deref(), Some("phase"), "{e}");
