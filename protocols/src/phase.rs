@@ -12,7 +12,8 @@
 //! estimator, leaving out border within a margin of the plate's wall (where the gas meets the
 //! wall there is no front). Frames that cannot give an honest area — wrong or mismatched size or
 //! scale, time not increasing, a gap longer than allowed, all black, saturated — are refused with
-//! a [`PhaseError`] naming the frame, never measured.
+//! a [`PhaseError`] naming the frame, never measured; with [`PhaseConfig::frame_size_px`] set,
+//! so is a frame of another size than the camera's (a crop would silently lose area).
 
 mod morph;
 
@@ -42,6 +43,10 @@ pub struct PhaseConfig {
     pub saturated_fraction_max: f64,
     /// The pair's time gap must not exceed this (s); `None` = any positive gap.
     pub max_dt_s: Option<f64>,
+    /// The camera's frame size [width, height] (px); a frame of another size (a crop, a
+    /// binning change) is refused, since its area would silently miss part of the plate.
+    /// `None` = any size (both frames of a pair must still match).
+    pub frame_size_px: Option<[u32; 2]>,
 }
 
 impl Default for PhaseConfig {
@@ -55,6 +60,7 @@ impl Default for PhaseConfig {
             dark_max_dn: 30,
             saturated_fraction_max: 0.05,
             max_dt_s: None,
+            frame_size_px: None,
         }
     }
 }
@@ -120,6 +126,14 @@ pub enum PhaseError {
     AllBlack { t_s: f64, max_dn: u8, limit_dn: u8 },
     #[error("frame at t = {t_s} s is saturated ({percent:.1} % of pixels at 255)")]
     Saturated { t_s: f64, percent: f64 },
+    #[error("frame at t = {t_s} s is {w}×{h} pixels, the camera's frames are {ew}×{eh}")]
+    WrongSize {
+        t_s: f64,
+        w: u32,
+        h: u32,
+        ew: u32,
+        eh: u32,
+    },
     #[error("phase detector setting {field} = {value} is invalid")]
     Config { field: &'static str, value: f64 },
 }
@@ -196,6 +210,17 @@ impl PhaseDetector {
     /// Checks one frame's content: a frame that is all black or saturated gives no honest area.
     pub fn check_frame(&self, f: &Frame) -> Result<FrameStats, PhaseError> {
         f.check_layout()?;
+        if let Some([ew, eh]) = self.cfg.frame_size_px
+            && (f.width, f.height) != (ew, eh)
+        {
+            return Err(PhaseError::WrongSize {
+                t_s: f.t_s,
+                w: f.width,
+                h: f.height,
+                ew,
+                eh,
+            });
+        }
         let mut hist = [0u64; 256];
         for &p in &f.pixels {
             hist[p as usize] += 1;

@@ -131,6 +131,7 @@ pub fn measure_front<S: BeadScene>(scene: &mut S, opts: &FrontOptions) -> anyhow
     let mut cam = SimCamera::new(opts.camera.clone(), plate_r).context("camera settings")?;
     let det = PhaseDetector::new(PhaseConfig {
         plate_radius_mm: Some(plate_r * 1e3),
+        frame_size_px: Some([opts.camera.width_px, opts.camera.height_px]),
         ..opts.phase.clone()
     })
     .context("phase detector settings")?;

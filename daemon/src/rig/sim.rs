@@ -425,6 +425,7 @@ impl<L: SimLayer> Rig for SimRig<L> {
                 let r_mm = self.plate_radius_mm();
                 let det = PhaseDetector::new(PhaseConfig {
                     plate_radius_mm: Some(r_mm),
+                    frame_size_px: Some([self.cfg.camera.width_px, self.cfg.camera.height_px]),
                     ..PhaseConfig::default()
                 })
                 .map_err(|e| RigError::Simulation(e.to_string()))?;

@@ -154,6 +154,23 @@ fn bad_frames_are_refused() {
     let e = det.detect(&a, &small).unwrap_err();
     assert!(matches!(e, PhaseError::SizeMismatch { .. }));
     assert!(e.to_string().contains("256×256"), "{e}");
+    // Both frames cropped alike: only a detector that knows the camera's size refuses them.
+    let small_a = Frame {
+        width: 256,
+        height: 256,
+        pixels: a.pixels[..256 * 256].to_vec(),
+        ..a.clone()
+    };
+    assert!(det.detect(&small_a, &small).is_ok());
+    let sized = PhaseDetector::new(PhaseConfig {
+        frame_size_px: Some([512, 512]),
+        ..det.config().clone()
+    })
+    .unwrap();
+    assert!(sized.detect(&a, &b).is_ok());
+    let e = sized.detect(&small_a, &small).unwrap_err();
+    assert!(matches!(e, PhaseError::WrongSize { w: 256, .. }), "{e}");
+    assert!(e.to_string().contains("512×512"), "{e}");
 
     let black = Frame {
         pixels: vec![0; b.pixels.len()],
