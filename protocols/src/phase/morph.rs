@@ -79,7 +79,6 @@ fn dilate_runs(rs: &[Run], w: usize, h: usize, k: u32) -> Vec<u8> {
 /// Morphological closing by the integer Euclidean disk of radius `k` (pixels), as
 /// `imageproc::morphology::close(_, Norm::L2, k)`: pixels outside the image count as foreground
 /// for the erosion, so regions touching the image edge are not eaten from outside.
-#[cfg(test)]
 pub(crate) fn close_disk(mask: &mut [u8], w: usize, h: usize, k: u32) {
     close_disk_grown(mask, w, h, k, k);
 }
