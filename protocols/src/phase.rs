@@ -30,12 +30,6 @@ pub struct PhaseConfig {
     pub diff_threshold_dn: u8,
     /// Radius of the closing disk (mm); rounded to whole pixels.
     pub closing_radius_mm: f64,
-    /// Rim correction (mm, rounded to whole pixels): the closing dilates this much more than it
-    /// erodes. Beads at the border of the gas that moved only a little leave a pixel or two of
-    /// their highlights in the difference, not their outline, so the region's border lies
-    /// inside the moved beads' outline (measured ~0.6 mm on the paper plate, ~0.35 mm on the
-    /// small one; docs/physics.md, camera section). 0 = a plain closing.
-    pub rim_mm: f64,
     /// Connected regions smaller than this (cm²) are not gas.
     pub min_region_cm2: f64,
     /// Plate radius (mm), the plate centred in the image; `None` = no wall exclusion.
@@ -60,7 +54,6 @@ impl Default for PhaseConfig {
         Self {
             diff_threshold_dn: 40,
             closing_radius_mm: 4.0,
-            rim_mm: 0.0,
             min_region_cm2: 0.5,
             plate_radius_mm: None,
             wall_margin_mm: 6.0,
@@ -161,7 +154,6 @@ impl PhaseDetector {
             }
         };
         nonneg("closing_radius_mm", cfg.closing_radius_mm)?;
-        nonneg("rim_mm", cfg.rim_mm)?;
         nonneg("min_region_cm2", cfg.min_region_cm2)?;
         nonneg("wall_margin_mm", cfg.wall_margin_mm)?;
         nonneg("saturated_fraction_max", cfg.saturated_fraction_max)?;
@@ -322,9 +314,8 @@ impl PhaseDetector {
             })
             .collect();
         let (wu, hu) = (w as usize, h as usize);
-        let k = self.closing_radius_px(a.mm_per_px) as u32;
-        let rim = (self.cfg.rim_mm / a.mm_per_px).round().clamp(0.0, 255.0) as u32;
-        morph::close_disk_grown(&mut mask_px, wu, hu, k + rim, k);
+        let k = self.closing_radius_px(a.mm_per_px);
+        morph::close_disk(&mut mask_px, wu, hu, k as u32);
         let px_cm2 = a.pixel_area_cm2();
         let min_px = (self.cfg.min_region_cm2 / px_cm2).ceil() as u64;
         let (kept_px, regions) = morph::keep_large_regions(&mut mask_px, wu, hu, min_px);

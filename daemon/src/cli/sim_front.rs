@@ -54,9 +54,6 @@ pub struct FrontArgs {
     /// Closing radius of the gas region (mm).
     #[arg(long, default_value_t = 4.0)]
     pub closing_mm: f64,
-    /// Rim correction of the gas region (mm): the closing dilates this much more than it erodes.
-    #[arg(long, default_value_t = 0.0)]
-    pub rim_mm: f64,
     /// β is fitted over smoothed areas in [min, max] cm²; default: the paper's 50–400 cm² of
     /// 804 cm², scaled to the plate.
     #[arg(long)]
@@ -359,7 +356,6 @@ pub fn run(args: FrontArgs) -> anyhow::Result<()> {
         },
         phase: PhaseConfig {
             closing_radius_mm: args.closing_mm,
-            rim_mm: args.rim_mm,
             ..PhaseConfig::default()
         },
         duration_s: args.duration,
@@ -747,7 +743,6 @@ mod tests {
             fps: 2.0,
             mm_per_px: None,
             closing_mm: 4.0,
-            rim_mm: 0.0,
             fit_min_cm2: None,
             fit_max_cm2: None,
             truth_min_move_mm: None,

@@ -80,21 +80,11 @@ fn dilate_runs(rs: &[Run], w: usize, h: usize, k: u32) -> Vec<u8> {
 /// `imageproc::morphology::close(_, Norm::L2, k)`: pixels outside the image count as foreground
 /// for the erosion, so regions touching the image edge are not eaten from outside.
 pub(crate) fn close_disk(mask: &mut [u8], w: usize, h: usize, k: u32) {
-    close_disk_grown(mask, w, h, k, k);
-}
-
-/// Dilation by the disk of radius `k_dilate`, then erosion by the disk of radius `k_erode`
-/// (`k_dilate ≥ k_erode`): a closing that leaves the region grown by the difference.
-pub(crate) fn close_disk_grown(mask: &mut [u8], w: usize, h: usize, k_dilate: u32, k_erode: u32) {
-    if k_dilate == 0 {
+    if k == 0 {
         return;
     }
-    let dilated = dilate_runs(&runs(mask, w, h, true), w, h, k_dilate);
-    if k_erode == 0 {
-        mask.copy_from_slice(&dilated);
-        return;
-    }
-    let grown_bg = dilate_runs(&runs(&dilated, w, h, false), w, h, k_erode);
+    let dilated = dilate_runs(&runs(mask, w, h, true), w, h, k);
+    let grown_bg = dilate_runs(&runs(&dilated, w, h, false), w, h, k);
     for (m, g) in mask.iter_mut().zip(grown_bg) {
         *m = if g == 0 { 255 } else { 0 };
     }
@@ -194,16 +184,6 @@ mod tests {
             let reference = imageproc::morphology::close(&img, Norm::L2, k as u8);
             let mut ours = m;
             close_disk(&mut ours, w, h, k);
-            prop_assert_eq!(ours, reference.into_raw());
-        }
-
-        #[test]
-        fn grown_closing_matches_imageproc((w, h, m) in mask_strategy(), k in 0u32..6, g in 0u32..3) {
-            let img = GrayImage::from_raw(w as u32, h as u32, m.clone()).unwrap();
-            let dilated = imageproc::morphology::dilate(&img, Norm::L2, (k + g) as u8);
-            let reference = imageproc::morphology::erode(&dilated, Norm::L2, k as u8);
-            let mut ours = m;
-            close_disk_grown(&mut ours, w, h, k + g, k);
             prop_assert_eq!(ours, reference.into_raw());
         }
 
