@@ -4,7 +4,9 @@
 //! The measurement core ([`measure_front`]) is generic over [`BeadScene`], so it runs on the
 //! event-driven layer and on scripted fixtures alike; next to every image-derived point it
 //! records the simulator's ground truth (`true_area_cm2`, `true_perimeter_cm`), drawn the same
-//! way from the moving beads of the two frames (see `shaker_sim::camera::truth`).
+//! way from the beads displaced between the two frames by more than the camera resolves
+//! (`true_min_displacement_mm` in the report; see `shaker_sim::camera::truth`), and, for
+//! comparison only, the area the simulator's awake flags would give (`awake_area_cm2`).
 
 use std::path::{Path, PathBuf};
 

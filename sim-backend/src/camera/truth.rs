@@ -3,12 +3,15 @@
 //! Defined to be comparable with what the image pipeline measures, without going through
 //! images: the gas is the union of disks (one bead diameter across) at the moving beads'
 //! centres, taken at one or more instants (the pipeline differences two frames, so moving beads
-//! show at both their positions; for a frame pair, [`pair_moving_flags`] counts a bead as moving
-//! if it is awake at either frame or was displaced in between, since a bead can wake, move and
-//! fall asleep again between two frames 0.5 s apart), morphologically closed by a disk of the same radius the
-//! pipeline closes with, keeping only connected regions of at least `min_region_m2`. It is
-//! rasterised on a fine grid (`grid_m`, 0.25 mm by default, finer than the 0.65 mm camera pixel; only the movers'
-//! bounding box is rasterised):
+//! show at both their positions). For a frame pair, "moving" is decided by
+//! [`displaced_flags`]: displaced horizontally between the frames by more than a cut, which
+//! `shaker sim front` sets to the smallest shift the camera resolves
+//! (`SimCamera::resolvable_displacement_m`); the awake flags are not used (see
+//! [`displaced_flags`]; [`pair_moving_flags`] keeps the older awake-or-displaced rule for
+//! comparison). The region is morphologically closed by a disk of the same radius the pipeline
+//! closes with, keeping only connected regions of at least `min_region_m2`. It is rasterised on
+//! a fine grid (`grid_m`, 0.25 mm by default, finer than the 0.65 mm camera pixel; only the
+//! movers' bounding box is rasterised):
 //! dilation is exact (disks of radius r_bead + r_close), erosion uses the exact Euclidean
 //! distance transform. The perimeter is measured by the Cauchy–Crofton formula (boundary
 //! crossings along rows, columns and both diagonals), an estimator independent of the
