@@ -130,12 +130,16 @@ mod plot {
             .iter()
             .filter_map(|p| Some(p.beta_cm_per_s? + p.beta_err_cm_per_s?))
             .fold(0.1, f64::max);
+        let b_lo = pts
+            .iter()
+            .filter_map(|p| Some(p.beta_cm_per_s? - p.beta_err_cm_per_s?))
+            .fold(-0.05 * b_hi, f64::min);
         let mut c = ChartBuilder::on(&root)
             .caption(format!("Front velocity β ({name})"), ("sans-serif", 18))
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(60)
-            .build_cartesian_2d(g_lo..g_hi, -0.05 * b_hi..b_hi * 1.1)?;
+            .build_cartesian_2d(g_lo..g_hi, b_lo * 1.1..b_hi * 1.1)?;
         c.configure_mesh()
             .x_desc("Γ (g)")
             .y_desc("β (cm/s)")
@@ -175,5 +179,44 @@ mod plot {
             .draw()?;
         root.present()?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use shaker_protocols::front_velocity::FrontPointResult;
+
+    fn point(accel_g: f64, beta: Option<f64>) -> FrontPointResult {
+        FrontPointResult {
+            freq_hz: 80.0,
+            accel_g,
+            frame_rate_hz: 2.0,
+            beta_cm_per_s: beta,
+            beta_err_cm_per_s: beta.map(|_| 0.03),
+            beta_points: 10,
+            beta_error: beta.is_none().then(|| "too few points".to_string()),
+            pairs_measured: 40,
+            frames_skipped: 0,
+            max_area_cm2: 50.0,
+            final_area_cm2: 50.0,
+            fit_range_cm2: [5.0, 44.0],
+            perturbed_at_s: 30.0,
+            series: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn the_beta_plot_is_written() {
+        let path =
+            std::env::temp_dir().join(format!("shaker-front-plot-{}.svg", std::process::id()));
+        let pts = [
+            point(0.88, None),
+            point(0.90, Some(-0.02)),
+            point(0.92, Some(0.3)),
+        ];
+        super::plot::draw(&path, "test", &pts).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(text.contains("<svg") && text.contains("80 Hz"), "{text}");
+        std::fs::remove_file(&path).unwrap();
     }
 }
