@@ -215,13 +215,17 @@ fn over_limit_points_are_refused_before_anything_moves() {
     assert_eq!(rig.quenches, 0);
 }
 
-/// The shipped example parses and passes the lab limits.
+/// The shipped examples parse and pass the lab limits.
 #[test]
 fn the_example_file_is_valid() {
-    let text = include_str!("../../../examples/front-velocity.toml");
-    let f = parse_front_velocity(text, Path::new("front-velocity.toml"), &Limits::lab()).unwrap();
-    assert!(!f.points.is_empty());
-    assert!(f.sim.is_some());
+    for text in [
+        include_str!("../../../examples/front-velocity.toml"),
+        include_str!("../../../examples/front-velocity-band.toml"),
+    ] {
+        let f = parse_front_velocity(text, Path::new("example.toml"), &Limits::lab()).unwrap();
+        assert!(!f.points.is_empty());
+        assert!(f.sim.is_some());
+    }
 }
 
 #[test]
