@@ -237,6 +237,9 @@ impl<S: DriveSource + Accelerometer> GuardedShaker<S> {
     pub fn target(&self) -> &Arc<Target> {
         &self.target
     }
+    pub fn heartbeat(&self) -> &Arc<Heartbeat> {
+        &self.heartbeat
+    }
     pub fn sink(&self) -> &Sink {
         &self.sink
     }
@@ -269,6 +272,14 @@ impl<S: DriveSource + Accelerometer> GuardedShaker<S> {
     }
     pub fn updates(&self) -> u64 {
         self.update
+    }
+
+    /// Lets `dt_s` pass on the instruments without reading the accelerometer (the simulator's
+    /// idle, drive off); paced like blocks, so a paced run's wall time follows virtual time.
+    pub fn idle(&mut self, dt_s: f64, clock: impl FnOnce(&mut S, f64) -> f64) {
+        let t = self.with_inner(|s| clock(s, dt_s)).unwrap_or(self.t_end_s);
+        let _ = self.pace(t);
+        self.heartbeat.beat();
     }
 
     /// Drive to 0 and output off on the instrument itself (not through the loop).
@@ -415,6 +426,14 @@ impl<S: DriveSource + Accelerometer> DriveSource for GuardedShaker<S> {
         if on && self.stopped.is_some() {
             return Err(self.err());
         }
+        if on
+            && !self.output_on
+            && let Some((_, _, t0)) = &mut self.pacing
+        {
+            // A new drive starts a new schedule: lateness from a pause or from simulation time
+            // with the drive off is not made up by racing ahead.
+            *t0 = f64::NAN;
+        }
         self.with_inner(|s| s.set_output(on))?
             .map_err(|e| BasicError::new(e.kind(), e.to_string()))?;
         self.output_on = on;
@@ -534,5 +553,9 @@ impl<S: DriveSource + Accelerometer> Accelerometer for GuardedShaker<S> {
 
     fn sample_rate_hz(&self) -> f64 {
         self.with_inner(|s| s.sample_rate_hz()).unwrap_or(0.0)
+    }
+
+    fn full_scale_g(&self) -> Option<f64> {
+        self.with_inner(|s| s.full_scale_g()).ok().flatten()
     }
 }

@@ -5,10 +5,19 @@
 //! and the last beat is older than the deadline it trips: it records why, calls the backend's kill
 //! switch (which sets the drive to 0 on the instrument without waiting for the control task) and
 //! leaves the tripped flag set so the guard refuses to drive again until the run ends.
+//!
+//! On the simulated backend the bead layer is computed on the control thread between control
+//! updates while the shaker's virtual clock stands still: that time is the simulated world's,
+//! not the control task's, so [`Heartbeat::world_begin`] / [`Heartbeat::world_end`] leave it out
+//! of the deadline. A world that does not catch up within [`WORLD_DEADLINE`] (a simulation that
+//! no longer advances) trips the watchdog all the same, naming the layer.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+
+/// The longest the simulated world may take for one control update's worth of virtual time.
+pub const WORLD_DEADLINE: Duration = Duration::from_secs(20);
 
 /// A kill switch: drive to 0 out of band. Returns whether it reached the instrument.
 pub type KillSwitch = Box<dyn Fn() -> bool + Send>;
@@ -19,6 +28,8 @@ pub struct Heartbeat {
     last_beat_ns: AtomicU64,
     drive_on: AtomicBool,
     tripped: AtomicBool,
+    /// The simulated world is being computed (virtual time stands still).
+    world: AtomicBool,
     deadline_ns: AtomicU64,
     trips: AtomicU64,
     reason: Mutex<String>,
@@ -41,6 +52,7 @@ impl Heartbeat {
             last_beat_ns: AtomicU64::new(0),
             drive_on: AtomicBool::new(false),
             tripped: AtomicBool::new(false),
+            world: AtomicBool::new(false),
             deadline_ns: AtomicU64::new(deadline.as_nanos() as u64),
             trips: AtomicU64::new(0),
             reason: Mutex::new(String::new()),
@@ -55,6 +67,17 @@ impl Heartbeat {
     /// Called by the control task at every update.
     pub fn beat(&self) {
         self.last_beat_ns.store(self.now_ns(), Ordering::Release);
+    }
+
+    /// The simulated world (the bead layer) is computed from now on: no deadline meanwhile.
+    pub fn world_begin(&self) {
+        self.world.store(true, Ordering::Release);
+    }
+
+    /// The world caught up: the deadline runs again from now.
+    pub fn world_end(&self) {
+        self.beat();
+        self.world.store(false, Ordering::Release);
     }
 
     pub fn set_drive_on(&self, on: bool) {
@@ -89,6 +112,7 @@ impl Heartbeat {
         }
         self.tripped.store(false, Ordering::Release);
         self.drive_on.store(false, Ordering::Release);
+        self.world.store(false, Ordering::Release);
         self.beat();
     }
 
@@ -117,17 +141,30 @@ impl Heartbeat {
         }
         let now = self.now_ns();
         let last = self.last_beat_ns.load(Ordering::Acquire);
-        let deadline = self.deadline_ns.load(Ordering::Relaxed);
+        let world = self.world.load(Ordering::Acquire);
+        let deadline = if world {
+            WORLD_DEADLINE.as_nanos() as u64
+        } else {
+            self.deadline_ns.load(Ordering::Relaxed)
+        };
         let late = now.saturating_sub(last);
         if late <= deadline {
             return false;
         }
         if let Ok(mut r) = self.reason.lock() {
-            *r = format!(
-                "control task missed its deadline: no update for {:.0} ms (deadline {:.0} ms)",
-                late as f64 / 1e6,
-                deadline as f64 / 1e6
-            );
+            *r = if world {
+                format!(
+                    "the simulated bead layer did not catch up with the shaker within {:.0} s \
+                     (a stuck simulation)",
+                    late as f64 / 1e9
+                )
+            } else {
+                format!(
+                    "control task missed its deadline: no update for {:.0} ms (deadline {:.0} ms)",
+                    late as f64 / 1e6,
+                    deadline as f64 / 1e6
+                )
+            };
         }
         self.tripped.store(true, Ordering::Release);
         self.trips.fetch_add(1, Ordering::Relaxed);
@@ -189,5 +226,19 @@ mod tests {
         assert!(hb.tripped());
         assert!(hb.trip_reason().contains("deadline"));
         assert!(!hb.check(), "trips once");
+    }
+
+    #[test]
+    fn time_spent_computing_the_simulated_world_is_not_a_missed_deadline() {
+        let hb = Heartbeat::new(Duration::from_millis(20));
+        hb.arm(None);
+        hb.set_drive_on(true);
+        hb.world_begin();
+        std::thread::sleep(Duration::from_millis(40));
+        assert!(!hb.check(), "world time is excluded");
+        hb.world_end();
+        assert!(!hb.check(), "the deadline restarts at world_end");
+        std::thread::sleep(Duration::from_millis(40));
+        assert!(hb.check(), "a stall after the world caught up still trips");
     }
 }
