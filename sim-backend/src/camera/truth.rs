@@ -3,12 +3,15 @@
 //! Defined to be comparable with what the image pipeline measures, without going through
 //! images: the gas is the union of disks (one bead diameter across) at the moving beads'
 //! centres, taken at one or more instants (the pipeline differences two frames, so moving beads
-//! show at both their positions; for a frame pair, [`pair_moving_flags`] counts a bead as moving
-//! if it is awake at either frame or was displaced in between, since a bead can wake, move and
-//! fall asleep again between two frames 0.5 s apart), morphologically closed by a disk of the same radius the
-//! pipeline closes with, keeping only connected regions of at least `min_region_m2`. It is
-//! rasterised on a fine grid (`grid_m`, 0.25 mm by default, finer than the 0.65 mm camera pixel; only the movers'
-//! bounding box is rasterised):
+//! show at both their positions). For a frame pair, "moving" is decided by
+//! [`displaced_flags`]: displaced horizontally between the frames by more than a cut, which
+//! `shaker sim front` sets to the smallest shift the camera resolves
+//! (`SimCamera::resolvable_displacement_m`); the awake flags are not used (see
+//! [`displaced_flags`]; [`pair_moving_flags`] keeps the older awake-or-displaced rule for
+//! comparison). The region is morphologically closed by a disk of the same radius the pipeline
+//! closes with, keeping only connected regions of at least `min_region_m2`. It is rasterised on
+//! a fine grid (`grid_m`, 0.25 mm by default, finer than the 0.65 mm camera pixel; only the
+//! movers' bounding box is rasterised):
 //! dilation is exact (disks of radius r_bead + r_close), erosion uses the exact Euclidean
 //! distance transform. The perimeter is measured by the Cauchy–Crofton formula (boundary
 //! crossings along rows, columns and both diagonals), an estimator independent of the
@@ -80,6 +83,26 @@ pub fn pair_moving_flags(
                 || after.moving.get(i).copied().unwrap_or(false)
                 || d2 > lim2
         })
+        .collect()
+}
+
+/// Which beads moved during a frame pair, by displacement alone: horizontal displacement
+/// between the two positions larger than `min_displacement_m`.
+///
+/// This is the ground truth's definition of "moving". The simulator's awake flag is not used: a
+/// bead riding the plate is awake while it creeps by micrometres, and where the local plate
+/// acceleration exceeds g (Γ·(1 + rocking) > 1) whole regions are awake yet motionless, so
+/// neither a camera nor the paper's difference images would call them gas.
+pub fn displaced_flags(
+    before: &[[f64; 3]],
+    after: &[[f64; 3]],
+    min_displacement_m: f64,
+) -> Vec<bool> {
+    let lim2 = min_displacement_m * min_displacement_m;
+    before
+        .iter()
+        .zip(after)
+        .map(|(p, q)| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) > lim2)
         .collect()
 }
 
@@ -358,6 +381,14 @@ mod tests {
             1e-5,
         );
         assert_eq!(flags, vec![false, true, true]);
+    }
+
+    #[test]
+    fn displacement_alone_decides_who_moved() {
+        let a = [[0.0, 0.0, 0.0], [0.01, 0.0, 0.0], [0.02, 0.0, 0.0]];
+        let b = [[0.0, 0.0, 1e-3], [0.0102, 0.0, 0.0], [0.02, 1e-4, 0.0]];
+        // Vertical motion does not count; 0.2 mm does, 0.1 mm does not at a 0.15 mm cut.
+        assert_eq!(displaced_flags(&a, &b, 1.5e-4), vec![false, true, false]);
     }
 
     #[test]

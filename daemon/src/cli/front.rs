@@ -1,0 +1,222 @@
+//! `shaker front`: the front-velocity protocol (β at a list of (f, Γ) points, through the
+//! camera and the phase detector) run from a file such as `examples/front-velocity.toml`.
+//!
+//! `--backend sim` runs it in virtual time on the simulated rig (loop + simulated shaker +
+//! bead layer, filmed by the simulated camera). The JSON has `points`: one object per (f, Γ)
+//! with `freq_hz`, `accel_g`, `beta_cm_per_s`, `beta_err_cm_per_s` (null with `beta_error`
+//! when no β could be fitted) and the area/perimeter `series`.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use shaker_protocols::front_velocity::{load_front_velocity, run_front_velocity, sim_scene};
+use shaker_protocols::rig::Rig;
+use shaker_protocols::scan::RigFactory;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Backend {
+    /// The simulated rig: loop + simulated shaker + bead layer + simulated camera.
+    Sim,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct FrontProtocolArgs {
+    /// The front-velocity file (TOML), e.g. examples/front-velocity.toml.
+    pub file: PathBuf,
+    #[arg(long, value_enum, default_value = "sim")]
+    pub backend: Backend,
+    /// Seed of every random thing in the simulation.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Print the result as one JSON document on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// Scene file for `--backend sim` (overrides the file's `[sim] scene`).
+    #[arg(long)]
+    pub scene: Option<PathBuf>,
+    /// Draw β ± its error against Γ (one series per frequency) into this SVG.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+}
+
+pub fn run(args: FrontProtocolArgs) -> anyhow::Result<()> {
+    let wall = Instant::now();
+    let Backend::Sim = args.backend;
+    // Parse with the lab limits first; the rig's own limits are checked again before it moves.
+    let lab = shaker_protocols::steps::Limits::lab();
+    let file = load_front_velocity(&args.file, &lab)?;
+    let scene = match (&args.scene, sim_scene(&file, &args.file)) {
+        (Some(s), _) => s.clone(),
+        (None, Some(s)) => s,
+        (None, None) => anyhow::bail!(
+            "{}: no `[sim] scene` in the file and no --scene given",
+            args.file.display()
+        ),
+    };
+    let snapshots = file.sim.as_ref().map_or(1, |s| s.snapshots);
+    let factory = crate::rig::sim::layer_factory(&scene, snapshots, args.seed)?;
+    let first = file.points.first().map_or(80.0, |p| p.freq_hz);
+    let mut rig = factory.make(first)?;
+    // Refuse before anything moves if the rig's limits are tighter than the file's.
+    file.check(&rig.limits())
+        .with_context(|| format!("{}", args.file.display()))?;
+    let points = run_front_velocity(&mut rig, &file, |r| {
+        tracing::info!(
+            freq_hz = r.freq_hz,
+            accel_g = r.accel_g,
+            beta_cm_per_s = ?r.beta_cm_per_s,
+            beta_err_cm_per_s = ?r.beta_err_cm_per_s,
+            "front-velocity point done"
+        );
+    })?;
+    if let Some(path) = &args.plot {
+        plot::draw(path, &file.name, &points)
+            .with_context(|| format!("drawing {}", path.display()))?;
+    }
+    if args.json {
+        let v = serde_json::json!({
+            "name": file.name,
+            "seed": args.seed,
+            "scene": scene.display().to_string(),
+            "points": points,
+            "rig_time_s": rig.time_s(),
+            "wall_time_s": wall.elapsed().as_secs_f64(),
+        });
+        super::output::print_json(&v)
+    } else {
+        println!("{}: {} points", file.name, points.len());
+        for r in &points {
+            match (r.beta_cm_per_s, r.beta_err_cm_per_s) {
+                (Some(b), Some(e)) => println!(
+                    "  {:6.1} Hz  {:.3} g  β = {b:.4} ± {e:.4} cm/s  ({} points, max A {:.1} cm²)",
+                    r.freq_hz, r.accel_g, r.beta_points, r.max_area_cm2
+                ),
+                _ => println!(
+                    "  {:6.1} Hz  {:.3} g  no β: {}  (max A {:.1} cm²)",
+                    r.freq_hz,
+                    r.accel_g,
+                    r.beta_error.as_deref().unwrap_or("?"),
+                    r.max_area_cm2
+                ),
+            }
+        }
+        println!("  wall time {:.1} s", wall.elapsed().as_secs_f64());
+        Ok(())
+    }
+}
+
+mod plot {
+    //! β ± error against Γ, one colour per frequency; points without a β are drawn as open
+    //! circles at 0 (no front: the gas died or was never fitted).
+    use plotters::prelude::*;
+    use shaker_protocols::front_velocity::FrontPointResult;
+    use std::path::Path;
+
+    pub fn draw(path: &Path, name: &str, pts: &[FrontPointResult]) -> anyhow::Result<()> {
+        let root = SVGBackend::new(path, (640, 460)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let g_lo = pts.iter().map(|p| p.accel_g).fold(f64::INFINITY, f64::min);
+        let g_hi = pts
+            .iter()
+            .map(|p| p.accel_g)
+            .fold(f64::NEG_INFINITY, f64::max);
+        let (g_lo, g_hi) = if g_lo.is_finite() && g_hi > g_lo {
+            (g_lo - 0.01, g_hi + 0.01)
+        } else {
+            (0.8, 1.0)
+        };
+        let b_hi = pts
+            .iter()
+            .filter_map(|p| Some(p.beta_cm_per_s? + p.beta_err_cm_per_s?))
+            .fold(0.1, f64::max);
+        let b_lo = pts
+            .iter()
+            .filter_map(|p| Some(p.beta_cm_per_s? - p.beta_err_cm_per_s?))
+            .fold(-0.05 * b_hi, f64::min);
+        let mut c = ChartBuilder::on(&root)
+            .caption(format!("Front velocity β ({name})"), ("sans-serif", 18))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(g_lo..g_hi, b_lo * 1.1..b_hi * 1.1)?;
+        c.configure_mesh()
+            .x_desc("Γ (g)")
+            .y_desc("β (cm/s)")
+            .draw()?;
+        let mut freqs: Vec<f64> = pts.iter().map(|p| p.freq_hz).collect();
+        freqs.sort_by(f64::total_cmp);
+        freqs.dedup();
+        for (k, f) in freqs.iter().enumerate() {
+            let col = Palette99::pick(k).to_rgba();
+            let mine: Vec<&FrontPointResult> = pts.iter().filter(|p| p.freq_hz == *f).collect();
+            c.draw_series(mine.iter().filter_map(|p| {
+                let (b, e) = (p.beta_cm_per_s?, p.beta_err_cm_per_s?);
+                Some(ErrorBar::new_vertical(
+                    p.accel_g,
+                    b - e,
+                    b,
+                    b + e,
+                    col.filled(),
+                    8,
+                ))
+            }))?;
+            c.draw_series(mine.iter().filter_map(|p| {
+                Some(Circle::new((p.accel_g, p.beta_cm_per_s?), 4, col.filled()))
+            }))?
+            .label(format!("{f} Hz"))
+            .legend(move |(x, y)| Circle::new((x, y), 4, col.filled()));
+            c.draw_series(
+                mine.iter()
+                    .filter(|p| p.beta_cm_per_s.is_none())
+                    .map(|p| Circle::new((p.accel_g, 0.0), 4, col.stroke_width(1))),
+            )?;
+        }
+        c.configure_series_labels()
+            .border_style(BLACK)
+            .background_style(WHITE)
+            .position(SeriesLabelPosition::UpperLeft)
+            .draw()?;
+        root.present()?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use shaker_protocols::front_velocity::FrontPointResult;
+
+    fn point(accel_g: f64, beta: Option<f64>) -> FrontPointResult {
+        FrontPointResult {
+            freq_hz: 80.0,
+            accel_g,
+            frame_rate_hz: 2.0,
+            beta_cm_per_s: beta,
+            beta_err_cm_per_s: beta.map(|_| 0.03),
+            beta_points: 10,
+            beta_error: beta.is_none().then(|| "too few points".to_string()),
+            pairs_measured: 40,
+            frames_skipped: 0,
+            max_area_cm2: 50.0,
+            final_area_cm2: 50.0,
+            fit_range_cm2: [5.0, 44.0],
+            perturbed_at_s: 30.0,
+            series: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn the_beta_plot_is_written() {
+        let path =
+            std::env::temp_dir().join(format!("shaker-front-plot-{}.svg", std::process::id()));
+        let pts = [
+            point(0.88, None),
+            point(0.90, Some(-0.02)),
+            point(0.92, Some(0.3)),
+        ];
+        super::plot::draw(&path, "test", &pts).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(text.contains("<svg") && text.contains("80 Hz"), "{text}");
+        std::fs::remove_file(&path).unwrap();
+    }
+}
