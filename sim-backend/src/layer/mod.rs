@@ -106,6 +106,9 @@ pub struct StallError {
     /// Simulated time those events covered (s).
     pub span_s: f64,
     pub limit_per_bead_s: f64,
+    /// The next few events after the stall was seen (kind, bead, other bead or cell, and the
+    /// beads' modes: 0 free, 1 riding, 2 asleep) — what to put in a bug report.
+    pub sample: Vec<String>,
 }
 
 /// What [`Layer::quench`] did.
@@ -312,12 +315,16 @@ impl Layer {
                     if ev.t.is_finite() && ev.t > self.now {
                         self.now = ev.t;
                     }
+                    let events = self.events - w_events;
+                    let sample = self.stall_sample(24);
                     let e = StallError {
                         t_s: self.now,
-                        events: self.events - w_events,
+                        events,
                         span_s,
                         limit_per_bead_s: per_bead_s,
+                        sample,
                     };
+                    tracing::error!(sample = ?e.sample, "bead layer stall: the next events");
                     self.stall = Some(e.clone());
                     return Err(e);
                 }
@@ -326,6 +333,39 @@ impl Layer {
         }
         self.now = t_end;
         Ok(())
+    }
+
+    /// Processes (and describes) the next `n` events: called once the engine has stalled, to
+    /// say which beads and contacts the stuck sequence involves.
+    fn stall_sample(&mut self, n: usize) -> Vec<String> {
+        let mut out = Vec::with_capacity(n);
+        for _ in 0..n {
+            let Some(ev) = self.heap.pop() else { break };
+            let (i, j) = (ev.i as usize, ev.j as usize);
+            let mode = |k: usize| self.mode.get(k).copied().unwrap_or(u8::MAX);
+            let (zi, vi) = if i < self.len() {
+                (self.pos[i], self.vel[i])
+            } else {
+                ([f64::NAN; 3], [f64::NAN; 3])
+            };
+            if ev.t.is_finite() && ev.t > self.now {
+                // The layer stays consistent at `now` = the last event processed.
+                self.now = ev.t;
+            }
+            out.push(format!(
+                "t={:.15} kind={} i={} (mode {}, pos {:?}, vel {:?}) j={} (mode {})",
+                ev.t,
+                ev.kind,
+                ev.i,
+                mode(i),
+                zi,
+                vi,
+                ev.j,
+                if ev.kind == EV_PAIR { mode(j) } else { u8::MAX }
+            ));
+            self.process(ev);
+        }
+        out
     }
 
     /// The last stall of [`Layer::try_advance`] (None if the engine never stalled).
@@ -961,8 +1001,33 @@ impl Layer {
                 u_out = 0.5 * hold * span;
             }
             self.vel[i][2] = vpl + u_out;
+            if G + apl <= 1e-6 {
+                // The plate falls away faster than g: the gap (h = 0, h' = u_out > 0, h'' =
+                // −g − a_p ≥ 0) can only open until the plate's acceleration is back above −g.
+                // Searching before that finds round-off roots ~1e-10 s apart, for ever (a stall
+                // seen in a 40 Hz scan: a bead wedged at the wall during a 2 g quench).
+                self.search_from[i] = self.plate_release_end(self.pos[i][0], t);
+            }
         }
         self.bump_and_predict(i, t);
+    }
+
+    /// The first time after `t` at which the local plate acceleration at `x` is back above −g
+    /// (`t` itself if the search finds none within two periods).
+    fn plate_release_end(&self, x: f64, t: f64) -> f64 {
+        let s = self.rock(x);
+        let b = s * self.drive.snap_max;
+        let drive = &self.drive;
+        first_root(
+            |tt| {
+                let (a, j) = drive.accel_jerk(tt);
+                (-(s * a + G), -s * j)
+            },
+            t,
+            t + 2.0 * drive.period_s(),
+            b,
+        )
+        .unwrap_or(t)
     }
 
     /// The impact law against a locally tilted surface (`roughness.tilt_rad`): the relative
@@ -1022,19 +1087,7 @@ impl Layer {
         self.pos[i] = p;
         self.vel[i] = v;
         self.mode[i] = FREE;
-        let s = self.rock(p[0]);
-        let b = s * self.drive.snap_max;
-        let drive = &self.drive;
-        let end = first_root(
-            |tt| {
-                let (a, j) = drive.accel_jerk(tt);
-                (-(s * a + G), -s * j)
-            },
-            t,
-            t + 2.0 * drive.period_s(),
-            b,
-        );
-        self.search_from[i] = end.unwrap_or(t);
+        self.search_from[i] = self.plate_release_end(p[0], t);
         self.counter[i] = self.counter[i].wrapping_add(1);
         self.predict(i, t);
     }
