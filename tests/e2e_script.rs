@@ -286,10 +286,9 @@ fn read_phase_beads(path: &str) -> Vec<u64> {
     out
 }
 
-/// crystal_step_down through the daemon. On the tiny bead scene the layer engine stops
-/// advancing after ~80 s at 1.10 g (the layer's event loop no longer moves its clock; seen at
-/// layer time 78.57 s, seed 1), so the script runs here on the synthetic layer, behind the
-/// same control loop, guard and recorder; the bead-layer run is the ignored test below.
+/// crystal_step_down through the daemon on the synthetic layer, behind the same control loop,
+/// guard and recorder (its outcome is known there, so the records can be checked); the bead-layer
+/// run is the test below.
 #[test]
 fn crystal_step_down_runs_end_to_end_through_the_daemon() {
     let dir = tempfile::tempdir().unwrap();
@@ -321,10 +320,9 @@ fn crystal_step_down_runs_end_to_end_through_the_daemon() {
     assert_eq!(records(e, "moving_fraction_after_kick").len(), 3);
 }
 
-/// `cargo test -p shaker-daemon --test e2e_script -- --ignored crystal_step_down_on_the_bead`
-/// (open: hangs in the layer engine, see above; the watchdog then trips naming the layer).
+/// The third example on the bead layer (it once hung in the layer engine; fixed by the engine's
+/// hang fixes of session 2: ~100 s in the debug profile).
 #[test]
-#[ignore]
 fn crystal_step_down_on_the_bead_layer() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = format!(
