@@ -43,21 +43,28 @@ fn tilted_impact_scatters_sideways_with_the_small_angle_rms() {
     }
 }
 
-#[test]
-fn flat_plate_keeps_a_vertical_bounce_vertical() {
-    // tilt 0 is the ideal plate: a vertical drop stays vertical for ever (the engine's previous
-    // behaviour, bit for bit).
+/// One bead on an ideal plate except for `tilt` (no kicks, rocking or harmonics), at 80 Hz and
+/// 0.9 g, just kicked straight up at 0.2 m/s.
+fn vertical_bounce_on(tilt: f64) -> Layer {
     let mut s = Scene::default();
     s.plate.radius_cm = 1.0;
     s.beads.count = Some(1);
     s.roughness.rate_at_1g_hz = 0.0;
-    s.roughness.tilt_rad = 0.0;
+    s.roughness.tilt_rad = tilt;
     s.plate.rocking = 0.0;
     s.plate.harmonics.clear();
     let mut layer = Layer::new(&s, 2);
     layer.set_drive(80.0, 0.9);
     let t = layer.now;
     layer.kick(0, t, 0.2, [0.0, 0.0]);
+    layer
+}
+
+#[test]
+fn flat_plate_keeps_a_vertical_bounce_vertical() {
+    // tilt 0 is the ideal plate: a vertical drop stays vertical for ever (the engine's previous
+    // behaviour, bit for bit).
+    let mut layer = vertical_bounce_on(0.0);
     layer.advance(1.0);
     let v = layer.velocity_m_per_s(0);
     assert_eq!((v[0], v[1]), (0.0, 0.0));
@@ -65,18 +72,8 @@ fn flat_plate_keeps_a_vertical_bounce_vertical() {
 
 #[test]
 fn tilted_plate_sets_a_vertical_bounce_wandering() {
-    let mut s = Scene::default();
-    s.plate.radius_cm = 1.0;
-    s.beads.count = Some(1);
-    s.roughness.rate_at_1g_hz = 0.0;
-    s.roughness.tilt_rad = 0.05;
-    s.plate.rocking = 0.0;
-    s.plate.harmonics.clear();
-    let mut layer = Layer::new(&s, 2);
-    layer.set_drive(80.0, 0.9);
-    let t = layer.now;
-    layer.kick(0, t, 0.2, [0.0, 0.0]);
     // The kick alone is vertical; the first impact on the rough plate gives it a sideways speed.
+    let mut layer = vertical_bounce_on(0.05);
     layer.advance(0.2);
     let v = layer.velocity_m_per_s(0);
     assert!(v[0].hypot(v[1]) > 0.0, "still vertical: {v:?}");
