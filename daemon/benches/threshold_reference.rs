@@ -1,0 +1,421 @@
+//! The simulator's own a_l and a_c at one frequency, by brute force: many trials on a dense Γ
+//! grid on the simulated rig (the same rig, scene and trial steps a scan uses), then the
+//! psychometric curve fitted to all of them; and the trial cost of Psi and of bisection with
+//! repeats, replayed on that measured curve.
+//!
+//!     REF_WORKERS=1 REF_OUT=/tmp/ref80.jsonl \
+//!         cargo bench -p shaker-daemon --bench threshold_reference
+//!
+//! Settings (environment; defaults in brackets):
+//! - `REF_FILE` [examples/hysteresis.toml] — the scan file whose trial steps, rules and scene
+//!   are used; `REF_FREQ` [80] Hz.
+//! - `REF_AL_GRID` [0.840:0.890:0.005] and `REF_AC_GRID` [0.940:0.985:0.005] — lo:hi:step, g;
+//!   an empty value skips that threshold.
+//! - `REF_RIGS` [8] — independent rigs (seeds `REF_SEED` [100] + r), each with its own quenched
+//!   snapshots; `REF_REPEATS` [1] — passes over the grid per rig (each pass in a shuffled
+//!   order); `REF_WORKERS` [1] — threads, each owning whole rigs.
+//! - `REF_OUT` [target/threshold_reference.jsonl] — one JSON line per trial, appended and
+//!   fsync'd; an interrupted run resumes from it (finished trials are not run again).
+//! - `REF_SUMMARY_ONLY` — only read `REF_OUT` and print the tables.
+//!
+//! A rig that faults (the engine's stall guard) is recorded as an `"error"` line and replaced
+//! by a fresh rig (seed + 1000); faulted trials are not counted.
+
+use std::collections::HashSet;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::Instant;
+
+use rand::{SeedableRng, rngs::StdRng, seq::SliceRandom};
+use serde::{Deserialize, Serialize};
+use shaker_daemon::rig::sim::layer_factory;
+use shaker_protocols::file::load_scan;
+use shaker_protocols::rig::Rig;
+use shaker_protocols::scan::{RigFactory, ScanPlan};
+use shaker_protocols::search::oracle::Oracle;
+use shaker_protocols::search::{
+    Bisection, BisectionConfig, PsiConfig, PsiSearch, ThresholdSearch, Trial, run_to_end,
+};
+use shaker_protocols::steps::{Limits, execute};
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct Line {
+    kind: String,
+    freq_hz: f64,
+    accel_g: f64,
+    rig: usize,
+    rep: usize,
+    #[serde(default)]
+    positive: bool,
+    #[serde(default)]
+    early: bool,
+    #[serde(default)]
+    rig_time_s: f64,
+    #[serde(default)]
+    wall_s: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    error: Option<String>,
+}
+
+fn env_or(key: &str, default: &str) -> String {
+    std::env::var(key).unwrap_or_else(|_| default.to_string())
+}
+
+fn env_num<T: std::str::FromStr>(key: &str, default: T) -> T {
+    std::env::var(key)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+fn grid(spec: &str) -> Vec<f64> {
+    let p: Vec<f64> = spec.split(':').filter_map(|s| s.parse().ok()).collect();
+    if p.len() != 3 || p[2] <= 0.0 || p[1] < p[0] {
+        return Vec::new();
+    }
+    let n = ((p[1] - p[0]) / p[2] + 1e-9).floor() as usize;
+    (0..=n)
+        .map(|i| ((p[0] + i as f64 * p[2]) * 1e4).round() / 1e4)
+        .collect()
+}
+
+fn read_lines(path: &Path) -> Vec<Line> {
+    std::fs::read_to_string(path)
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect()
+}
+
+fn key(kind: &str, rig: usize, rep: usize, a: f64) -> (String, usize, usize, i64) {
+    (kind.to_string(), rig, rep, (a * 1e4).round() as i64)
+}
+
+/// Runs every missing (kind, rig, rep, Γ) trial.
+fn run_trials(
+    file: &Path,
+    freq_hz: f64,
+    grids: &[(&str, Vec<f64>)],
+    out: &Path,
+) -> Result<(), String> {
+    let scan = load_scan(file, &Limits::lab()).map_err(|e| e.to_string())?;
+    let plan = ScanPlan::from_file(&scan).map_err(|e| e.to_string())?;
+    let sim = scan
+        .sim
+        .clone()
+        .ok_or_else(|| format!("{}: no [sim] section", file.display()))?;
+    let scene = file.parent().unwrap_or(Path::new(".")).join(&sim.scene);
+    let rigs: usize = env_num("REF_RIGS", 8);
+    let repeats: usize = env_num("REF_REPEATS", 1);
+    let workers: usize = env_num("REF_WORKERS", 1).max(1);
+    let seed0: u64 = env_num("REF_SEED", 100);
+    let done: HashSet<_> = read_lines(out)
+        .iter()
+        .filter(|l| l.error.is_none())
+        .map(|l| key(&l.kind, l.rig, l.rep, l.accel_g))
+        .collect();
+    let sink = Mutex::new(
+        std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(out)
+            .map_err(|e| format!("{}: {e}", out.display()))?,
+    );
+    let write = |l: &Line| {
+        if let (Ok(s), Ok(mut f)) = (serde_json::to_string(l), sink.lock()) {
+            let _ = writeln!(f, "{s}").and_then(|()| f.sync_data());
+        }
+    };
+    let work = |w: usize| -> Result<(), String> {
+        for r in (0..rigs).filter(|r| r % workers == w) {
+            // The whole rig's trial list in its order: passes × kinds × shuffled grid.
+            let mut todo = Vec::new();
+            for rep in 0..repeats {
+                let mut order = StdRng::seed_from_u64(seed0 + r as u64 * 7919 + rep as u64);
+                for (kind, g) in grids {
+                    let mut g = g.clone();
+                    g.shuffle(&mut order);
+                    todo.extend(g.into_iter().map(|a| (*kind, rep, a)));
+                }
+            }
+            if todo
+                .iter()
+                .all(|(k, rep, a)| done.contains(&key(k, r, *rep, *a)))
+            {
+                continue;
+            }
+            let mut seed = seed0 + r as u64;
+            let mut factory =
+                layer_factory(&scene, sim.snapshots, seed).map_err(|e| e.to_string())?;
+            let mut rig = factory.make(freq_hz).map_err(|e| e.to_string())?;
+            for (kind, rep, a) in todo {
+                if done.contains(&key(kind, r, rep, a)) {
+                    continue;
+                }
+                let steps = if kind == "a_l" {
+                    plan.a_l_trial(freq_hz, a)
+                } else {
+                    plan.a_c_trial(freq_hz, a)
+                };
+                let wall = Instant::now();
+                let mut line = Line {
+                    kind: kind.to_string(),
+                    freq_hz,
+                    accel_g: a,
+                    rig: r,
+                    rep,
+                    positive: false,
+                    early: false,
+                    rig_time_s: 0.0,
+                    wall_s: 0.0,
+                    error: None,
+                };
+                match execute(&mut rig, &steps) {
+                    Ok(ex) => {
+                        let v = ex.verdict.ok_or("a trial without a verdict")?;
+                        line.positive = v.positive;
+                        line.early = v.early;
+                        line.rig_time_s = ex.duration_s;
+                    }
+                    Err(e) => {
+                        let _ = rig.drive_off();
+                        line.error = Some(e.to_string());
+                        seed += 1000;
+                        factory = layer_factory(&scene, sim.snapshots, seed)
+                            .map_err(|e| e.to_string())?;
+                        rig = factory.make(freq_hz).map_err(|e| e.to_string())?;
+                    }
+                }
+                line.wall_s = wall.elapsed().as_secs_f64();
+                eprintln!(
+                    "{kind} rig {r} rep {rep} Γ {a:.4}: {} ({:.1} s rig, {:.1} s wall){}",
+                    if line.positive {
+                        "positive"
+                    } else {
+                        "negative"
+                    },
+                    line.rig_time_s,
+                    line.wall_s,
+                    line.error
+                        .as_deref()
+                        .map(|e| format!(" ERROR {e}"))
+                        .unwrap_or_default()
+                );
+                write(&line);
+            }
+        }
+        Ok(())
+    };
+    let results: Vec<Result<(), String>> = std::thread::scope(|s| {
+        let hs: Vec<_> = (0..workers).map(|w| s.spawn(move || work(w))).collect();
+        hs.into_iter()
+            .map(|h| h.join().unwrap_or_else(|_| Err("worker panicked".into())))
+            .collect()
+    });
+    results.into_iter().collect()
+}
+
+fn logistic(x: f64) -> f64 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+/// Maximum-likelihood (θ, w, λ) of `λ + (1 − 2λ) logistic((Γ − θ)/w)` on a grid.
+fn ml_fit(trials: &[Trial]) -> (f64, f64, f64) {
+    let lo = trials
+        .iter()
+        .map(|t| t.accel_g)
+        .fold(f64::INFINITY, f64::min)
+        - 0.02;
+    let hi = trials
+        .iter()
+        .map(|t| t.accel_g)
+        .fold(f64::NEG_INFINITY, f64::max)
+        + 0.02;
+    let mut best = (f64::NEG_INFINITY, 0.0, 0.0, 0.0);
+    let n_theta = ((hi - lo) / 0.0002) as usize;
+    for i in 0..=n_theta {
+        let theta = lo + i as f64 * 0.0002;
+        for j in 0..40 {
+            let w = 0.0002 * (100.0f64).powf(j as f64 / 39.0); // 0.2–20 mg
+            for lapse in [0.0, 0.01, 0.02, 0.05] {
+                let ll: f64 = trials
+                    .iter()
+                    .map(|t| {
+                        let p = (lapse + (1.0 - 2.0 * lapse) * logistic((t.accel_g - theta) / w))
+                            .clamp(1e-12, 1.0 - 1e-12);
+                        if t.positive { p.ln() } else { (1.0 - p).ln() }
+                    })
+                    .sum();
+                if ll > best.0 {
+                    best = (ll, theta, w, lapse);
+                }
+            }
+        }
+    }
+    (best.1, best.2, best.3)
+}
+
+fn summary(lines: &[Line], plan_file: &Path) {
+    let scan = load_scan(plan_file, &Limits::lab()).ok();
+    let errors = lines.iter().filter(|l| l.error.is_some()).count();
+    println!(
+        "\n{} trials recorded, {errors} faulted (not counted)",
+        lines.len()
+    );
+    for kind in ["a_l", "a_c"] {
+        let ls: Vec<&Line> = lines
+            .iter()
+            .filter(|l| l.kind == kind && l.error.is_none())
+            .collect();
+        if ls.is_empty() {
+            continue;
+        }
+        let mut gs: Vec<f64> = ls.iter().map(|l| l.accel_g).collect();
+        gs.sort_by(f64::total_cmp);
+        gs.dedup();
+        println!("\n### {kind} at {} Hz: brute force\n", ls[0].freq_hz);
+        println!("| Γ (g) | trials | positive | fraction | mean rig time (s) | mean wall (s) |");
+        println!("|---|---|---|---|---|---|");
+        for g in &gs {
+            let at: Vec<&&Line> = ls.iter().filter(|l| l.accel_g == *g).collect();
+            let k = at.iter().filter(|l| l.positive).count();
+            let n = at.len();
+            println!(
+                "| {g:.3} | {n} | {k} | {:.2} | {:.1} | {:.1} |",
+                k as f64 / n as f64,
+                at.iter().map(|l| l.rig_time_s).sum::<f64>() / n as f64,
+                at.iter().map(|l| l.wall_s).sum::<f64>() / n as f64
+            );
+        }
+        let trials: Vec<Trial> = ls
+            .iter()
+            .map(|l| Trial {
+                accel_g: l.accel_g,
+                positive: l.positive,
+            })
+            .collect();
+        let (theta, w, lapse) = ml_fit(&trials);
+        // The scan's own model and prior, given every brute-force trial.
+        let range = match (&scan, kind) {
+            (Some(s), "a_l") => s.a_l.range_g,
+            (Some(s), _) => s.a_c.range_g,
+            (None, _) => [0.6, 1.05],
+        };
+        let psi_cfg = PsiConfig {
+            max_trials: usize::MAX,
+            ..PsiConfig::over(range)
+        };
+        let post = PsiSearch::resume(psi_cfg, &trials).map(|p| p.estimate());
+        println!(
+            "\nmaximum likelihood: θ = {theta:.4} g, w = {:.2} mg, lapse {lapse}",
+            w * 1e3
+        );
+        if let Ok(e) = post {
+            println!(
+                "Psi posterior from all {} trials: θ = {:.4} g, 95 % [{:.4}, {:.4}]",
+                trials.len(),
+                e.estimate,
+                e.ci95[0],
+                e.ci95[1]
+            );
+        }
+        replay(kind, theta, w, lapse, range);
+    }
+}
+
+type MakeSearch = Box<dyn Fn() -> Box<dyn ThresholdSearch>>;
+
+/// Psi and bisection-with-repeats against the fitted curve: trials, coverage, error.
+fn replay(kind: &str, theta: f64, w: f64, lapse: f64, range: [f64; 2]) {
+    const RUNS: u64 = 200;
+    println!(
+        "\nreplay on the fitted curve ({RUNS} seeded runs each; prior range / bracket [{}, {}] g, stop at 0.01 g):\n",
+        range[0], range[1]
+    );
+    println!(
+        "| {kind} method | mean trials | 95 % interval coverage | mean abs error (g) | p95 abs error (g) | runs within 0.01 g |"
+    );
+    println!("|---|---|---|---|---|---|");
+    let mut methods: Vec<(String, MakeSearch)> = vec![(
+        "Psi (the scan's settings)".into(),
+        Box::new(move || {
+            Box::new(
+                PsiSearch::new(PsiConfig {
+                    max_trials: 40,
+                    ..PsiConfig::over(range)
+                })
+                .expect("valid Psi settings"),
+            )
+        }),
+    )];
+    for k in [1usize, 3, 5, 7, 9, 15] {
+        methods.push((
+            format!("bisection, majority of {k}"),
+            Box::new(move || {
+                Box::new(
+                    Bisection::new(BisectionConfig {
+                        range_g: range,
+                        repeats: k,
+                        width_g: 0.01,
+                    })
+                    .expect("valid bisection settings"),
+                )
+            }),
+        ));
+    }
+    for (name, make) in &methods {
+        let (mut trials, mut covered, mut within) = (0usize, 0usize, 0usize);
+        let mut errs = Vec::new();
+        for seed in 0..RUNS {
+            let mut o = Oracle::new(theta, w, lapse, 5000 + seed);
+            let mut s = make();
+            let e = run_to_end(&mut s, |a| o.trial(a));
+            trials += e.trials;
+            covered += usize::from(e.ci95[0] <= theta && theta <= e.ci95[1]);
+            let err = (e.estimate - theta).abs();
+            within += usize::from(err <= 0.01);
+            errs.push(err);
+        }
+        errs.sort_by(f64::total_cmp);
+        let n = RUNS as f64;
+        println!(
+            "| {name} | {:.1} | {:.3} | {:.4} | {:.4} | {:.3} |",
+            trials as f64 / n,
+            covered as f64 / n,
+            errs.iter().sum::<f64>() / n,
+            errs[(0.95 * n) as usize - 1],
+            within as f64 / n
+        );
+    }
+}
+
+fn main() {
+    // `cargo bench` passes `--bench`; any other argument is ignored.
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let file = std::env::var("REF_FILE")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| root.join("examples/hysteresis.toml"));
+    let out = std::env::var("REF_OUT")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| root.join("target/threshold_reference.jsonl"));
+    let freq_hz: f64 = env_num("REF_FREQ", 80.0);
+    let grids = [
+        ("a_l", grid(&env_or("REF_AL_GRID", "0.840:0.890:0.005"))),
+        ("a_c", grid(&env_or("REF_AC_GRID", "0.940:0.985:0.005"))),
+    ];
+    let grids: Vec<_> = grids.into_iter().filter(|(_, g)| !g.is_empty()).collect();
+    if std::env::var("REF_SUMMARY_ONLY").is_err() {
+        let t = Instant::now();
+        if let Err(e) = run_trials(&file, freq_hz, &grids, &out) {
+            eprintln!("error: {e}");
+            std::process::exit(1);
+        }
+        eprintln!("trials done in {:.0} s wall", t.elapsed().as_secs_f64());
+    }
+    let lines: Vec<Line> = read_lines(&out)
+        .into_iter()
+        .filter(|l| l.freq_hz == freq_hz)
+        .collect();
+    summary(&lines, &file);
+}
