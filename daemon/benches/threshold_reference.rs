@@ -349,7 +349,7 @@ fn replay(kind: &str, theta: f64, w: f64, lapse: f64, range: [f64; 2]) {
             )
         }),
     )];
-    for k in [1usize, 3, 5, 7, 9, 15] {
+    for k in [1usize, 3, 5, 7, 9, 15, 25] {
         methods.push((
             format!("bisection, majority of {k}"),
             Box::new(move || {

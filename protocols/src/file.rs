@@ -419,4 +419,21 @@ range_g = [0.80, 1.05]
             vec![40.0, 60.0, 80.0, 100.0, 120.0, 140.0]
         );
     }
+
+    #[test]
+    fn the_80hz_comparison_examples_load_and_compile() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
+        for (name, method) in [
+            ("threshold-80hz.toml", crate::file::Method::Psi),
+            (
+                "threshold-80hz-bisection.toml",
+                crate::file::Method::Bisection,
+            ),
+        ] {
+            let s = load_scan(&dir.join(name), &Limits::lab()).unwrap();
+            assert_eq!(s.frequencies_hz, vec![80.0], "{name}");
+            assert_eq!(s.search.method, method, "{name}");
+            crate::scan::ScanPlan::from_file(&s).unwrap();
+        }
+    }
 }
