@@ -27,7 +27,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::time::Instant;
 
-use rand::{SeedableRng, rngs::StdRng, seq::SliceRandom};
+use rand::{RngExt, SeedableRng, rngs::StdRng, seq::SliceRandom};
 use serde::{Deserialize, Serialize};
 use shaker_daemon::rig::sim::layer_factory;
 use shaker_protocols::file::load_scan;
@@ -330,15 +330,15 @@ type MakeSearch = Box<dyn Fn() -> Box<dyn ThresholdSearch>>;
 fn replay(kind: &str, theta: f64, w: f64, lapse: f64, range: [f64; 2]) {
     const RUNS: u64 = 200;
     println!(
-        "\nreplay on the fitted curve ({RUNS} seeded runs each; prior range / bracket [{}, {}] g, stop at 0.01 g):\n",
+        "\nreplay on the fitted curve, θ jittered ±0.01 g ({RUNS} seeded runs each; prior range / bracket [{}, {}] g, stop at 0.01 g):\n",
         range[0], range[1]
     );
     println!(
-        "| {kind} method | mean trials | 95 % interval coverage | mean abs error (g) | p95 abs error (g) | runs within 0.01 g |"
+        "| {kind} method | mean trials | converged | 95 % interval coverage | mean abs error (g) | p95 abs error (g) | runs within 0.01 g |"
     );
-    println!("|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|");
     let mut methods: Vec<(String, MakeSearch)> = vec![(
-        "Psi (the scan's settings)".into(),
+        "Psi, cap 40 trials (session 2's scan)".into(),
         Box::new(move || {
             Box::new(
                 PsiSearch::new(PsiConfig {
@@ -349,7 +349,38 @@ fn replay(kind: &str, theta: f64, w: f64, lapse: f64, range: [f64; 2]) {
             )
         }),
     )];
-    for k in [1usize, 3, 5, 7, 9, 15, 25] {
+    // The cap of the shipped scan files (100): the cost of reaching 0.01 g.
+    methods.push((
+        "Psi, cap 100 trials (examples/hysteresis.toml)".into(),
+        Box::new(move || {
+            Box::new(
+                PsiSearch::new(PsiConfig {
+                    max_trials: 100,
+                    ..PsiConfig::over(range)
+                })
+                .expect("valid Psi settings"),
+            )
+        }),
+    ));
+    // What a first-guess ramp buys: the prior range narrowed to guess ± 0.06 g (the scan's
+    // `first_guess.half_width_g`), with the guess 0.02 g off.
+    let narrow = [theta + 0.02 - 0.06, theta + 0.02 + 0.06];
+    methods.push((
+        format!(
+            "Psi, prior [{:.3}, {:.3}] (first guess θ + 0.02 ± 0.06)",
+            narrow[0], narrow[1]
+        ),
+        Box::new(move || {
+            Box::new(
+                PsiSearch::new(PsiConfig {
+                    max_trials: 40,
+                    ..PsiConfig::over(narrow)
+                })
+                .expect("valid Psi settings"),
+            )
+        }),
+    ));
+    for k in [1usize, 3, 5, 9, 15, 25, 35, 45, 55, 75] {
         methods.push((
             format!("bisection, majority of {k}"),
             Box::new(move || {
@@ -365,23 +396,28 @@ fn replay(kind: &str, theta: f64, w: f64, lapse: f64, range: [f64; 2]) {
         ));
     }
     for (name, make) in &methods {
-        let (mut trials, mut covered, mut within) = (0usize, 0usize, 0usize);
+        let (mut trials, mut covered, mut within, mut converged) = (0usize, 0usize, 0usize, 0usize);
         let mut errs = Vec::new();
         for seed in 0..RUNS {
-            let mut o = Oracle::new(theta, w, lapse, 5000 + seed);
+            // θ jittered by ±0.01 g per run (the same draws for every method), so that no
+            // method profits from where the fitted θ happens to sit on bisection's dyadic grid.
+            let t = theta + StdRng::seed_from_u64(9000 + seed).random_range(-0.01..0.01);
+            let mut o = Oracle::new(t, w, lapse, 5000 + seed);
             let mut s = make();
             let e = run_to_end(&mut s, |a| o.trial(a));
             trials += e.trials;
-            covered += usize::from(e.ci95[0] <= theta && theta <= e.ci95[1]);
-            let err = (e.estimate - theta).abs();
+            converged += usize::from(e.converged);
+            covered += usize::from(e.ci95[0] <= t && t <= e.ci95[1]);
+            let err = (e.estimate - t).abs();
             within += usize::from(err <= 0.01);
             errs.push(err);
         }
         errs.sort_by(f64::total_cmp);
         let n = RUNS as f64;
         println!(
-            "| {name} | {:.1} | {:.3} | {:.4} | {:.4} | {:.3} |",
+            "| {name} | {:.1} | {:.3} | {:.3} | {:.4} | {:.4} | {:.3} |",
             trials as f64 / n,
+            converged as f64 / n,
             covered as f64 / n,
             errs.iter().sum::<f64>() / n,
             errs[(0.95 * n) as usize - 1],
