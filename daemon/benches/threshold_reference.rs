@@ -220,8 +220,19 @@ fn logistic(x: f64) -> f64 {
     1.0 / (1.0 + (-x).exp())
 }
 
+const BOOTSTRAP: usize = 200;
+
+/// [`ml_fit`] on a coarser grid (for the bootstrap).
+fn ml_fit_coarse(trials: &[Trial]) -> (f64, f64, f64) {
+    fit_on_grid(trials, 0.0005, 20)
+}
+
 /// Maximum-likelihood (θ, w, λ) of `λ + (1 − 2λ) logistic((Γ − θ)/w)` on a grid.
 fn ml_fit(trials: &[Trial]) -> (f64, f64, f64) {
+    fit_on_grid(trials, 0.0002, 40)
+}
+
+fn fit_on_grid(trials: &[Trial], theta_step: f64, n_w: usize) -> (f64, f64, f64) {
     let lo = trials
         .iter()
         .map(|t| t.accel_g)
@@ -233,11 +244,11 @@ fn ml_fit(trials: &[Trial]) -> (f64, f64, f64) {
         .fold(f64::NEG_INFINITY, f64::max)
         + 0.02;
     let mut best = (f64::NEG_INFINITY, 0.0, 0.0, 0.0);
-    let n_theta = ((hi - lo) / 0.0002) as usize;
+    let n_theta = ((hi - lo) / theta_step) as usize;
     for i in 0..=n_theta {
-        let theta = lo + i as f64 * 0.0002;
-        for j in 0..40 {
-            let w = 0.0002 * (100.0f64).powf(j as f64 / 39.0); // 0.2–20 mg
+        let theta = lo + i as f64 * theta_step;
+        for j in 0..n_w {
+            let w = 0.0002 * (100.0f64).powf(j as f64 / (n_w - 1) as f64); // 0.2–20 mg
             for lapse in [0.0, 0.01, 0.02, 0.05] {
                 let ll: f64 = trials
                     .iter()
@@ -296,6 +307,38 @@ fn summary(lines: &[Line], plan_file: &Path) {
             })
             .collect();
         let (theta, w, lapse) = ml_fit(&trials);
+        // Trials of one rig share its quenched snapshots, so they are not independent: the
+        // interval of θ comes from resampling whole rigs (percentile bootstrap).
+        let rigs: Vec<usize> = {
+            let mut r: Vec<usize> = ls.iter().map(|l| l.rig).collect();
+            r.sort_unstable();
+            r.dedup();
+            r
+        };
+        let mut boot = Vec::new();
+        let mut rng = StdRng::seed_from_u64(77);
+        for _ in 0..BOOTSTRAP {
+            let pick: Vec<usize> = (0..rigs.len())
+                .map(|_| rigs[rng.random_range(0..rigs.len())])
+                .collect();
+            let resampled: Vec<Trial> = pick
+                .iter()
+                .flat_map(|r| ls.iter().filter(move |l| l.rig == *r))
+                .map(|l| Trial {
+                    accel_g: l.accel_g,
+                    positive: l.positive,
+                })
+                .collect();
+            boot.push(ml_fit_coarse(&resampled).0);
+        }
+        boot.sort_by(f64::total_cmp);
+        let q = |p: f64| boot[((p * BOOTSTRAP as f64) as usize).min(BOOTSTRAP - 1)];
+        println!(
+            "\nrig bootstrap ({BOOTSTRAP} resamples of the {} rigs): θ 95 % [{:.4}, {:.4}] g",
+            rigs.len(),
+            q(0.025),
+            q(0.975)
+        );
         // The scan's own model and prior, given every brute-force trial.
         let range = match (&scan, kind) {
             (Some(s), "a_l") => s.a_l.range_g,
