@@ -1012,6 +1012,32 @@ impl Layer {
         self.bump_and_predict(i, t);
     }
 
+    /// True if bead `i` (at `p`, moving at `v` at time `t`) is on the plate: riding it, or free
+    /// within one chatter-lock window's hop of its surface — a gap of at most ½·H·S² and a
+    /// vertical speed relative to the surface of at most H·S, with S the lock window
+    /// (`CHATTER_LOCK_PERIODS`) and H = g + s·a_max the largest relative acceleration: such a
+    /// bead is back on the surface (or just left it) within about S, the resolution at which
+    /// `locks` treats a bead as resting on the plate — if the plate holds it at all (its
+    /// acceleration above −g). Used by the jam rule (`collide`).
+    fn on_plate_level(&self, i: usize, p: [f64; 3], v: [f64; 3], t: f64) -> bool {
+        match self.mode[i] {
+            FREE => {
+                if self.drive.still {
+                    return false;
+                }
+                let s = self.rock(p[0]);
+                let (zp, vp, ap) = self.drive.zva(t);
+                let h = G + s * self.drive.a_max;
+                let w = CHATTER_LOCK_PERIODS * self.drive.period_s();
+                let gap = p[2] - self.radius_m - s * zp;
+                let u = v[2] - self.surface_vz(p[0], v[0], zp, vp);
+                // Not while the plate falls away faster than g: nothing then holds a bead on it.
+                G + s * ap > 1e-6 && gap <= 0.5 * h * w * w && u.abs() <= h * w
+            }
+            _ => true,
+        }
+    }
+
     /// The first time after `t` at which the local plate acceleration at `x` is back above −g
     /// (`t` itself if the search finds none within two periods).
     fn plate_release_end(&self, x: f64, t: f64) -> f64 {
@@ -1170,6 +1196,10 @@ impl Layer {
         let (pi, pj) = (self.pos_at(i, t), self.pos_at(j, t));
         let (vi, vj) = (self.vel_at(i, t), self.vel_at(j, t));
         let on_plate = [self.mode[i] == RIDING, self.mode[j] == RIDING];
+        let level = [
+            self.on_plate_level(i, pi, vi, t),
+            self.on_plate_level(j, pj, vj, t),
+        ];
         let mut n = [pi[0] - pj[0], pi[1] - pj[1], pi[2] - pj[2]];
         if on_plate[0] && on_plate[1] {
             n[2] = 0.0; // both ride the plate: the contact is horizontal (see pair prediction)
@@ -1252,7 +1282,7 @@ impl Layer {
         // Both were in a collision just now, or the same pair meets again.
         let again_i = recent_i && (recent_j || self.last_partner[i] == j as u32);
         let again_j = recent_j && self.last_partner[j] == i as u32;
-        let jammed = on_plate[0] && on_plate[1] && (again_i || again_j);
+        let jammed = level[0] && level[1] && (again_i || again_j);
         self.last_coll[i] = t;
         self.last_coll[j] = t;
         self.last_partner[i] = j as u32;
@@ -1279,25 +1309,45 @@ impl Layer {
                 self.vel[b] = v;
             }
         }
-        if on_plate[0] != on_plate[1] && len > 0.0 {
-            self.separate_from_plate_bead(i, j, t, n, repeat, stack_window);
-        }
-        if self.mode[i] == RIDING
-            && self.mode[j] == RIDING
-            && (jammed || self.rolls_to_rest(i) && self.rolls_to_rest(j))
-        {
-            // Jammed: two riding beads meet within `JAM_PERIODS` of each one's previous
-            // collision (or the same pair again), i.e. they are pressed together inside a
-            // cluster or against the wall: hard spheres then resolve a bead sliding into that
-            // corner as an endless sequence of collisions at one instant (each removes only the
-            // small normal part of the sliding velocity). Plate friction stops such a jam: the
-            // pair comes to rest (its momentum goes to the plate).
-            // Both left rolling slower than the hop window's worth of rolling resistance (see
-            // `rolls_to_rest`): stopped now. Otherwise a touching cluster of riding beads passes
-            // floor-level speeds (SEPARATION_FLOOR_M_PER_S) around at ever shorter intervals —
-            // millions of events before rolling resistance has stopped them all.
-            self.vel[i] = [0.0; 3];
-            self.vel[j] = [0.0; 3];
+        if jammed {
+            // Jammed: two beads on the plate (`on_plate_level`) meet within `JAM_PERIODS` of
+            // each one's previous collision (or the same pair again), i.e. they are pressed
+            // together inside a cluster or against the wall: hard spheres then resolve a bead
+            // sliding into that corner as an endless sequence of collisions at one instant
+            // (each removes only the small normal part of the sliding velocity). Plate friction
+            // stops such a jam: the pair comes to rest on the plate (its momentum goes to the
+            // plate). A free bead in it — one hovering within a lock window's hop of the
+            // surface, e.g. nudged up by a neighbour standing a rocking height lower while the
+            // plate's acceleration is near −g — is locked onto the plate with it: left free,
+            // every contact with a riding neighbour gave it the stacking floor of
+            // `separate_from_plate_bead` sideways, and wedged between riding neighbours and
+            // the wall it bounced between them ~1e-10 s apart for ever (the stalls of the
+            // session-2 scans; `stall_tests`).
+            for (idx, &b) in [i, j].iter().enumerate() {
+                if self.mode[b] == FREE {
+                    self.pos[b] = if idx == 0 { pi } else { pj };
+                    self.mode[b] = RIDING;
+                    self.roll_t[b] = t;
+                }
+                self.vel[b] = [0.0; 3];
+            }
+        } else {
+            if on_plate[0] != on_plate[1] && len > 0.0 {
+                self.separate_from_plate_bead(i, j, t, n, repeat, stack_window);
+            }
+            if self.mode[i] == RIDING
+                && self.mode[j] == RIDING
+                && self.rolls_to_rest(i)
+                && self.rolls_to_rest(j)
+            {
+                // Both left rolling slower than the hop window's worth of rolling resistance
+                // (see `rolls_to_rest`): stopped now. Otherwise a touching cluster of riding
+                // beads passes floor-level speeds (SEPARATION_FLOOR_M_PER_S) around at ever
+                // shorter intervals — millions of events before rolling resistance has stopped
+                // them all.
+                self.vel[i] = [0.0; 3];
+                self.vel[j] = [0.0; 3];
+            }
         }
         self.bump_and_predict(i, t);
         self.bump_and_predict(j, t);
@@ -1751,6 +1801,8 @@ fn place_beads(n: usize, d: f64, big_r: f64, rng: &mut Pcg64Mcg) -> Vec<[f64; 3]
     }
 }
 
+#[cfg(test)]
+mod stall_tests;
 #[cfg(test)]
 mod tests;
 #[cfg(test)]

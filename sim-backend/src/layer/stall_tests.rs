@@ -1,0 +1,418 @@
+//! Regression tests built from the layer states of stalls seen in scans (positions and
+//! velocities as logged, to the bit).
+
+use super::*;
+
+/// The small scene with `n` beads.
+fn small_scene(n: usize) -> Scene {
+    let mut s = Scene::from_file(concat!(env!("CARGO_MANIFEST_DIR"), "/../scenes/small.toml"))
+        .expect("scenes/small.toml");
+    s.beads.count = Some(n);
+    s
+}
+
+/// One bead's engine state, as logged (positions and velocities at the bead's local time).
+struct Bead {
+    mode: u8,
+    pos: [f64; 3],
+    vel: [f64; 3],
+    t_loc: f64,
+    last_coll: f64,
+    /// Index into the same list (u32::MAX: none).
+    last_partner: u32,
+    chatter_exit: f64,
+    roll_t: f64,
+    search_from: f64,
+}
+
+/// A layer holding exactly `beads` at time `t` on `plate`, with the random stream at
+/// `rng_state`: the state the engine had (the event calendar is rebuilt, as at every plate
+/// change).
+fn layer_from_beads(
+    scene: &Scene,
+    plate: HarmonicPlate,
+    t: f64,
+    rng_state: u128,
+    beads: &[Bead],
+) -> Layer {
+    let mut l = Layer::new(scene, 1);
+    assert_eq!(l.len(), beads.len());
+    l.now = t;
+    for (i, b) in beads.iter().enumerate() {
+        l.mode[i] = b.mode;
+        l.pos[i] = b.pos;
+        l.vel[i] = b.vel;
+        l.t_loc[i] = b.t_loc;
+        l.last_coll[i] = b.last_coll;
+        l.last_partner[i] = b.last_partner;
+        l.chatter_exit[i] = b.chatter_exit;
+        l.roll_t[i] = b.roll_t;
+        l.search_from[i] = b.search_from;
+    }
+    l.moving = l.mode.iter().filter(|&&m| m != ASLEEP).count();
+    for c in &mut l.cells {
+        c.clear();
+    }
+    for i in 0..l.len() {
+        let c = l.cell_index(l.pos[i][0], l.pos[i][1]);
+        l.cell_of[i] = c as u32;
+        l.cells[c].push(i as u32);
+    }
+    l.rng = Pcg64Mcg::new(rng_state);
+    // The beads' states are under this plate already (brought to `t` by `set_plate_motion`).
+    l.drive = Drive::new(plate.clone());
+    l.set_plate_motion(plate);
+    l
+}
+
+/// The plate of the 140 Hz scan trial (the simulated shaker's waveform at Γ ≈ 0.98 g).
+fn plate_140hz() -> HarmonicPlate {
+    let h = |order, amplitude_m, phase_rad| Harmonic {
+        order,
+        amplitude_m,
+        phase_rad,
+    };
+    HarmonicPlate {
+        freq_hz: 140.0,
+        harmonics: vec![
+            h(1, 1.24027700244979e-5, 5.563252219757466),
+            h(2, 4.450546349886423e-9, 1.6585508669995337),
+            h(3, 1.4327185417646423e-10, 4.046553919621083),
+        ],
+    }
+}
+
+const RNG: u128 = 145523183713652218047162491088740288921;
+
+#[test]
+fn free_beads_wedged_at_the_wall_between_riding_ones_settle() {
+    // From a 140 Hz hysteresis-scan trial on the small scene (replayed from the trial's state;
+    // docs/physics.md, "Bead layer"): free beads 5 and 10 sit on the plate at the wall, moving
+    // with it, touching each other and riding neighbours. Before the fix (`settle_on_plate`)
+    // every contact was a free–riding one that gave the free bead the stacking hop floor
+    // sideways, and the sequence ran ~1e-10 s per event: the stall guard stopped it 3.4e-4 s
+    // later (1e6 events). The 19 beads within 5 mm of bead 5, 0.3 ms before the stall.
+    let beads = [
+        Bead {
+            mode: 2,
+            pos: [-0.010802524480227019, -0.050373992345647996, 0.000795],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 89.07983780896573,
+            last_coll: 89.07983780896573,
+            last_partner: 12,
+            chatter_exit: f64::NAN,
+            roll_t: 89.07983780896573,
+            search_from: f64::NEG_INFINITY,
+        }, // 58
+        Bead {
+            mode: 0,
+            pos: [
+                -0.012164049922193365,
+                -0.04627118763722105,
+                0.0008096170737939597,
+            ],
+            vel: [
+                0.020570174412322884,
+                0.0026328661826167787,
+                0.03609735090729089,
+            ],
+            t_loc: 89.07917261242427,
+            last_coll: 89.07917261242427,
+            last_partner: 15,
+            chatter_exit: f64::NAN,
+            roll_t: 85.37248604352192,
+            search_from: f64::NEG_INFINITY,
+        }, // 203
+        Bead {
+            mode: 2,
+            pos: [
+                -0.013439295775278356,
+                -0.04736456143243527,
+                0.0007899807505552649,
+            ],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 89.05557294439882,
+            last_coll: 89.05144547485979,
+            last_partner: 6,
+            chatter_exit: f64::NAN,
+            roll_t: 89.05557294439882,
+            search_from: f64::NEG_INFINITY,
+        }, // 278
+        Bead {
+            mode: 2,
+            pos: [
+                -0.01842667201434417,
+                -0.048844854216957036,
+                0.000807162611904395,
+            ],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 89.05004396661958,
+            last_coll: 89.05004396661958,
+            last_partner: 14,
+            chatter_exit: f64::NAN,
+            roll_t: 89.05004396661958,
+            search_from: f64::NEG_INFINITY,
+        }, // 282
+        Bead {
+            mode: 2,
+            pos: [
+                -0.010632825227690601,
+                -0.04879285737806578,
+                0.0008072089573622975,
+            ],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 89.07870714978365,
+            last_coll: 89.07731012312009,
+            last_partner: 0,
+            chatter_exit: f64::NAN,
+            roll_t: 89.07870714978365,
+            search_from: f64::NEG_INFINITY,
+        }, // 308
+        Bead {
+            mode: 0,
+            pos: [
+                -0.015418897816023906,
+                -0.04987604249672216,
+                0.0008063491975437953,
+            ],
+            vel: [
+                -3.731159320161646e-6,
+                -2.1944647079869835e-5,
+                -0.004148383120535169,
+            ],
+            t_loc: 89.079837808664,
+            last_coll: 89.079837808664,
+            last_partner: 10,
+            chatter_exit: f64::NAN,
+            roll_t: 89.07945315399171,
+            search_from: f64::NEG_INFINITY,
+        }, // 456
+        Bead {
+            mode: 2,
+            pos: [
+                -0.015028315146980137,
+                -0.04723755779014996,
+                0.0008072929454016663,
+            ],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 89.07976651315279,
+            last_coll: 89.07962207847507,
+            last_partner: 11,
+            chatter_exit: f64::NAN,
+            roll_t: 89.07976651315279,
+            search_from: f64::NEG_INFINITY,
+        }, // 632
+        Bead {
+            mode: 2,
+            pos: [
+                -0.01416063640450931,
+                -0.04590511618312406,
+                0.0007839854880172729,
+            ],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 89.05864299512267,
+            last_coll: 89.05810249452372,
+            last_partner: 6,
+            chatter_exit: f64::NAN,
+            roll_t: 89.05864299512267,
+            search_from: f64::NEG_INFINITY,
+        }, // 677
+        Bead {
+            mode: 2,
+            pos: [
+                -0.016930637512349724,
+                -0.049383352847142896,
+                0.0008072606211820472,
+            ],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 89.07983780847825,
+            last_coll: 89.07983780847825,
+            last_partner: 11,
+            chatter_exit: f64::NAN,
+            roll_t: 89.07983780847825,
+            search_from: f64::NEG_INFINITY,
+        }, // 713
+        Bead {
+            mode: 2,
+            pos: [
+                -0.015604827366479754,
+                -0.045226870746123866,
+                0.0007934652385713384,
+            ],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 89.05051504119,
+            last_coll: 89.05004396661958,
+            last_partner: 16,
+            chatter_exit: f64::NAN,
+            roll_t: 89.05051504119,
+            search_from: f64::NEG_INFINITY,
+        }, // 755
+        Bead {
+            mode: 0,
+            pos: [
+                -0.013892855243474729,
+                -0.05032246613770816,
+                0.0008063590861782606,
+            ],
+            vel: [
+                -0.00010833241177277163,
+                5.762660759142991e-6,
+                -0.004151707570088659,
+            ],
+            t_loc: 89.07983780896573,
+            last_coll: 89.07983780896573,
+            last_partner: 12,
+            chatter_exit: f64::NAN,
+            roll_t: 89.07945315398624,
+            search_from: f64::NEG_INFINITY,
+        }, // 962
+        Bead {
+            mode: 2,
+            pos: [
+                -0.01649372313876455,
+                -0.047854560568857424,
+                0.000807282696873001,
+            ],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 89.07983780847825,
+            last_coll: 89.07983780847825,
+            last_partner: 8,
+            chatter_exit: f64::NAN,
+            roll_t: 89.07983780847825,
+            search_from: f64::NEG_INFINITY,
+        }, // 998
+        Bead {
+            mode: 2,
+            pos: [
+                -0.012353925372650893,
+                -0.050722209621190735,
+                0.000807259854592358,
+            ],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 89.07983780896573,
+            last_coll: 89.07983780896573,
+            last_partner: 0,
+            chatter_exit: f64::NAN,
+            roll_t: 89.07983780896573,
+            search_from: f64::NEG_INFINITY,
+        }, // 1112
+        Bead {
+            mode: 2,
+            pos: [-0.019905613714281754, -0.04826104606883069, 0.000795],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 89.0719271248599,
+            last_coll: 89.0719271248599,
+            last_partner: 4294967295,
+            chatter_exit: f64::NAN,
+            roll_t: 89.0719271248599,
+            search_from: f64::NEG_INFINITY,
+        }, // 1129
+        Bead {
+            mode: 2,
+            pos: [
+                -0.01800540321751427,
+                -0.04731167692753191,
+                0.0008069133859588403,
+            ],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 89.05004396661958,
+            last_coll: 89.05004396661958,
+            last_partner: 3,
+            chatter_exit: f64::NAN,
+            roll_t: 89.05004396661958,
+            search_from: f64::NEG_INFINITY,
+        }, // 1450
+        Bead {
+            mode: 0,
+            pos: [
+                -0.011917088087468712,
+                -0.04784700485546219,
+                0.0008065007339055783,
+            ],
+            vel: [
+                0.00211975805728087,
+                -0.004214794332649956,
+                -0.0038541034872868886,
+            ],
+            t_loc: 89.07980570648984,
+            last_coll: 89.07968417513108,
+            last_partner: 4294967295,
+            chatter_exit: f64::NAN,
+            roll_t: 89.07917261242427,
+            search_from: f64::NEG_INFINITY,
+        }, // 1471
+        Bead {
+            mode: 2,
+            pos: [
+                -0.016785822500219805,
+                -0.0462915186616269,
+                0.0008004478845371803,
+            ],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 89.05081351167274,
+            last_coll: 89.05004396661958,
+            last_partner: 14,
+            chatter_exit: f64::NAN,
+            roll_t: 89.05081351167274,
+            search_from: f64::NEG_INFINITY,
+        }, // 1786
+        Bead {
+            mode: 2,
+            pos: [
+                -0.014317629368187243,
+                -0.048729173427663065,
+                0.0008060180979985429,
+            ],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 88.90971354140419,
+            last_coll: 88.90967643806079,
+            last_partner: 5,
+            chatter_exit: f64::NAN,
+            roll_t: 88.90971354140419,
+            search_from: f64::NEG_INFINITY,
+        }, // 1872
+        Bead {
+            mode: 1,
+            pos: [
+                -0.01279149885272908,
+                -0.04917566381126841,
+                0.0008072847283141939,
+            ],
+            vel: [
+                0.0020396530942332165,
+                0.00022970359361449628,
+                -0.0006761139074549064,
+            ],
+            t_loc: 89.07946082123865,
+            last_coll: 89.07945315399813,
+            last_partner: 10,
+            chatter_exit: f64::NAN,
+            roll_t: 89.07946082123865,
+            search_from: f64::NEG_INFINITY,
+        }, // 1977
+    ];
+    let mut l = layer_from_beads(
+        &small_scene(beads.len()),
+        plate_140hz(),
+        89.07983781,
+        RNG,
+        &beads,
+    );
+    // 1e5 events with the default per-bead rate: a stall is found within 1e5 events, and
+    // any physical sequence of 19 beads stays far below it (docs: < 2e5 per bead per s).
+    l.set_stall_guard(100_000, STALL_EVENTS_PER_BEAD_S);
+    l.try_advance(0.5).unwrap();
+    assert!(l.max_overlap_m() < 1e-10, "overlap {}", l.max_overlap_m());
+    assert!(l.max_plate_penetration_m() < 1e-10);
+    assert!(l.max_wall_excess_m() < 1e-12);
+    // The wedged beads and their neighbours come to rest and sleep (Γ < 1 here); bead 1, which
+    // was in flight at 0.03 m/s, may keep hopping (bouncing orbits exist at Γ = 0.98 for
+    // α_plate = 0.95, above π(1 − α)/(1 + α) ≈ 0.08).
+    for k in (0..l.len()).filter(|&k| k != 1) {
+        assert!(
+            !l.is_moving(k),
+            "bead {k} (mode {}) still moving",
+            l.mode[k]
+        );
+    }
+}
