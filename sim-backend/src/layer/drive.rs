@@ -90,7 +90,7 @@ impl Drive {
     /// cos and sin of k·ωt + φ for each harmonic, from one sin_cos.
     #[inline]
     fn phases(&self, t: f64, mut f: impl FnMut(f64, f64, f64, f64)) {
-        let (s1, c1) = (self.omega * t).sin_cos();
+        let (s1, c1) = sin_cos(self.omega * t);
         let (mut sk, mut ck) = (0.0f64, 1.0f64);
         let mut k = 0u32;
         for &(order, amp, w, cp, sp) in &self.fast {
@@ -150,5 +150,80 @@ impl Drive {
 
     pub fn period_s(&self) -> f64 {
         if self.still { 1e-2 } else { 1.0 / self.freq_hz }
+    }
+}
+
+/// sin and cos of `x`, inlined: Cody–Waite reduction by π/2 in three 33-bit parts (exact
+/// products for |x| < 2^20·π/2 ≈ 1.6e6 rad, i.e. 30 min of a 140 Hz drive; beyond, libm) and
+/// fdlibm's minimax kernels on [−π/4, π/4] (< 1 ulp). The plate is evaluated at every step of
+/// every root search, and libm's `sin_cos` call was ~17 % of the engine's time in a gas.
+#[inline]
+#[allow(clippy::excessive_precision)] // fdlibm's coefficients, as published
+pub(crate) fn sin_cos(x: f64) -> (f64, f64) {
+    // fdlibm's pio2_1, pio2_2, pio2_3: π/2 in 33-bit pieces.
+    const PIO2_1: f64 = f64::from_bits(0x3FF9_21FB_5440_0000);
+    const PIO2_2: f64 = f64::from_bits(0x3DD0_B461_1A60_0000);
+    const PIO2_3: f64 = f64::from_bits(0x3BA3_198A_2E00_0000);
+    if x.is_nan() || x.abs() >= 1.6e6 {
+        return x.sin_cos();
+    }
+    let n = (x * std::f64::consts::FRAC_2_PI).round();
+    let r = ((x - n * PIO2_1) - n * PIO2_2) - n * PIO2_3;
+    let z = r * r;
+    let sin_r = {
+        const S1: f64 = -1.666_666_666_666_663_243_48e-1;
+        const S2: f64 = 8.333_333_333_322_489_461_24e-3;
+        const S3: f64 = -1.984_126_982_985_794_931_34e-4;
+        const S4: f64 = 2.755_731_370_707_006_767_89e-6;
+        const S5: f64 = -2.505_076_025_340_686_341_95e-8;
+        const S6: f64 = 1.589_690_995_211_550_102_21e-10;
+        let p = S2 + z * (S3 + z * (S4 + z * (S5 + z * S6)));
+        r + r * z * (S1 + z * p)
+    };
+    let cos_r = {
+        const C1: f64 = 4.166_666_666_666_660_190_37e-2;
+        const C2: f64 = -1.388_888_888_887_410_957_49e-3;
+        const C3: f64 = 2.480_158_728_947_672_941_78e-5;
+        const C4: f64 = -2.755_731_435_139_066_330_35e-7;
+        const C5: f64 = 2.087_572_321_298_174_827_90e-9;
+        const C6: f64 = -1.135_964_755_778_819_482_65e-11;
+        let q = z * (C1 + z * (C2 + z * (C3 + z * (C4 + z * (C5 + z * C6)))));
+        let hz = 0.5 * z;
+        let w = 1.0 - hz;
+        w + (((1.0 - w) - hz) + z * q)
+    };
+    match (n as i64) & 3 {
+        0 => (sin_r, cos_r),
+        1 => (cos_r, -sin_r),
+        2 => (-sin_r, -cos_r),
+        _ => (-cos_r, sin_r),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::sin_cos;
+    use rand::{RngExt, SeedableRng};
+
+    #[test]
+    fn sin_cos_agrees_with_libm_to_an_ulp_or_two() {
+        // The kernels are < 1 ulp; with libm's own < 1 ulp the two can differ by ~2 ulp of
+        // the result (or of 1 near zeros, where the reduction's absolute error ~1e-16 shows).
+        let mut r = rand_pcg::Pcg64Mcg::seed_from_u64(5);
+        for k in 0..200_000 {
+            let x = match k % 3 {
+                0 => r.random_range(-4.0..4.0f64),
+                1 => r.random_range(-2e5..2e5f64),
+                _ => r.random_range(-1.6e6..1.6e6f64),
+            };
+            let (s, c) = sin_cos(x);
+            let (s0, c0) = x.sin_cos();
+            let tol = |v: f64| 2.5 * f64::EPSILON * v.abs().max(1.0e-1);
+            assert!((s - s0).abs() <= tol(s0), "sin({x}) = {s}, libm {s0}");
+            assert!((c - c0).abs() <= tol(c0), "cos({x}) = {c}, libm {c0}");
+        }
+        assert_eq!(sin_cos(0.0), (0.0, 1.0));
+        assert!(sin_cos(f64::NAN).0.is_nan());
+        assert_eq!(sin_cos(1e7), 1e7f64.sin_cos());
     }
 }
