@@ -167,7 +167,10 @@ pub(crate) fn sin_cos(x: f64) -> (f64, f64) {
     if x.is_nan() || x.abs() >= 1.6e6 {
         return x.sin_cos();
     }
-    let n = (x * std::f64::consts::FRAC_2_PI).round();
+    // Round to nearest by the 1.5·2^52 shift (exact for |y| < 2^51; `f64::round` is a libm call
+    // without SSE4.1).
+    const SHIFT: f64 = 6_755_399_441_055_744.0;
+    let n = (x * std::f64::consts::FRAC_2_PI + SHIFT) - SHIFT;
     let r = ((x - n * PIO2_1) - n * PIO2_2) - n * PIO2_3;
     let z = r * r;
     let sin_r = {
