@@ -87,11 +87,13 @@ const RNG: u128 = 145523183713652218047162491088740288921;
 #[test]
 fn free_beads_wedged_at_the_wall_between_riding_ones_settle() {
     // From a 140 Hz hysteresis-scan trial on the small scene (replayed from the trial's state;
-    // docs/physics.md, "Bead layer"): free beads 5 and 10 sit on the plate at the wall, moving
-    // with it, touching each other and riding neighbours. Before the fix (`settle_on_plate`)
-    // every contact was a free–riding one that gave the free bead the stacking hop floor
-    // sideways, and the sequence ran ~1e-10 s per event: the stall guard stopped it 3.4e-4 s
-    // later (1e6 events). The 19 beads within 5 mm of bead 5, 0.3 ms before the stall.
+    // docs/physics.md, "Bead layer", session 3): free beads 5 and 10 hover on the plate at the
+    // wall (gap ~5e-12 m, ~1e-6 m/s relative to it, the plate's acceleration near −g so the
+    // chatter lock cannot take them), touching each other and riding neighbours 8 and 12.
+    // Before the fix (the jam rule for beads on the plate, `on_plate_level`) every contact was
+    // a free–riding one that gave the free bead the stacking hop floor sideways, and the
+    // sequence ran ~1e-10 s per event: the stall guard stopped it 3.4e-4 s later (1e6
+    // events). The 19 beads within 5 mm of bead 5, 0.3 ms before the stall.
     let beads = [
         Bead {
             mode: 2,
