@@ -40,6 +40,9 @@ const EV_CELL: u8 = 3;
 const EV_PAIR: u8 = 4;
 const EV_ROLL: u8 = 5;
 const EV_KICK: u8 = 6;
+/// A free bead comes down to the top of the plate's reach: only now is its plate contact searched
+/// (see `next_plate_contact`). Bookkeeping, not counted in `events`.
+const EV_PLATE_CHECK: u8 = 7;
 
 /// A chatter sequence whose analytic duration 2u/((g + a_p)(1 − α)) is below this fraction of a
 /// drive period is summed in one step: the bead locks onto the plate.
@@ -904,6 +907,12 @@ impl Layer {
         if ev.kind == EV_PAIR && self.counter[ev.j as usize] != ev.cj {
             return;
         }
+        if ev.kind == EV_PLATE_CHECK {
+            // The trajectory is unchanged; its predictions are redone with the exact contact.
+            self.sync(i, ev.t);
+            self.bump_and_predict(i, ev.t);
+            return;
+        }
         self.events += 1;
         let t = ev.t;
         if self.scene.engine.sync_all_every_event {
@@ -1416,9 +1425,9 @@ impl Layer {
         let mut horizon = f64::INFINITY;
         let mut own = None;
         if self.mode[i] == FREE {
-            let tp = self.next_plate_contact(i, t);
+            let (tp, exact) = self.next_plate_contact(i, t);
             horizon = tp;
-            own = Some((tp, EV_PLATE));
+            own = Some((tp, if exact { EV_PLATE } else { EV_PLATE_CHECK }));
         } else {
             let sp = self.vel[i][0].hypot(self.vel[i][1]);
             let period = self.drive.period_s();
@@ -1649,8 +1658,12 @@ impl Layer {
         }
     }
 
-    /// Next contact of free bead `i` with the plate (always exists: the bead falls).
-    fn next_plate_contact(&self, i: usize, t: f64) -> f64 {
+    /// Next contact of free bead `i` with the plate (always exists: the bead falls), and true;
+    /// or, if the bead cannot reach the plate for more than a lock window yet, the time it comes
+    /// down to the top of the plate's reach, and false (`EV_PLATE_CHECK`: the search is done
+    /// then). Three in four flights predicted in a gas end in a collision before that (a
+    /// collision re-predicts the bead), so most searches are never needed.
+    fn next_plate_contact(&self, i: usize, t: f64) -> (f64, bool) {
         let p = self.pos[i];
         let v = self.vel[i];
         let tau0 = t - self.t_loc[i];
@@ -1670,13 +1683,18 @@ impl Layer {
         let t_low = t + (vz0 + (vz0 * vz0 + 2.0 * G * h_low).sqrt()) / G;
         if drive.still {
             let h0 = (z0 - r).max(0.0);
-            return t + (vz0 + (vz0 * vz0 + 2.0 * G * h0).sqrt()) / G;
+            return (t + (vz0 + (vz0 * vz0 + 2.0 * G * h0).sqrt()) / G, true);
         }
         // Nor can it touch before it comes down to the top of the plate's reach (analytic).
         let t_top = t + self.free_above_time(z0, vz0, r + s_hi * drive.x_max_m);
         let start = self.search_from[i].max(t_top);
         if start >= t_low {
-            return t_low;
+            return (t_low, true);
+        }
+        // The lock window as the minimum deferral: at the check the bead is at the top of the
+        // reach (start − t ≈ 0), so the search is done then, never deferred again.
+        if start - t > CHATTER_LOCK_PERIODS * drive.period_s() {
+            return (start, false);
         }
         let h = |tt: f64| {
             let tau = tt - t;
@@ -1689,7 +1707,10 @@ impl Layer {
         };
         // h'' = −g − 2 ds·v_p − s·a_p.
         let bound = G + s_hi * drive.a_max + 2.0 * ds.abs() * drive.v_max;
-        first_root_leaving(h, start, t_low + 1e-12, bound).unwrap_or(t_low)
+        (
+            first_root_leaving(h, start, t_low + 1e-12, bound).unwrap_or(t_low),
+            true,
+        )
     }
 
     /// Next time the local plate's downward acceleration reaches g, within two periods.
