@@ -1369,8 +1369,8 @@ impl Layer {
     /// on a plate-riding one, which hard spheres can only represent as ever shorter hops, the
     /// plate's dissipation making the sequence collapse (a Zeno sequence that never reaches the
     /// end of the step) — the floor is the speed whose hop against the largest relative
-    /// acceleration g + s·a_max lasts at least the window: the next contact of the pair is then
-    /// at least `stack_window` later, whatever the plate does.
+    /// acceleration along the normal, (g + s·a_max)·|n_z|, lasts at least the window: the next
+    /// contact of the pair is then at least `stack_window` later, whatever the plate does.
     fn separate_from_plate_bead(
         &mut self,
         i: usize,
@@ -1383,8 +1383,14 @@ impl Layer {
         let (vi, vj) = (self.vel_at(i, t), self.vel_at(j, t));
         let vn = (0..3).map(|k| (vi[k] - vj[k]) * n[k]).sum::<f64>();
         let floor = if repeat {
+            // Only vertical accelerations differ (g on the free bead, s·a_p on the riding one),
+            // so along n the pair's relative acceleration is at most (g + s·a_max)·|n_z|. With
+            // |n_z| = 1 assumed, a free bead wedged at plate level between riding neighbours
+            // (n nearly horizontal) got ~0.7 mm/s sideways at every contact (140 Hz) and
+            // bounced between them and the wall ~1e-10 s per event (a scan stall, session 3).
             let s = self.rock(self.pos[i][0]).max(self.rock(self.pos[j][0]));
-            0.5 * (G + s * self.drive.a_max) * stack_window
+            (0.5 * (G + s * self.drive.a_max) * n[2].abs() * stack_window)
+                .max(SEPARATION_FLOOR_M_PER_S)
         } else {
             SEPARATION_FLOOR_M_PER_S
         };
