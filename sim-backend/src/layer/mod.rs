@@ -40,6 +40,9 @@ const EV_CELL: u8 = 3;
 const EV_PAIR: u8 = 4;
 const EV_ROLL: u8 = 5;
 const EV_KICK: u8 = 6;
+/// A free bead comes down to the top of the plate's reach: only now is its plate contact searched
+/// (see `next_plate_contact`). Bookkeeping, not counted in `events`.
+const EV_PLATE_CHECK: u8 = 7;
 
 /// A chatter sequence whose analytic duration 2u/((g + a_p)(1 − α)) is below this fraction of a
 /// drive period is summed in one step: the bead locks onto the plate.
@@ -904,6 +907,12 @@ impl Layer {
         if ev.kind == EV_PAIR && self.counter[ev.j as usize] != ev.cj {
             return;
         }
+        if ev.kind == EV_PLATE_CHECK {
+            // The trajectory is unchanged; its predictions are redone with the exact contact.
+            self.sync(i, ev.t);
+            self.bump_and_predict(i, ev.t);
+            return;
+        }
         self.events += 1;
         let t = ev.t;
         if self.scene.engine.sync_all_every_event {
@@ -1010,6 +1019,32 @@ impl Layer {
             }
         }
         self.bump_and_predict(i, t);
+    }
+
+    /// True if bead `i` (at `p`, moving at `v` at time `t`) is on the plate: riding it, or free
+    /// within one chatter-lock window's hop of its surface — a gap of at most ½·H·S² and a
+    /// vertical speed relative to the surface of at most H·S, with S the lock window
+    /// (`CHATTER_LOCK_PERIODS`) and H = g + s·a_max the largest relative acceleration: such a
+    /// bead is back on the surface (or just left it) within about S, the resolution at which
+    /// `locks` treats a bead as resting on the plate — if the plate holds it at all (its
+    /// acceleration above −g). Used by the jam rule (`collide`).
+    fn on_plate_level(&self, i: usize, p: [f64; 3], v: [f64; 3], t: f64) -> bool {
+        match self.mode[i] {
+            FREE => {
+                if self.drive.still {
+                    return false;
+                }
+                let s = self.rock(p[0]);
+                let (zp, vp, ap) = self.drive.zva(t);
+                let h = G + s * self.drive.a_max;
+                let w = CHATTER_LOCK_PERIODS * self.drive.period_s();
+                let gap = p[2] - self.radius_m - s * zp;
+                let u = v[2] - self.surface_vz(p[0], v[0], zp, vp);
+                // Not while the plate falls away faster than g: nothing then holds a bead on it.
+                G + s * ap > 1e-6 && gap <= 0.5 * h * w * w && u.abs() <= h * w
+            }
+            _ => true,
+        }
     }
 
     /// The first time after `t` at which the local plate acceleration at `x` is back above −g
@@ -1170,6 +1205,10 @@ impl Layer {
         let (pi, pj) = (self.pos_at(i, t), self.pos_at(j, t));
         let (vi, vj) = (self.vel_at(i, t), self.vel_at(j, t));
         let on_plate = [self.mode[i] == RIDING, self.mode[j] == RIDING];
+        let level = [
+            self.on_plate_level(i, pi, vi, t),
+            self.on_plate_level(j, pj, vj, t),
+        ];
         let mut n = [pi[0] - pj[0], pi[1] - pj[1], pi[2] - pj[2]];
         if on_plate[0] && on_plate[1] {
             n[2] = 0.0; // both ride the plate: the contact is horizontal (see pair prediction)
@@ -1252,7 +1291,7 @@ impl Layer {
         // Both were in a collision just now, or the same pair meets again.
         let again_i = recent_i && (recent_j || self.last_partner[i] == j as u32);
         let again_j = recent_j && self.last_partner[j] == i as u32;
-        let jammed = on_plate[0] && on_plate[1] && (again_i || again_j);
+        let jammed = level[0] && level[1] && (again_i || again_j);
         self.last_coll[i] = t;
         self.last_coll[j] = t;
         self.last_partner[i] = j as u32;
@@ -1279,25 +1318,45 @@ impl Layer {
                 self.vel[b] = v;
             }
         }
-        if on_plate[0] != on_plate[1] && len > 0.0 {
-            self.separate_from_plate_bead(i, j, t, n, repeat, stack_window);
-        }
-        if self.mode[i] == RIDING
-            && self.mode[j] == RIDING
-            && (jammed || self.rolls_to_rest(i) && self.rolls_to_rest(j))
-        {
-            // Jammed: two riding beads meet within `JAM_PERIODS` of each one's previous
-            // collision (or the same pair again), i.e. they are pressed together inside a
-            // cluster or against the wall: hard spheres then resolve a bead sliding into that
-            // corner as an endless sequence of collisions at one instant (each removes only the
-            // small normal part of the sliding velocity). Plate friction stops such a jam: the
-            // pair comes to rest (its momentum goes to the plate).
-            // Both left rolling slower than the hop window's worth of rolling resistance (see
-            // `rolls_to_rest`): stopped now. Otherwise a touching cluster of riding beads passes
-            // floor-level speeds (SEPARATION_FLOOR_M_PER_S) around at ever shorter intervals —
-            // millions of events before rolling resistance has stopped them all.
-            self.vel[i] = [0.0; 3];
-            self.vel[j] = [0.0; 3];
+        if jammed {
+            // Jammed: two beads on the plate (`on_plate_level`) meet within `JAM_PERIODS` of
+            // each one's previous collision (or the same pair again), i.e. they are pressed
+            // together inside a cluster or against the wall: hard spheres then resolve a bead
+            // sliding into that corner as an endless sequence of collisions at one instant
+            // (each removes only the small normal part of the sliding velocity). Plate friction
+            // stops such a jam: the pair comes to rest on the plate (its momentum goes to the
+            // plate). A free bead in it — one hovering within a lock window's hop of the
+            // surface, e.g. nudged up by a neighbour standing a rocking height lower while the
+            // plate's acceleration is near −g — is locked onto the plate with it: left free,
+            // every contact with a riding neighbour gave it the stacking floor of
+            // `separate_from_plate_bead` sideways, and wedged between riding neighbours and
+            // the wall it bounced between them ~1e-10 s apart for ever (the stalls of the
+            // session-2 scans; `stall_tests`).
+            for (idx, &b) in [i, j].iter().enumerate() {
+                if self.mode[b] == FREE {
+                    self.pos[b] = if idx == 0 { pi } else { pj };
+                    self.mode[b] = RIDING;
+                    self.roll_t[b] = t;
+                }
+                self.vel[b] = [0.0; 3];
+            }
+        } else {
+            if on_plate[0] != on_plate[1] && len > 0.0 {
+                self.separate_from_plate_bead(i, j, t, n, repeat, stack_window);
+            }
+            if self.mode[i] == RIDING
+                && self.mode[j] == RIDING
+                && self.rolls_to_rest(i)
+                && self.rolls_to_rest(j)
+            {
+                // Both left rolling slower than the hop window's worth of rolling resistance
+                // (see `rolls_to_rest`): stopped now. Otherwise a touching cluster of riding
+                // beads passes floor-level speeds (SEPARATION_FLOOR_M_PER_S) around at ever
+                // shorter intervals — millions of events before rolling resistance has stopped
+                // them all.
+                self.vel[i] = [0.0; 3];
+                self.vel[j] = [0.0; 3];
+            }
         }
         self.bump_and_predict(i, t);
         self.bump_and_predict(j, t);
@@ -1310,8 +1369,8 @@ impl Layer {
     /// on a plate-riding one, which hard spheres can only represent as ever shorter hops, the
     /// plate's dissipation making the sequence collapse (a Zeno sequence that never reaches the
     /// end of the step) — the floor is the speed whose hop against the largest relative
-    /// acceleration g + s·a_max lasts at least the window: the next contact of the pair is then
-    /// at least `stack_window` later, whatever the plate does.
+    /// acceleration along the normal, (g + s·a_max)·|n_z|, lasts at least the window: the next
+    /// contact of the pair is then at least `stack_window` later, whatever the plate does.
     fn separate_from_plate_bead(
         &mut self,
         i: usize,
@@ -1324,8 +1383,14 @@ impl Layer {
         let (vi, vj) = (self.vel_at(i, t), self.vel_at(j, t));
         let vn = (0..3).map(|k| (vi[k] - vj[k]) * n[k]).sum::<f64>();
         let floor = if repeat {
+            // Only vertical accelerations differ (g on the free bead, s·a_p on the riding one),
+            // so along n the pair's relative acceleration is at most (g + s·a_max)·|n_z|. With
+            // |n_z| = 1 assumed, a free bead wedged at plate level between riding neighbours
+            // (n nearly horizontal) got ~0.7 mm/s sideways at every contact (140 Hz) and
+            // bounced between them and the wall ~1e-10 s per event (a scan stall, session 3).
             let s = self.rock(self.pos[i][0]).max(self.rock(self.pos[j][0]));
-            0.5 * (G + s * self.drive.a_max) * stack_window
+            (0.5 * (G + s * self.drive.a_max) * n[2].abs() * stack_window)
+                .max(SEPARATION_FLOOR_M_PER_S)
         } else {
             SEPARATION_FLOOR_M_PER_S
         };
@@ -1366,9 +1431,9 @@ impl Layer {
         let mut horizon = f64::INFINITY;
         let mut own = None;
         if self.mode[i] == FREE {
-            let tp = self.next_plate_contact(i, t);
+            let (tp, exact) = self.next_plate_contact(i, t);
             horizon = tp;
-            own = Some((tp, EV_PLATE));
+            own = Some((tp, if exact { EV_PLATE } else { EV_PLATE_CHECK }));
         } else {
             let sp = self.vel[i][0].hypot(self.vel[i][1]);
             let period = self.drive.period_s();
@@ -1599,8 +1664,12 @@ impl Layer {
         }
     }
 
-    /// Next contact of free bead `i` with the plate (always exists: the bead falls).
-    fn next_plate_contact(&self, i: usize, t: f64) -> f64 {
+    /// Next contact of free bead `i` with the plate (always exists: the bead falls), and true;
+    /// or, if the bead cannot reach the plate for more than a lock window yet, the time it comes
+    /// down to the top of the plate's reach, and false (`EV_PLATE_CHECK`: the search is done
+    /// then). Three in four flights predicted in a gas end in a collision before that (a
+    /// collision re-predicts the bead), so most searches are never needed.
+    fn next_plate_contact(&self, i: usize, t: f64) -> (f64, bool) {
         let p = self.pos[i];
         let v = self.vel[i];
         let tau0 = t - self.t_loc[i];
@@ -1620,13 +1689,18 @@ impl Layer {
         let t_low = t + (vz0 + (vz0 * vz0 + 2.0 * G * h_low).sqrt()) / G;
         if drive.still {
             let h0 = (z0 - r).max(0.0);
-            return t + (vz0 + (vz0 * vz0 + 2.0 * G * h0).sqrt()) / G;
+            return (t + (vz0 + (vz0 * vz0 + 2.0 * G * h0).sqrt()) / G, true);
         }
         // Nor can it touch before it comes down to the top of the plate's reach (analytic).
         let t_top = t + self.free_above_time(z0, vz0, r + s_hi * drive.x_max_m);
         let start = self.search_from[i].max(t_top);
         if start >= t_low {
-            return t_low;
+            return (t_low, true);
+        }
+        // The lock window as the minimum deferral: at the check the bead is at the top of the
+        // reach (start − t ≈ 0), so the search is done then, never deferred again.
+        if start - t > CHATTER_LOCK_PERIODS * drive.period_s() {
+            return (start, false);
         }
         let h = |tt: f64| {
             let tau = tt - t;
@@ -1639,7 +1713,10 @@ impl Layer {
         };
         // h'' = −g − 2 ds·v_p − s·a_p.
         let bound = G + s_hi * drive.a_max + 2.0 * ds.abs() * drive.v_max;
-        first_root_leaving(h, start, t_low + 1e-12, bound).unwrap_or(t_low)
+        (
+            first_root_leaving(h, start, t_low + 1e-12, bound).unwrap_or(t_low),
+            true,
+        )
     }
 
     /// Next time the local plate's downward acceleration reaches g, within two periods.
@@ -1751,6 +1828,8 @@ fn place_beads(n: usize, d: f64, big_r: f64, rng: &mut Pcg64Mcg) -> Vec<[f64; 3]
     }
 }
 
+#[cfg(test)]
+mod stall_tests;
 #[cfg(test)]
 mod tests;
 #[cfg(test)]
