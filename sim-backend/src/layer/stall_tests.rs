@@ -50,14 +50,7 @@ fn layer_from_beads(
         l.search_from[i] = b.search_from;
     }
     l.moving = l.mode.iter().filter(|&&m| m != ASLEEP).count();
-    for c in &mut l.cells {
-        c.clear();
-    }
-    for i in 0..l.len() {
-        let c = l.cell_index(l.pos[i][0], l.pos[i][1]);
-        l.cell_of[i] = c as u32;
-        l.cells[c].push(i as u32);
-    }
+    rebuild_cells(&mut l);
     l.rng = Pcg64Mcg::new(rng_state);
     // The beads' states are under this plate already (brought to `t` by `set_plate_motion`).
     l.drive = Drive::new(plate.clone());
@@ -416,5 +409,59 @@ fn free_beads_wedged_at_the_wall_between_riding_ones_settle() {
             "bead {k} (mode {}) still moving",
             l.mode[k]
         );
+    }
+}
+
+#[test]
+fn free_bead_at_plate_level_is_not_pushed_sideways_by_the_stacking_floor() {
+    // The second stall's pump, in isolation: a free bead at plate level meets a riding bead
+    // side by side (contact normal horizontal but for the rocking height difference), again
+    // within the stacking window. The stacking floor is for a bead on top of a riding one;
+    // along a horizontal normal the pair's relative acceleration is ~0, so it must not apply:
+    // the pair separates at the speed the collision law gives. Before the fix the free bead left
+    // at ½(g + s·a_max)·window ≈ 6.9e-4 m/s (140 Hz), 7× its approach speed, every time.
+    let mut s = small_scene(2);
+    s.roughness.rate_at_1g_hz = 0.0;
+    let mut l = Layer::new(&s, 1);
+    l.set_drive(140.0, 0.98);
+    let t = 1e-3;
+    let d = l.diameter_m;
+    let (x0, y0) = (-0.02, 0.0);
+    for k in 0..2 {
+        l.t_loc[k] = t;
+        l.roll_t[k] = t;
+        if l.mode[k] == ASLEEP {
+            l.moving += 1;
+        }
+    }
+    l.mode[0] = RIDING;
+    l.pos[0] = [x0, y0, 0.0];
+    l.vel[0] = [0.0; 3];
+    l.mode[1] = FREE;
+    let x1 = x0 + d;
+    let (zp, vp) = l.drive.zv(t);
+    let approach = 1e-4;
+    l.pos[1] = [x1, y0, l.radius_m + l.rock(x1) * zp];
+    l.vel[1] = [-approach, 0.0, l.surface_vz(x1, -approach, zp, vp)];
+    // A repeat for the free bead (within the stacking window), but not a jam.
+    l.last_coll[1] = t - 1e-7;
+    rebuild_cells(&mut l);
+    l.collide(0, 1, t);
+    // A repeat within t_c is elastic (TC rule): the pair separates at the approach speed.
+    let sep = l.vel_at(1, t)[0] - l.vel_at(0, t)[0];
+    assert!(
+        sep > 0.0 && sep < 1.01 * approach,
+        "separation {sep:e} m/s for an approach of {approach:e} m/s"
+    );
+}
+
+fn rebuild_cells(l: &mut Layer) {
+    for c in &mut l.cells {
+        c.clear();
+    }
+    for i in 0..l.len() {
+        let c = l.cell_index(l.pos[i][0], l.pos[i][1]);
+        l.cell_of[i] = c as u32;
+        l.cells[c].push(i as u32);
     }
 }
