@@ -35,7 +35,8 @@ use shaker_protocols::rig::Rig;
 use shaker_protocols::scan::{RigFactory, ScanPlan};
 use shaker_protocols::search::oracle::Oracle;
 use shaker_protocols::search::{
-    Bisection, BisectionConfig, PsiConfig, PsiSearch, ThresholdSearch, Trial, run_to_end,
+    Bisection, BisectionConfig, PsiConfig, PsiSearch, ThresholdSearch, Trial, p_positive,
+    run_to_end,
 };
 use shaker_protocols::steps::{Limits, execute};
 
@@ -216,10 +217,6 @@ fn run_trials(
     results.into_iter().collect()
 }
 
-fn logistic(x: f64) -> f64 {
-    1.0 / (1.0 + (-x).exp())
-}
-
 const BOOTSTRAP: usize = 200;
 
 /// [`ml_fit`] on a coarser grid (for the bootstrap).
@@ -253,8 +250,7 @@ fn fit_on_grid(trials: &[Trial], theta_step: f64, n_w: usize) -> (f64, f64, f64)
                 let ll: f64 = trials
                     .iter()
                     .map(|t| {
-                        let p = (lapse + (1.0 - 2.0 * lapse) * logistic((t.accel_g - theta) / w))
-                            .clamp(1e-12, 1.0 - 1e-12);
+                        let p = p_positive(t.accel_g, theta, w, lapse).clamp(1e-12, 1.0 - 1e-12);
                         if t.positive { p.ln() } else { (1.0 - p).ln() }
                     })
                     .sum();
@@ -369,6 +365,33 @@ fn summary(lines: &[Line], plan_file: &Path) {
 
 type MakeSearch = Box<dyn Fn() -> Box<dyn ThresholdSearch>>;
 
+/// A fresh Psi search over `range_g`, stopping at 0.01 g or `max_trials`.
+fn psi(range_g: [f64; 2], max_trials: usize) -> MakeSearch {
+    Box::new(move || {
+        Box::new(
+            PsiSearch::new(PsiConfig {
+                max_trials,
+                ..PsiConfig::over(range_g)
+            })
+            .expect("valid Psi settings"),
+        )
+    })
+}
+
+/// A fresh bisection over `range_g` with a majority of `repeats` at each midpoint.
+fn bisection(range_g: [f64; 2], repeats: usize) -> MakeSearch {
+    Box::new(move || {
+        Box::new(
+            Bisection::new(BisectionConfig {
+                range_g,
+                repeats,
+                width_g: 0.01,
+            })
+            .expect("valid bisection settings"),
+        )
+    })
+}
+
 /// Psi and bisection-with-repeats against the fitted curve: trials, coverage, error.
 fn replay(kind: &str, theta: f64, w: f64, lapse: f64, range: [f64; 2]) {
     const RUNS: u64 = 200;
@@ -380,63 +403,29 @@ fn replay(kind: &str, theta: f64, w: f64, lapse: f64, range: [f64; 2]) {
         "| {kind} method | mean trials | converged | 95 % interval coverage | mean abs error (g) | p95 abs error (g) | runs within 0.01 g |"
     );
     println!("|---|---|---|---|---|---|---|");
-    let mut methods: Vec<(String, MakeSearch)> = vec![(
-        "Psi, cap 40 trials (session 2's scan)".into(),
-        Box::new(move || {
-            Box::new(
-                PsiSearch::new(PsiConfig {
-                    max_trials: 40,
-                    ..PsiConfig::over(range)
-                })
-                .expect("valid Psi settings"),
-            )
-        }),
-    )];
-    // The cap of the shipped scan files (100): the cost of reaching 0.01 g.
-    methods.push((
-        "Psi, cap 100 trials (examples/hysteresis.toml)".into(),
-        Box::new(move || {
-            Box::new(
-                PsiSearch::new(PsiConfig {
-                    max_trials: 100,
-                    ..PsiConfig::over(range)
-                })
-                .expect("valid Psi settings"),
-            )
-        }),
-    ));
     // What a first-guess ramp buys: the prior range narrowed to guess ± 0.06 g (the scan's
     // `first_guess.half_width_g`), with the guess 0.02 g off.
     let narrow = [theta + 0.02 - 0.06, theta + 0.02 + 0.06];
-    methods.push((
-        format!(
-            "Psi, prior [{:.3}, {:.3}] (first guess θ + 0.02 ± 0.06)",
-            narrow[0], narrow[1]
+    let mut methods: Vec<(String, MakeSearch)> = vec![
+        (
+            "Psi, cap 40 trials (session 2's scan)".into(),
+            psi(range, 40),
         ),
-        Box::new(move || {
-            Box::new(
-                PsiSearch::new(PsiConfig {
-                    max_trials: 40,
-                    ..PsiConfig::over(narrow)
-                })
-                .expect("valid Psi settings"),
-            )
-        }),
-    ));
+        // The cap of the shipped scan files: the cost of reaching 0.01 g.
+        (
+            "Psi, cap 100 trials (examples/hysteresis.toml)".into(),
+            psi(range, 100),
+        ),
+        (
+            format!(
+                "Psi, prior [{:.3}, {:.3}] (first guess θ + 0.02 ± 0.06)",
+                narrow[0], narrow[1]
+            ),
+            psi(narrow, 40),
+        ),
+    ];
     for k in [1usize, 3, 5, 9, 15, 25, 35, 45, 55, 75] {
-        methods.push((
-            format!("bisection, majority of {k}"),
-            Box::new(move || {
-                Box::new(
-                    Bisection::new(BisectionConfig {
-                        range_g: range,
-                        repeats: k,
-                        width_g: 0.01,
-                    })
-                    .expect("valid bisection settings"),
-                )
-            }),
-        ));
+        methods.push((format!("bisection, majority of {k}"), bisection(range, k)));
     }
     for (name, make) in &methods {
         let (mut trials, mut covered, mut within, mut converged) = (0usize, 0usize, 0usize, 0usize);

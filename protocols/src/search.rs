@@ -205,6 +205,12 @@ fn logistic(z: f64) -> f64 {
     1.0 / (1.0 + (-z).exp())
 }
 
+/// The psychometric model the searches assume: P(positive | Γ) = λ + (1 − 2λ)·logistic((Γ − θ)/w),
+/// for threshold θ, width w > 0 and lapse λ (all in g but λ).
+pub fn p_positive(accel_g: f64, threshold_g: f64, width_g: f64, lapse: f64) -> f64 {
+    lapse + (1.0 - 2.0 * lapse) * logistic((accel_g - threshold_g) / width_g)
+}
+
 /// Σ m ln m over positive entries (the 0 ln 0 = 0 convention).
 fn sum_m_ln_m(m: impl Iterator<Item = f64>) -> f64 {
     m.filter(|&x| x > 0.0).map(|x| x * x.ln()).sum()
@@ -391,8 +397,7 @@ impl ThresholdSearch for PsiSearch {
             for (l, &lapse) in self.config.lapses.iter().enumerate() {
                 let block = &mut self.posterior[(w * nl + l) * n..(w * nl + l + 1) * n];
                 for (p, &theta) in block.iter_mut().zip(&self.thetas) {
-                    let yes =
-                        lapse + (1.0 - 2.0 * lapse) * logistic((trial.accel_g - theta) / width);
+                    let yes = p_positive(trial.accel_g, theta, width, lapse);
                     *p *= if trial.positive { yes } else { 1.0 - yes };
                     total += *p;
                 }
@@ -565,9 +570,10 @@ pub mod oracle {
         }
 
         pub fn p_yes(&self, accel_g: f64) -> f64 {
-            let f = if self.width_g > 0.0 {
-                super::logistic((accel_g - self.threshold_g) / self.width_g)
-            } else if accel_g >= self.threshold_g {
+            if self.width_g > 0.0 {
+                return super::p_positive(accel_g, self.threshold_g, self.width_g, self.lapse);
+            }
+            let f = if accel_g >= self.threshold_g {
                 1.0
             } else {
                 0.0

@@ -1205,10 +1205,6 @@ impl Layer {
         let (pi, pj) = (self.pos_at(i, t), self.pos_at(j, t));
         let (vi, vj) = (self.vel_at(i, t), self.vel_at(j, t));
         let on_plate = [self.mode[i] == RIDING, self.mode[j] == RIDING];
-        let level = [
-            self.on_plate_level(i, pi, vi, t),
-            self.on_plate_level(j, pj, vj, t),
-        ];
         let mut n = [pi[0] - pj[0], pi[1] - pj[1], pi[2] - pj[2]];
         if on_plate[0] && on_plate[1] {
             n[2] = 0.0; // both ride the plate: the contact is horizontal (see pair prediction)
@@ -1291,7 +1287,11 @@ impl Layer {
         // Both were in a collision just now, or the same pair meets again.
         let again_i = recent_i && (recent_j || self.last_partner[i] == j as u32);
         let again_j = recent_j && self.last_partner[j] == i as u32;
-        let jammed = level[0] && level[1] && (again_i || again_j);
+        // Repeats first: `on_plate_level` evaluates the plate for a free bead, and most
+        // collisions in a gas are not repeats.
+        let jammed = (again_i || again_j)
+            && self.on_plate_level(i, pi, vi, t)
+            && self.on_plate_level(j, pj, vj, t);
         self.last_coll[i] = t;
         self.last_coll[j] = t;
         self.last_partner[i] = j as u32;

@@ -1,6 +1,7 @@
 //! Regression tests built from the layer states of stalls seen in scans (positions and
 //! velocities as logged, to the bit).
 
+use super::tests::rebuild_cells;
 use super::*;
 
 /// The small scene with `n` beads.
@@ -453,15 +454,4 @@ fn free_bead_at_plate_level_is_not_pushed_sideways_by_the_stacking_floor() {
         sep > 0.0 && sep < 1.01 * approach,
         "separation {sep:e} m/s for an approach of {approach:e} m/s"
     );
-}
-
-fn rebuild_cells(l: &mut Layer) {
-    for c in &mut l.cells {
-        c.clear();
-    }
-    for i in 0..l.len() {
-        let c = l.cell_index(l.pos[i][0], l.pos[i][1]);
-        l.cell_of[i] = c as u32;
-        l.cells[c].push(i as u32);
-    }
 }

@@ -34,7 +34,8 @@ fn heat(layer: &mut Layer, speed: f64, seed: u64) {
     }
 }
 
-fn rebuild_cells(layer: &mut Layer) {
+/// Puts every bead in the cell of its position (after a test has set positions directly).
+pub(super) fn rebuild_cells(layer: &mut Layer) {
     for c in &mut layer.cells {
         c.clear();
     }
