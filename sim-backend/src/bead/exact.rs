@@ -28,11 +28,39 @@ use crate::plate::PlateMotion;
 
 /// A summable chatter: lock at +Δ₀, true lock time within +Δ₊, with the bound's g₋ and ρ.
 #[derive(Debug, Clone, Copy)]
-struct Chatter {
-    d0: f64,
+pub(crate) struct Chatter {
+    pub d0: f64,
     dplus: f64,
     gm: f64,
     rho: f64,
+}
+
+/// The chatter after an impact leaving at plate-frame speed `u` under effective gravity `g_eff`
+/// = g + a_p (restitution `alpha`, |G'| ≤ `jerk_bound`), if the bound of the module docs proves
+/// the whole infinite sequence ends within a window on which G stays positive. The bead layer
+/// locks its beads by the same rule.
+pub(crate) fn chatter_window(u: f64, g_eff: f64, alpha: f64, jerk_bound: f64) -> Option<Chatter> {
+    if alpha >= 1.0 || g_eff <= 0.0 {
+        return None;
+    }
+    let d0 = 2.0 * u / (g_eff * (1.0 - alpha));
+    for c in [1.25, 1.5, 2.0, 3.0] {
+        let w = c * d0;
+        let gm = g_eff - jerk_bound * w;
+        if gm <= 0.0 {
+            continue;
+        }
+        let rho = 1.0 + 10.0 * jerk_bound * u / (3.0 * gm * gm);
+        let beta = alpha * rho;
+        if beta >= 1.0 {
+            continue;
+        }
+        let dplus = 2.0 * u / (gm * (1.0 - beta));
+        if dplus <= w {
+            return Some(Chatter { d0, dplus, gm, rho });
+        }
+    }
+    None
 }
 
 /// The bead's state between events.
@@ -378,28 +406,7 @@ impl<P: PlateMotion> ExactBead<P> {
     /// bound of the module docs closes: for window factors c, w = c Δ₀, g₋ = g_eff − J w,
     /// κ = 10J/(3g₋²), β = α(1 + κu) < 1 and Δ₊ = 2u/(g₋(1 − β)) ≤ w.
     fn chatter_window(&self, u: f64, g_eff: f64) -> Option<Chatter> {
-        let a = self.alpha_plate;
-        if a >= 1.0 {
-            return None;
-        }
-        let d0 = 2.0 * u / (g_eff * (1.0 - a));
-        for c in [1.25, 1.5, 2.0, 3.0] {
-            let w = c * d0;
-            let gm = g_eff - self.jerk_bound * w;
-            if gm <= 0.0 {
-                continue;
-            }
-            let rho = 1.0 + 10.0 * self.jerk_bound * u / (3.0 * gm * gm);
-            let beta = a * rho;
-            if beta >= 1.0 {
-                continue;
-            }
-            let dplus = 2.0 * u / (gm * (1.0 - beta));
-            if dplus <= w {
-                return Some(Chatter { d0, dplus, gm, rho });
-            }
-        }
-        None
+        chatter_window(u, g_eff, self.alpha_plate, self.jerk_bound)
     }
 
     fn lock(&mut self) {

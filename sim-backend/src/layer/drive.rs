@@ -20,6 +20,8 @@ pub(crate) struct Drive {
     pub x_max_m: f64,
     pub v_max: f64,
     pub a_max: f64,
+    /// Bound on |z_p'''| (m/s³), for the local root bounds.
+    pub jerk_max: f64,
     pub snap_max: f64,
     /// max over t of −z_p''(t) (m/s²), the peak downward acceleration of the mean plate.
     pub max_down_accel: f64,
@@ -60,6 +62,7 @@ impl Drive {
             x_max_m,
             v_max,
             a_max,
+            jerk_max,
             snap_max,
             max_down_accel: 0.0,
             terms: if still { Vec::new() } else { terms },

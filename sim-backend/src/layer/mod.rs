@@ -24,7 +24,8 @@ use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64Mcg;
 
 use crate::G;
-use crate::bead::contact::first_root;
+use crate::bead::contact::{find_first_root_local, first_root};
+use crate::bead::exact::chatter_window;
 use crate::plate::{Harmonic, HarmonicPlate};
 use drive::Drive;
 pub use scene::{Scene, SceneError};
@@ -114,6 +115,20 @@ pub struct StallError {
     pub sample: Vec<String>,
 }
 
+/// Work counters of the event engine (see [`Layer::event_counts`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+pub struct EventCounts {
+    pub plate: u64,
+    pub takeoff: u64,
+    pub wall: u64,
+    pub cell: u64,
+    pub pair: u64,
+    pub roll: u64,
+    pub kick: u64,
+    pub plate_check: u64,
+    pub stale: u64,
+}
+
 /// What [`Layer::quench`] did.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct QuenchReport {
@@ -165,6 +180,10 @@ pub struct Layer {
     rng: Pcg64Mcg,
     moving: usize,
     events: u64,
+    /// Events processed, by kind (`EV_*`), stale ones not counted (see [`Layer::event_counts`]).
+    kind_events: [u64; 8],
+    /// Calendar entries popped that were stale (a bead's counter had moved on).
+    stale_events: u64,
     kick_gen: u32,
     kick_rate_max_hz: f64,
     positions_cache: OnceLock<Vec<[f64; 3]>>,
@@ -214,6 +233,8 @@ impl Layer {
             rng: Pcg64Mcg::seed_from_u64(seed),
             moving: 0,
             events: 0,
+            kind_events: [0; 8],
+            stale_events: 0,
             kick_gen: 0,
             kick_rate_max_hz: 0.0,
             positions_cache: OnceLock::new(),
@@ -473,6 +494,25 @@ impl Layer {
     /// Events processed so far.
     pub fn events(&self) -> u64 {
         self.events
+    }
+
+    /// Diagnostic counts of the engine's work so far: events processed by kind (plate impact,
+    /// take-off, wall, cell crossing, pair collision, rolling update, roughness kick, deferred
+    /// plate check — the last not counted in [`Layer::events`]) and stale calendar entries
+    /// popped and dropped (predictions invalidated before they came due).
+    pub fn event_counts(&self) -> EventCounts {
+        let k = self.kind_events;
+        EventCounts {
+            plate: k[EV_PLATE as usize],
+            takeoff: k[EV_TAKEOFF as usize],
+            wall: k[EV_WALL as usize],
+            cell: k[EV_CELL as usize],
+            pair: k[EV_PAIR as usize],
+            roll: k[EV_ROLL as usize],
+            kick: k[EV_KICK as usize],
+            plate_check: k[EV_PLATE_CHECK as usize],
+            stale: self.stale_events,
+        }
     }
     pub fn scene(&self) -> &Scene {
         &self.scene
@@ -896,17 +936,20 @@ impl Layer {
         if ev.kind == EV_KICK {
             if ev.ci == self.kick_gen {
                 self.events += 1;
+                self.kind_events[EV_KICK as usize] += 1;
                 self.roughness_kick(ev.t);
+            } else {
+                self.stale_events += 1;
             }
             return;
         }
         let i = ev.i as usize;
-        if self.counter[i] != ev.ci {
+        if self.counter[i] != ev.ci || (ev.kind == EV_PAIR && self.counter[ev.j as usize] != ev.cj)
+        {
+            self.stale_events += 1;
             return;
         }
-        if ev.kind == EV_PAIR && self.counter[ev.j as usize] != ev.cj {
-            return;
-        }
+        self.kind_events[ev.kind as usize & 7] += 1;
         if ev.kind == EV_PLATE_CHECK {
             // The trajectory is unchanged; its predictions are redone with the exact contact.
             self.sync(i, ev.t);
@@ -970,7 +1013,7 @@ impl Layer {
         }
         self.pos[i][2] = self.radius_m + zpl;
         self.search_from[i] = f64::NEG_INFINITY;
-        if self.locks(u_out, apl, alpha) {
+        if self.locks(u_out, apl, alpha, self.vel[i][0]) {
             self.mode[i] = RIDING;
             self.roll_t[i] = t;
         } else {
@@ -1095,20 +1138,31 @@ impl Layer {
 
     /// Chatter resolution: the impacts of a bead leaving at relative speed u form a geometric
     /// series of total duration 2u/((g + a_p)(1 − α)); if that is a negligible part of a period
-    /// (the plate's acceleration constant over it), the bead is locked now.
-    fn locks(&self, u_out: f64, a_plate: f64, alpha: f64) -> bool {
+    /// (the plate's acceleration constant over it), or if the single-bead model's bound
+    /// (`bead::exact`, "Chatter": the local effective gravity G = g + s·a_p changes at most at
+    /// the jerk bound, so the whole series provably ends within a window on which G > 0) sums
+    /// it, the bead is locked now. `vx` is the bead's horizontal speed along x (the rocking
+    /// mode's s(x) changes along its path).
+    fn locks(&self, u_out: f64, a_plate: f64, alpha: f64, vx: f64) -> bool {
         let hold = G + a_plate;
         if hold <= 1e-6 {
             return false;
         }
-        if u_out < LOCK_SPEED_FLOOR {
+        if u_out < LOCK_SPEED_FLOOR || u_out * u_out <= 2.0 * hold * self.scene.materials.lock_hop_m
+        {
             return true;
         }
         if alpha >= 1.0 {
             return false;
         }
         let chatter = 2.0 * u_out / (hold * (1.0 - alpha));
-        chatter < CHATTER_LOCK_PERIODS * self.drive.period_s()
+        if chatter < CHATTER_LOCK_PERIODS * self.drive.period_s() {
+            return true;
+        }
+        let rocking = self.scene.plate.rocking.abs();
+        let jerk = (1.0 + rocking) * self.drive.jerk_max
+            + rocking * vx.abs() / self.plate_radius_m * self.drive.a_max;
+        chatter_window(u_out, hold, alpha, jerk).is_some()
     }
 
     /// The plate's downward acceleration passes g: the riding bead leaves it. It cannot meet the
@@ -1307,7 +1361,7 @@ impl Layer {
                 let (vpl, apl) = (self.surface_vz(p[0], v[0], zp, vp), s * ap);
                 // Not pushed down (see above): it stays on the plate or leaves it upward.
                 let u_out = (v[2] - vpl).max(0.0);
-                if self.locks(u_out, apl, self.scene.materials.alpha_plate) {
+                if self.locks(u_out, apl, self.scene.materials.alpha_plate, v[0]) {
                     self.vel[b] = [v[0], v[1], 0.0];
                 } else {
                     self.mode[b] = FREE;
@@ -1702,19 +1756,23 @@ impl Layer {
         if start - t > CHATTER_LOCK_PERIODS * drive.period_s() {
             return (start, false);
         }
+        // (h, h', h''): the local bound h'' ≥ h''(t) − J·S finds a short hop (chatter, where
+        // h'' = −(g + s·a_p) is far from the global bound near take-off) in a few evaluations.
         let h = |tt: f64| {
             let tau = tt - t;
-            let (zp, vp) = drive.zv(tt);
+            let (zp, vp, ap) = drive.zva(tt);
             let s = s0 + ds * tau;
             (
                 z0 + vz0 * tau - 0.5 * G * tau * tau - r - s * zp,
                 vz0 - G * tau - ds * zp - s * vp,
+                -G - 2.0 * ds * vp - s * ap,
             )
         };
-        // h'' = −g − 2 ds·v_p − s·a_p.
+        // h'' = −g − 2 ds·v_p − s·a_p; h''' = −3 ds·a_p − s·j_p.
         let bound = G + s_hi * drive.a_max + 2.0 * ds.abs() * drive.v_max;
+        let jerk = s_hi * drive.jerk_max + 3.0 * ds.abs() * drive.a_max;
         (
-            first_root_leaving(h, start, t_low + 1e-12, bound).unwrap_or(t_low),
+            first_root_leaving_local(h, start, t_low + 1e-12, bound, jerk).unwrap_or(t_low),
             true,
         )
     }
@@ -1753,6 +1811,34 @@ fn first_root_leaving<F: Fn(f64) -> (f64, f64)>(h: F, t0: f64, t_max: f64, b: f6
     } else {
         first_root(h, t0, t_max, b)
     }
+}
+
+/// [`first_root_leaving`] with the local bound of [`find_first_root_local`]: `h` returns
+/// (h, h', h''), |h''| ≤ `b2`, |h'''| ≤ `b3`.
+fn first_root_leaving_local<F: Fn(f64) -> (f64, f64, f64)>(
+    h: F,
+    t0: f64,
+    t_max: f64,
+    b2: f64,
+    b3: f64,
+) -> Option<f64> {
+    let (v0, d0, c0) = h(t0);
+    if v0 < 0.0 && d0 > 0.0 {
+        find_first_root_local(
+            |t| {
+                let (v, d, c) = h(t);
+                (v - v0, d, c)
+            },
+            t0,
+            Some((0.0, d0, c0)),
+            t_max,
+            b2,
+            b3,
+        )
+    } else {
+        find_first_root_local(h, t0, Some((v0, d0, c0)), t_max, b2, b3)
+    }
+    .map(|r| r.t)
 }
 
 trait MinByTime {

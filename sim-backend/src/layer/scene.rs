@@ -97,6 +97,14 @@ pub struct Materials {
     /// TC model (Luding & McNamara): a bead–bead collision within `tc_s` of either bead's previous
     /// collision is elastic. Guards against inelastic collapse.
     pub tc_s: f64,
+    /// A bead leaving the plate at a plate-frame speed u whose hop would rise less than this
+    /// (u²/(2(g + a_p)), m) is locked onto the plate: a hop lower than the contact's own scale
+    /// (the Hertz compression of a 1.59 mm steel bead under its weight is ~1 nm, the surface
+    /// roughness ~0.1 µm) is contact, not flight. Default 1e-8 m. Without it (0) a bead where
+    /// the local peak acceleration is just above g takes off every cycle and lands in a chatter
+    /// of ~40 nanometre hops before the exact chatter rule can sum it (docs/physics.md, "Engine
+    /// cost").
+    pub lock_hop_m: f64,
 }
 
 /// Surface roughness: resting beads receive small random kicks at a Poisson rate that grows as the
@@ -202,6 +210,7 @@ impl Default for Materials {
             plate_tangential_restitution: 0.98,
             rolling_resistance_g: 0.02,
             tc_s: 1e-5,
+            lock_hop_m: 1e-8,
         }
     }
 }
@@ -326,6 +335,7 @@ impl Scene {
             1.0,
         )?;
         range("materials.tc_s", self.materials.tc_s, 0.0, 1e-2)?;
+        range("materials.lock_hop_m", self.materials.lock_hop_m, 0.0, 1e-6)?;
         range(
             "roughness.rate_at_1g_hz",
             self.roughness.rate_at_1g_hz,
