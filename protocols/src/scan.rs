@@ -2,9 +2,10 @@
 //!
 //! A [`ScanPlan`] (compiled from a [`ScanFile`]) turns each trial into a step list: quench,
 //! Γ from below, (perturb,) observe, drive off. [`run_scan`] checks every step of every trial
-//! against the rig's limits before anything moves, then for each frequency runs the optional
-//! ramp first guesses and the a_c and a_l searches, on `workers` threads (one rig each, made
-//! by a [`RigFactory`]). An observer ([`ScanObserver`]) sees every step start, every trial
+//! against the rig's limits before anything moves, then for each frequency runs the a_c and the
+//! a_l search (each after its optional ramp first guess), on `workers` threads (one rig per
+//! frequency, or per search with [`ScanOptions::rig_per_threshold`], made by a [`RigFactory`];
+//! highest frequency first). An observer ([`ScanObserver`]) sees every step start, every trial
 //! outcome and every result, and is asked at a safe point before each trial whether to go on
 //! (the daemon pauses there: a quench or a perturbation is never replayed). Finished trials
 //! handed back in [`ScanOptions::finished`] are not run again: the searches are rebuilt from
@@ -58,6 +59,10 @@ pub struct TrialRecord {
     pub early: bool,
     /// Rig time the trial took, s.
     pub rig_time_s: f64,
+    /// Wall-clock time the trial took, s (on the simulator, what the trial cost to compute;
+    /// absent in journals written before it was recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wall_s: Option<f64>,
 }
 
 /// A threshold search failed to start.
@@ -387,8 +392,15 @@ impl ScanObserver for Quiet {}
 /// Options of [`run_scan`].
 #[derive(Debug, Clone, Default)]
 pub struct ScanOptions {
-    /// Worker threads (frequencies run in parallel, one rig each); 0 or 1 = sequential.
+    /// Worker threads; 0 or 1 = sequential. Frequencies run in parallel (and, with
+    /// `rig_per_threshold`, the two searches of a frequency too).
     pub workers: usize,
+    /// Each threshold search of a frequency on a rig of its own, so that a frequency's a_c and
+    /// a_l searches can run in parallel (the simulator: `shaker scan --backend sim`). Off: one
+    /// rig per frequency, a_c then a_l on it (one physical rig; the daemon's record stays one
+    /// continuous run per frequency). The result for a given setting does not depend on
+    /// `workers`.
+    pub rig_per_threshold: bool,
     /// Trials already finished (from a journal): not run again.
     pub finished: Vec<TrialRecord>,
 }
@@ -485,6 +497,7 @@ impl<F: RigFactory, O: ScanObserver + ?Sized> Worker<'_, F, O> {
             return Err(ScanError::Stopped);
         }
         let observer = self.observer;
+        let wall = std::time::Instant::now();
         let run = execute_with(rig, steps, &mut |step_index, step| {
             observer.event(&ScanEvent::StepStarted {
                 freq_hz,
@@ -524,6 +537,7 @@ impl<F: RigFactory, O: ScanObserver + ?Sized> Worker<'_, F, O> {
             positive,
             early,
             rig_time_s: ex.duration_s,
+            wall_s: Some(wall.elapsed().as_secs_f64()),
         };
         self.observer.event(&ScanEvent::TrialOutcome(&rec));
         Ok(rec)
@@ -593,47 +607,69 @@ impl<F: RigFactory, O: ScanObserver + ?Sized> Worker<'_, F, O> {
         Ok(self.run_trial(r, freq_hz, kind, 0, None, steps)?.accel_g)
     }
 
-    fn frequency(&self, freq_hz: f64) -> Result<FrequencyResult, ScanError> {
-        let mut rig: Option<F::Rig> = None;
+    /// One threshold at one frequency on `rig` (made on first use): the ramp first guess for
+    /// it (if the plan has one), then its search. Returns the estimate, the ramp's guess and the
+    /// rig time spent (journaled trials included).
+    fn unit(
+        &self,
+        rig: &mut Option<F::Rig>,
+        freq_hz: f64,
+        kind: TrialKind,
+    ) -> Result<UnitResult, ScanError> {
+        let rig_t0 = rig.as_ref().map_or(0.0, |r| r.time_s());
         let plan = self.plan;
-        let (mut l_range, mut c_range) = (plan.a_l.range_g, plan.a_c.range_g);
-        let mut first_guess = None;
+        let (ramp_kind, mut range) = match kind {
+            TrialKind::ACTrial => (TrialKind::UpRamp, plan.a_c.range_g),
+            _ => (TrialKind::DownRamp, plan.a_l.range_g),
+        };
+        let mut guess = None;
         if let Some(g) = &plan.first_guess {
-            let a_c_g = self.ramp(
-                &mut rig,
-                freq_hz,
-                TrialKind::UpRamp,
-                &plan.up_ramp(freq_hz, g),
-            )?;
-            let a_l_g = self.ramp(
-                &mut rig,
-                freq_hz,
-                TrialKind::DownRamp,
-                &plan.down_ramp(freq_hz, g),
-            )?;
-            let min_w = 2.0 * plan.search.ci95_width_g;
-            c_range = narrowed(c_range, a_c_g, g.half_width_g, min_w);
-            l_range = narrowed(l_range, a_l_g, g.half_width_g, min_w);
-            first_guess = Some(FirstGuess { a_c_g, a_l_g });
+            let steps = match ramp_kind {
+                TrialKind::UpRamp => plan.up_ramp(freq_hz, g),
+                _ => plan.down_ramp(freq_hz, g),
+            };
+            let found = self.ramp(rig, freq_hz, ramp_kind, &steps)?;
+            range = narrowed(range, found, g.half_width_g, 2.0 * plan.search.ci95_width_g);
+            guess = Some(found);
         }
-        let a_c = self.search(&mut rig, freq_hz, TrialKind::ACTrial, c_range)?;
-        let a_l = self.search(&mut rig, freq_hz, TrialKind::ALTrial, l_range)?;
-        let rig_time_s = self
+        let estimate = self.search(rig, freq_hz, kind, range)?;
+        let journaled_s = self
             .finished
             .iter()
-            .filter(|t| t.freq_hz == freq_hz)
+            .filter(|t| t.freq_hz == freq_hz && (t.kind == kind || t.kind == ramp_kind))
             .map(|t| t.rig_time_s)
-            .sum::<f64>()
-            + rig.as_ref().map_or(0.0, |r| r.time_s());
-        let res = FrequencyResult {
-            freq_hz,
-            a_l,
-            a_c,
-            first_guess,
-            rig_time_s,
-        };
-        self.observer.event(&ScanEvent::FrequencyDone(&res));
-        Ok(res)
+            .sum::<f64>();
+        Ok(UnitResult {
+            estimate,
+            guess,
+            rig_time_s: journaled_s + rig.as_ref().map_or(0.0, |r| r.time_s()) - rig_t0,
+        })
+    }
+}
+
+/// What [`Worker::unit`] measured.
+struct UnitResult {
+    estimate: ThresholdEstimate,
+    /// The ramp's first guess (None: no ramp in the plan; Some(None): it saw nothing).
+    guess: Option<Option<f64>>,
+    rig_time_s: f64,
+}
+
+/// The frequency's result once both of its thresholds are in.
+fn frequency_result(freq_hz: f64, a_c: &UnitResult, a_l: &UnitResult) -> FrequencyResult {
+    let first_guess = match (a_c.guess, a_l.guess) {
+        (None, None) => None,
+        (c, l) => Some(FirstGuess {
+            a_c_g: c.flatten(),
+            a_l_g: l.flatten(),
+        }),
+    };
+    FrequencyResult {
+        freq_hz,
+        a_l: a_l.estimate.clone(),
+        a_c: a_c.estimate.clone(),
+        first_guess,
+        rig_time_s: a_c.rig_time_s + a_l.rig_time_s,
     }
 }
 
@@ -655,25 +691,51 @@ pub fn run_scan<F: RigFactory, O: ScanObserver + ?Sized>(
         stop: &stop,
     };
     let n = plan.frequencies_hz.len();
+    // Units of work, each on a rig of its own: each frequency, or each threshold of each
+    // frequency; highest frequency first (the costliest trials: thresholds nearest 1 g), so
+    // the last unit to start is a cheap one and the workers finish together. The order does
+    // not change any result: a unit's rig depends only on the frequency.
+    const BOTH: &[TrialKind] = &[TrialKind::ACTrial, TrialKind::ALTrial];
+    let mut units: Vec<(usize, &[TrialKind])> = if options.rig_per_threshold {
+        (0..n)
+            .flat_map(|i| [(i, &BOTH[1..]), (i, &BOTH[..1])])
+            .collect()
+    } else {
+        (0..n).map(|i| (i, BOTH)).collect()
+    };
+    units.sort_by(|a, b| plan.frequencies_hz[b.0].total_cmp(&plan.frequencies_hz[a.0]));
     let next = AtomicUsize::new(0);
-    let slots: Mutex<Vec<Option<Result<FrequencyResult, ScanError>>>> =
-        Mutex::new((0..n).map(|_| None).collect());
+    type Slot = Option<Result<UnitResult, ScanError>>;
+    let slots: Mutex<Vec<[Slot; 2]>> = Mutex::new((0..n).map(|_| [None, None]).collect());
     let work = || {
         loop {
-            let i = next.fetch_add(1, Ordering::SeqCst);
-            if i >= n || stop.load(Ordering::SeqCst) {
+            let u = next.fetch_add(1, Ordering::SeqCst);
+            if u >= units.len() || stop.load(Ordering::SeqCst) {
                 break;
             }
-            let r = worker.frequency(plan.frequencies_hz[i]);
-            if r.is_err() {
-                stop.store(true, Ordering::SeqCst);
-            }
-            if let Ok(mut s) = slots.lock() {
-                s[i] = Some(r);
+            let (i, kinds) = units[u];
+            let mut rig = None;
+            for &kind in kinds {
+                let r = worker.unit(&mut rig, plan.frequencies_hz[i], kind);
+                let failed = r.is_err();
+                if failed {
+                    stop.store(true, Ordering::SeqCst);
+                }
+                if let Ok(mut s) = slots.lock() {
+                    let k = usize::from(kind == TrialKind::ALTrial);
+                    s[i][k] = Some(r);
+                    if let [Some(Ok(c)), Some(Ok(l))] = &s[i] {
+                        let fr = frequency_result(plan.frequencies_hz[i], c, l);
+                        observer.event(&ScanEvent::FrequencyDone(&fr));
+                    }
+                }
+                if failed {
+                    break;
+                }
             }
         }
     };
-    let workers = options.workers.clamp(1, n);
+    let workers = options.workers.clamp(1, units.len());
     if workers == 1 {
         work();
     } else {
@@ -686,18 +748,24 @@ pub fn run_scan<F: RigFactory, O: ScanObserver + ?Sized>(
     let slots = slots.into_inner().unwrap_or_default();
     let mut results = Vec::with_capacity(n);
     let mut first_err = None;
-    for r in slots.into_iter().flatten() {
-        match r {
-            Ok(fr) => results.push(fr),
-            // A real fault outranks the "stopped" of the workers it stopped.
-            Err(ScanError::Stopped) => {
-                first_err.get_or_insert(ScanError::Stopped);
-            }
-            Err(e) => {
-                if matches!(first_err, None | Some(ScanError::Stopped)) {
-                    first_err = Some(e);
+    for (i, pair) in slots.into_iter().enumerate() {
+        let mut done = Vec::with_capacity(2);
+        for r in pair.into_iter().flatten() {
+            match r {
+                Ok(u) => done.push(u),
+                // A real fault outranks the "stopped" of the workers it stopped.
+                Err(ScanError::Stopped) => {
+                    first_err.get_or_insert(ScanError::Stopped);
+                }
+                Err(e) => {
+                    if matches!(first_err, None | Some(ScanError::Stopped)) {
+                        first_err = Some(e);
+                    }
                 }
             }
+        }
+        if let [c, l] = &done[..] {
+            results.push(frequency_result(plan.frequencies_hz[i], c, l));
         }
     }
     if let Some(e) = first_err {
@@ -950,6 +1018,23 @@ range_g = [0.80, 1.05]
     }
 
     #[test]
+    fn with_a_rig_per_threshold_the_result_does_not_depend_on_the_workers() {
+        let run = |workers, rig_per_threshold| {
+            let opts = ScanOptions {
+                workers,
+                rig_per_threshold,
+                ..Default::default()
+            };
+            run_scan(&plan(), &Synthetic, &Quiet, &opts).unwrap()
+        };
+        let one = run(1, true);
+        assert_eq!(one, run(2, true));
+        assert_eq!(one, run(3, true));
+        // One rig per frequency is a different (equally valid) draw of the trials.
+        assert_eq!(run(1, false), run(2, false));
+    }
+
+    #[test]
     fn scan_finds_the_synthetic_thresholds_and_f_t() {
         let obs = Recorder::default();
         let opts = ScanOptions {
@@ -1005,6 +1090,7 @@ range_g = [0.80, 1.05]
         let opts = ScanOptions {
             workers: 1,
             finished: done.clone(),
+            rig_per_threshold: false,
         };
         let r = run_scan(&plan(), &Synthetic, &rest, &opts).unwrap();
         let total: usize = r.results.iter().map(|x| x.a_l.trials + x.a_c.trials).sum();

@@ -166,7 +166,12 @@ pub fn run(args: ScanArgs) -> anyhow::Result<()> {
             .map(|n| n.get())
             .unwrap_or(1)
     });
-    let opts = ScanOptions { workers, finished };
+    // A rig per threshold search: the a_c and a_l searches of a frequency run in parallel.
+    let opts = ScanOptions {
+        workers,
+        finished,
+        rig_per_threshold: true,
+    };
     let result = match args.backend {
         Backend::Synthetic => run_with(&plan, &Synthetic, &observer, &opts)?,
         Backend::Sim => {

@@ -30,6 +30,7 @@
 //! sees the layer after every control update (and at least every [`SimRig::set_layer_hook`]
 //! interval with the drive off): the daemon records camera frames and 3-D scenes from it.
 
+use std::collections::HashMap;
 use std::f64::consts::TAU;
 use std::sync::Arc;
 
@@ -168,11 +169,21 @@ impl Default for SimRigConfig {
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct SimRigStats {
     pub quenches_simulated: usize,
+    /// Quenches copied from another rig of the same factory (see [`SimRigFactory`]).
+    pub quenches_shared: usize,
     pub snapshot_restores: usize,
     pub perturbations: usize,
 }
 
 type LayerMaker<L> = Arc<dyn Fn(u64) -> L + Send + Sync>;
+
+/// (rig seed, quench's f/Γ/duration/settle as bits, index among that quench's snapshots).
+type QuenchKey = (u64, [u64; 4], u64);
+/// Quenched layers shared by the rigs of one factory: a simulated quench depends only on its
+/// key, so two rigs at one frequency (a scan runs a_l and a_c on rigs of their own) simulate
+/// each quench once. A slot's lock is held while its quench is simulated, so a second rig
+/// asking for it waits for that copy instead of computing it again.
+type QuenchCache<L> = Arc<std::sync::Mutex<HashMap<QuenchKey, Arc<std::sync::Mutex<Option<L>>>>>>;
 
 /// The simulated rig (see the module docs).
 pub struct SimRig<L: SimLayer, P: SimPlant = SimShaker> {
@@ -181,6 +192,8 @@ pub struct SimRig<L: SimLayer, P: SimPlant = SimShaker> {
     shaker: P,
     lp: Option<ControlLoop>,
     make_layer: LayerMaker<L>,
+    /// Shared with the other rigs of the factory that made this one (None: a rig of its own).
+    quench_cache: Option<QuenchCache<L>>,
     /// Quenched layers, keyed by the quench they came from.
     snapshots: Vec<(Quench, L)>,
     next_snapshot: usize,
@@ -275,6 +288,7 @@ impl<L: SimLayer, P: SimPlant> SimRig<L, P> {
             shaker,
             lp: None,
             make_layer,
+            quench_cache: None,
             snapshots: Vec::new(),
             next_snapshot: 0,
             layer,
@@ -362,9 +376,36 @@ impl<L: SimLayer, P: SimPlant> SimRig<L, P> {
         Ok(())
     }
 
-    /// A full quench simulated on a fresh layer (the snapshot maker).
+    /// A full quench simulated on a fresh layer (the snapshot maker), or its copy from the
+    /// factory's cache if another rig already simulated the same one.
     fn simulate_quench(&mut self, q: &Quench) -> L {
         let k = self.snapshots.iter().filter(|(k, _)| k == q).count() as u64;
+        let key: QuenchKey = (
+            self.seed,
+            [q.freq_hz, q.accel_g, q.duration_s, q.settle_max_s].map(f64::to_bits),
+            k,
+        );
+        let slot = self
+            .quench_cache
+            .as_ref()
+            .and_then(|c| c.lock().ok().map(|mut m| m.entry(key).or_default().clone()));
+        let Some(slot) = slot else {
+            return self.simulate_quench_fresh(q, k);
+        };
+        // A poisoned slot (a rig panicked while simulating) is simply not used.
+        let Ok(mut held) = slot.lock() else {
+            return self.simulate_quench_fresh(q, k);
+        };
+        if let Some(l) = held.as_ref() {
+            self.stats.quenches_shared += 1;
+            return l.clone();
+        }
+        let l = self.simulate_quench_fresh(q, k);
+        *held = Some(l.clone());
+        l
+    }
+
+    fn simulate_quench_fresh(&mut self, q: &Quench, k: u64) -> L {
         let mut l = (self.make_layer)(self.seed.wrapping_add(1 + k).wrapping_mul(0x9e37_79b9));
         l.set_drive(q.freq_hz, q.accel_g);
         l.advance(q.duration_s);
@@ -648,10 +689,13 @@ impl<L: SimLayer, P: SimPlant> CameraRig for SimRig<L, P> {
     }
 }
 
-/// Makes one [`SimRig`] per frequency; seeds depend on the scan seed and the frequency only,
-/// so results do not depend on which worker ran which frequency.
+/// Makes [`SimRig`]s; a rig's seed depends on the scan seed and the frequency only, so results
+/// do not depend on which worker ran what. Rigs of one factory share their simulated quenches
+/// (a quench depends only on the seed and its settings): the a_l and a_c rigs of a frequency
+/// quench once between them.
 pub struct SimRigFactory<L: SimLayer> {
     make_layer: LayerMaker<L>,
+    quench_cache: QuenchCache<L>,
     pub cfg: SimRigConfig,
     pub seed: u64,
 }
@@ -664,6 +708,7 @@ impl<L: SimLayer> SimRigFactory<L> {
     ) -> Self {
         Self {
             make_layer: Arc::new(make_layer),
+            quench_cache: Arc::default(),
             cfg,
             seed,
         }
@@ -682,7 +727,9 @@ impl<L: SimLayer + 'static> RigFactory for SimRigFactory<L> {
             .seed
             .wrapping_mul(1_000_003)
             .wrapping_add((freq_hz * 1000.0).round() as u64);
-        SimRig::with_maker(self.make_layer.clone(), self.cfg.clone(), seed)
+        let mut rig = SimRig::with_maker(self.make_layer.clone(), self.cfg.clone(), seed)?;
+        rig.quench_cache = Some(self.quench_cache.clone());
+        Ok(rig)
     }
 }
 

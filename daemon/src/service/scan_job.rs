@@ -70,9 +70,11 @@ impl ScanProtocol {
                 failed: None,
             }),
         };
+        // One rig per frequency: the daemon's record is one continuous run per frequency.
         let options = ScanOptions {
             workers: 1,
             finished,
+            rig_per_threshold: false,
         };
         let result = run_scan(&self.plan, &factory, &observer, &options);
         let progress = observer.ctx.into_inner().unwrap_or_else(|p| p.into_inner());
