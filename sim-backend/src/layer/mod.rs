@@ -1292,6 +1292,16 @@ impl Layer {
         let jammed = (again_i || again_j)
             && self.on_plate_level(i, pi, vi, t)
             && self.on_plate_level(j, pj, vj, t);
+        // A free bead meeting a bead on the plate within the jam window of its last collision,
+        // with another bead: (free, this partner, that one), checked by `held_between` below.
+        let supported = if on_plate[0] != on_plate[1] && !jammed {
+            let (f, q) = if on_plate[0] { (j, i) } else { (i, j) };
+            let p = self.last_partner[f] as usize;
+            (t - self.last_coll[f] < jam_window && p != q && p < self.len() && self.mode[p] != FREE)
+                .then_some((f, q, p))
+        } else {
+            None
+        };
         self.last_coll[i] = t;
         self.last_coll[j] = t;
         self.last_partner[i] = j as u32;
@@ -1343,6 +1353,12 @@ impl Layer {
         } else {
             if on_plate[0] != on_plate[1] && len > 0.0 {
                 self.separate_from_plate_bead(i, j, t, n, repeat, stack_window);
+                if let Some((f, q, p)) = supported
+                    && self.mode[q] == RIDING
+                    && self.held_between(f, [q, p], t, jam_window)
+                {
+                    self.rest_on_supports(f, [q, p], t, stack_window);
+                }
             }
             if self.mode[i] == RIDING
                 && self.mode[j] == RIDING
@@ -1409,6 +1425,63 @@ impl Layer {
         for (v, nk) in self.vel[b].iter_mut().zip(n) {
             *v += sign * extra * nk;
         }
+    }
+
+    /// True if free bead `f`, just sent off support `s[0]` (a bead on the plate) by the collision
+    /// law, is held up by it and by `s[1]` (on the plate too, its partner of a moment ago): its
+    /// centre is above both (so they carry it) and it would meet `s[1]` again within the jam
+    /// window `jam_window`, as it met `s[0]` after `s[1]`. Such a bead rests in a wedge between
+    /// two beads on the plate, and hard spheres can only represent that as collisions back and
+    /// forth at ever shorter intervals (see `rest_on_supports`).
+    fn held_between(&self, f: usize, s: [usize; 2], t: f64, jam_window: f64) -> bool {
+        let pf = self.pos_at(f, t);
+        let vf = self.vel_at(f, t);
+        let (pq, pp) = (self.pos_at(s[0], t), self.pos_at(s[1], t));
+        if pf[2] <= pq[2] || pf[2] <= pp[2] {
+            return false;
+        }
+        let vp = self.vel_at(s[1], t);
+        let dr: [f64; 3] = std::array::from_fn(|k| pf[k] - pp[k]);
+        let dist = (dr[0] * dr[0] + dr[1] * dr[1] + dr[2] * dr[2]).sqrt();
+        if dist == 0.0 {
+            return false;
+        }
+        let approach = -(0..3).map(|k| dr[k] * (vf[k] - vp[k])).sum::<f64>() / dist;
+        approach > 0.0 && (dist - self.diameter_m).max(0.0) < approach * jam_window
+    }
+
+    /// A free bead `f` held up between two beads on the plate `s` (`held_between`) comes to rest
+    /// on them, as a jammed pair comes to rest on the plate (`collide`): its horizontal velocity
+    /// loses the parts that run into either support (the nearest velocity, in the plate's frame,
+    /// that separates from both; what is left slides along the wedge, which smooth spheres do not
+    /// resist), and relative to the plate it leaves upward with the stacking hop floor of
+    /// `separate_from_plate_bead` for a vertical normal, ½(g + s·a_max)·window. A vertical relative
+    /// velocity u separates it from every support below its centre at the same rate per unit
+    /// n_z, so its next contact with any of them is a hop of ≥ the window later, as for a bead
+    /// stacked on one riding bead. Before, the stacking floor along the contact normal (nearly
+    /// horizontal: a bead 3 µm above plate level between two beads 2d − 7 nm apart has
+    /// |n_z| ≈ 2e-3) sent it straight into the other support, which it touched: ~1e6 collisions
+    /// in 2e-4 s, the last stall of the 80 Hz scans (`stall_tests`).
+    fn rest_on_supports(&mut self, f: usize, s: [usize; 2], t: f64, stack_window: f64) {
+        let pf = self.pos_at(f, t);
+        let v = self.vel_at(f, t);
+        let mut normals = [[0.0; 2]; 2];
+        let mut support_vz = f64::NEG_INFINITY;
+        let mut rock = self.rock(pf[0]);
+        for (a, &b) in normals.iter_mut().zip(&s) {
+            let pb = self.pos_at(b, t);
+            let h = [pf[0] - pb[0], pf[1] - pb[1]];
+            let len = h[0].hypot(h[1]);
+            if len > 0.0 {
+                *a = [h[0] / len, h[1] / len];
+            }
+            support_vz = support_vz.max(self.vel_at(b, t)[2]);
+            rock = rock.max(self.rock(pb[0]));
+        }
+        let vh = separating_velocity([v[0], v[1]], normals);
+        let hop = 0.5 * (G + rock * self.drive.a_max) * stack_window;
+        let u = (v[2] - support_vz).max(hop);
+        self.vel[f] = [vh[0], vh[1], support_vz + u];
     }
 
     // ----- prediction -------------------------------------------------------------------------
@@ -1753,6 +1826,30 @@ fn first_root_leaving<F: Fn(f64) -> (f64, f64)>(h: F, t0: f64, t_max: f64, b: f6
     } else {
         first_root(h, t0, t_max, b)
     }
+}
+
+/// The horizontal velocity nearest to `v` that does not approach either of two contacts with
+/// horizontal unit normals `a` (pointing towards the bead): the projection of `v` onto the cone
+/// a₀·w ≥ 0, a₁·w ≥ 0 — `v` itself, its projection onto one contact's tangent line, or 0.
+fn separating_velocity(v: [f64; 2], a: [[f64; 2]; 2]) -> [f64; 2] {
+    let dot = |x: [f64; 2], y: [f64; 2]| x[0] * y[0] + x[1] * y[1];
+    // Rounding of the projections (two nearly opposite normals leave w·a ≈ ±1e-16·|v|); the
+    // bead's vertical hop separates it at ≥ hop·n_z, far more than that.
+    let tol = -1e-9 * v[0].hypot(v[1]);
+    if dot(v, a[0]) >= 0.0 && dot(v, a[1]) >= 0.0 {
+        return v;
+    }
+    let mut best = [0.0; 2];
+    let mut best_d2 = dot(v, v);
+    for k in 0..2 {
+        let c = dot(v, a[k]);
+        let w = [v[0] - c * a[k][0], v[1] - c * a[k][1]];
+        if c < 0.0 && dot(w, a[1 - k]) >= tol && c * c < best_d2 {
+            best = w;
+            best_d2 = c * c;
+        }
+    }
+    best
 }
 
 trait MinByTime {

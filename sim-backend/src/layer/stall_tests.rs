@@ -455,3 +455,91 @@ fn free_bead_at_plate_level_is_not_pushed_sideways_by_the_stacking_floor() {
         "separation {sep:e} m/s for an approach of {approach:e} m/s"
     );
 }
+
+/// A free bead above asleep beads on the plate at 80 Hz: bead 0 is free at (x, y) from the
+/// hollow's centre, `lift_m` above the height at which it touches the highest of `supports`
+/// (x, y of each asleep bead from the centre), at rest relative to the plate but for the
+/// horizontal velocity `v_h`; every other bead in `supports` is asleep on the plate.
+fn free_bead_over_asleep_ones(
+    supports: &[[f64; 2]],
+    free_xy: [f64; 2],
+    lift_m: f64,
+    v_h: [f64; 2],
+    gamma: f64,
+    t0: f64,
+) -> Layer {
+    let mut s = small_scene(1 + supports.len());
+    s.roughness.rate_at_1g_hz = 0.0;
+    let mut l = Layer::new(&s, 1);
+    l.set_drive(80.0, gamma);
+    let (cx, cy) = (-0.02, 0.01);
+    let r = l.radius_m;
+    let d = l.diameter_m;
+    l.now = t0;
+    let (zp, vp) = l.drive.zv(t0);
+    for (k, q) in supports.iter().enumerate() {
+        let b = k + 1;
+        l.mode[b] = ASLEEP;
+        l.pos[b] = [cx + q[0], cy + q[1], r];
+        l.vel[b] = [0.0; 3];
+        l.t_loc[b] = t0;
+    }
+    let (x, y) = (cx + free_xy[0], cy + free_xy[1]);
+    let touch = supports
+        .iter()
+        .map(|q| {
+            let rho2 = (free_xy[0] - q[0]).powi(2) + (free_xy[1] - q[1]).powi(2);
+            r + l.rock(cx + q[0]) * zp + (d * d - rho2).max(0.0).sqrt()
+        })
+        .fold(f64::NEG_INFINITY, f64::max);
+    l.mode[0] = FREE;
+    l.pos[0] = [x, y, touch + lift_m];
+    l.vel[0] = [v_h[0], v_h[1], l.surface_vz(x, v_h[0], zp, vp)];
+    l.t_loc[0] = t0;
+    l.moving = 1;
+    rebuild_cells(&mut l);
+    l.resync();
+    l
+}
+
+#[test]
+fn free_bead_held_between_two_asleep_beads_above_plate_level_settles() {
+    // The last stall of the 80 Hz scans (docs/physics.md, "Engine robustness", session 4): a
+    // free bead rested 3.3 µm above plate level between two asleep beads on the plate, almost
+    // exactly 2d apart (2d − 7 nm) and each backed by a touching neighbour, so the three lay on a
+    // line with the free bead's contact normals at |n_z| ≈ 2e-3. Each contact woke the support,
+    // whose push into its backer the jam rule stopped, and the stacking floor along the nearly
+    // horizontal normal sent the free bead straight into the other support, which it touched:
+    // 1e6 events in 2.2e-4 s. Hand-built here: supports at ±ρ on a line, ρ = √(d² − δ²), backers
+    // touching them further out, the free bead dropped 1 nm onto the supports at rest relative
+    // to the plate, sliding 1e-5 m/s along the line and 1e-4 m/s across it (as bead 1974 did),
+    // at 80 Hz, Γ = 0.87, at two plate phases and two heights δ. Before the fix every case
+    // stalled within 1.4e-3 s under the guard below (1e5 events in 1.4e-4 to 1.3e-3 s).
+    let d = small_scene(1).bead_diameter_m();
+    for (delta, t0) in [(3.3e-6f64, 0.0), (3.3e-6, 0.004), (1.6e-6, 0.0)] {
+        let rho = (d * d - delta * delta).sqrt();
+        let supports = [[-rho, 0.0], [rho, 0.0], [-rho - d, 0.0], [rho + d, 0.0]];
+        let mut l =
+            free_bead_over_asleep_ones(&supports, [3e-10, 0.0], 1e-9, [1e-5, 1e-4], 0.87, t0);
+        // 1e5 events at the default per-bead rate: 1e5 events within 0.02 s of simulated time
+        // for these 5 beads is a stall.
+        l.set_stall_guard(100_000, STALL_EVENTS_PER_BEAD_S);
+        let r = l.try_advance(0.5);
+        eprintln!("δ = {delta:e}, t0 = {t0}: {} events, {r:?}", l.events());
+        assert!(r.is_ok(), "δ = {delta:e}, t0 = {t0}: {r:?}");
+        // Resting on its supports the bead hops at most ~2 events per hop window (1e-2 period,
+        // 1.25e-4 s at 80 Hz): ≤ 8,000 in 0.5 s even if it stayed in the wedge. It slides out
+        // instead (1e-4 m/s across the line: out of the wedge after δ/1e-4 m/s ≈ 0.03 s), lands
+        // on the plate and sleeps: ~1,000–2,000 events.
+        assert!(l.events() < 8_000, "δ = {delta:e}: {} events", l.events());
+        assert!(l.max_overlap_m() < 1e-10, "overlap {}", l.max_overlap_m());
+        assert!(l.max_plate_penetration_m() < 1e-10);
+        for k in 0..l.len() {
+            assert!(
+                !l.is_moving(k),
+                "δ = {delta:e}: bead {k} (mode {}) moving",
+                l.mode[k]
+            );
+        }
+    }
+}
