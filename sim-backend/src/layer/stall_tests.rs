@@ -514,7 +514,7 @@ fn free_bead_held_between_two_asleep_beads_above_plate_level_settles() {
     // touching them further out, the free bead dropped 1 nm onto the supports at rest relative
     // to the plate, sliding 1e-5 m/s along the line and 1e-4 m/s across it (as bead 1974 did),
     // at 80 Hz, Γ = 0.87, at two plate phases and two heights δ. Before the fix every case
-    // stalled within 1.4e-3 s under the guard below (1e5 events in 1.4e-4 to 1.3e-3 s).
+    // stalled within 7e-4 s under the guard below (1e5 events in 1.4e-4 to 6.9e-4 s).
     let d = small_scene(1).bead_diameter_m();
     for (delta, t0) in [(3.3e-6f64, 0.0), (3.3e-6, 0.004), (1.6e-6, 0.0)] {
         let rho = (d * d - delta * delta).sqrt();
