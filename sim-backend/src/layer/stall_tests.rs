@@ -543,3 +543,25 @@ fn free_bead_held_between_two_asleep_beads_above_plate_level_settles() {
         }
     }
 }
+
+#[test]
+fn separating_velocity_removes_only_what_runs_into_the_supports() {
+    // Exact cases of the projection onto {w : a₀·w ≥ 0, a₁·w ≥ 0} (`rest_on_supports`).
+    let close =
+        |w: [f64; 2], e: [f64; 2]| (w[0] - e[0]).abs() < 1e-15 && (w[1] - e[1]).abs() < 1e-15;
+    let h = 0.5 * 3f64.sqrt();
+    // Already separating: unchanged.
+    let w = separating_velocity([1.0, 2.0], [[1.0, 0.0], [0.0, 1.0]]);
+    assert!(close(w, [1.0, 2.0]), "{w:?}");
+    // Two opposite supports (the wedge of the scan's stall): the part along the line goes, the
+    // slide across it stays.
+    let w = separating_velocity([-3.0, 2.0], [[1.0, 0.0], [-1.0, 0.0]]);
+    assert!(close(w, [0.0, 2.0]), "{w:?}");
+    // One support approached, the other not: that one's normal part goes.
+    let w = separating_velocity([-1.0, 2.0], [[1.0, 0.0], [0.0, 1.0]]);
+    assert!(close(w, [0.0, 2.0]), "{w:?}");
+    // Into the corner of two supports 120° apart: neither tangent separates from the other,
+    // so nothing is left.
+    let w = separating_velocity([-1.0, -1.0], [[1.0, 0.0], [-0.5, h]]);
+    assert!(close(w, [0.0, 0.0]), "{w:?}");
+}
