@@ -4,6 +4,7 @@
 
 use std::f64::consts::TAU;
 
+use crate::G;
 use crate::plate::HarmonicPlate;
 
 #[derive(Debug, Clone)]
@@ -149,6 +150,74 @@ impl Drive {
             j += a * w * w * w * s;
         });
         (acc, j)
+    }
+
+    /// Highest rise above the plate (m) of a bead resting at amplitude factor `s` (the local
+    /// plate is s·z_p) when the plate lets it go: for each take-off in a period (s·a_p reaching
+    /// −g from above, located to 1e-9 of a period), the free flight from the plate's position
+    /// and velocity, h(τ) = s·(z_p(t₀) + v_p(t₀)·τ − z_p(t₀ + τ)) − g·τ²/2, sampled at 1/1024 of
+    /// a period until it lands. 0 if the plate never lets it go.
+    pub fn takeoff_hop_m(&self, s: f64) -> f64 {
+        if self.still || s * self.max_down_accel < G {
+            return 0.0;
+        }
+        let n = 1024;
+        let period = self.period_s();
+        let dt = period / n as f64;
+        let f = |t: f64| s * self.accel(t) + G;
+        let mut best = 0.0f64;
+        let mut prev = f(0.0);
+        for k in 1..=n {
+            let t = k as f64 * dt;
+            let cur = f(t);
+            if prev >= 0.0 && cur < 0.0 {
+                let (mut lo, mut hi) = (t - dt, t);
+                for _ in 0..30 {
+                    let mid = 0.5 * (lo + hi);
+                    if f(mid) >= 0.0 {
+                        lo = mid;
+                    } else {
+                        hi = mid;
+                    }
+                }
+                let t0 = lo;
+                let (z0, v0) = self.zv(t0);
+                for m in 1..=n {
+                    let tau = m as f64 * dt;
+                    let h = s * (z0 + v0 * tau - self.zv(t0 + tau).0) - 0.5 * G * tau * tau;
+                    if h < 0.0 {
+                        break;
+                    }
+                    best = best.max(h);
+                }
+            }
+            prev = cur;
+        }
+        best
+    }
+
+    /// The largest amplitude factor s ≤ `s_max` at which a resting bead is lifted by less
+    /// than `lock_hop_m` ([`Drive::takeoff_hop_m`], bisected to 1e-6 of s): up to it the plate
+    /// holds a resting bead (a lower hop is contact, `materials.lock_hop_m`).
+    pub fn held_amplitude(&self, lock_hop_m: f64, s_max: f64) -> f64 {
+        if self.still || s_max * self.max_down_accel < G || self.takeoff_hop_m(s_max) < lock_hop_m
+        {
+            return s_max;
+        }
+        let mut lo = G / self.max_down_accel;
+        let mut hi = s_max;
+        if lock_hop_m <= 0.0 || self.takeoff_hop_m(lo) >= lock_hop_m {
+            return lo;
+        }
+        while hi - lo > 1e-6 {
+            let mid = 0.5 * (lo + hi);
+            if self.takeoff_hop_m(mid) < lock_hop_m {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        lo
     }
 
     pub fn period_s(&self) -> f64 {

@@ -186,6 +186,9 @@ pub struct Layer {
     stale_events: u64,
     kick_gen: u32,
     kick_rate_max_hz: f64,
+    /// Up to this amplitude factor s(x) the plate holds a resting bead: it cannot lift it, or
+    /// only by less than `materials.lock_hop_m` (`Drive::held_amplitude`).
+    held_s: f64,
     positions_cache: OnceLock<Vec<[f64; 3]>>,
     /// (window events, max events per bead per simulated second) of the stall guard.
     stall_guard: (u64, f64),
@@ -237,6 +240,7 @@ impl Layer {
             stale_events: 0,
             kick_gen: 0,
             kick_rate_max_hz: 0.0,
+            held_s: f64::INFINITY,
             positions_cache: OnceLock::new(),
             stall_guard: (STALL_WINDOW_EVENTS, STALL_EVENTS_PER_BEAD_S),
             stall: None,
@@ -750,10 +754,12 @@ impl Layer {
         self.vel[i][0].hypot(self.vel[i][1]) <= mu * window
     }
 
-    /// True if a bead riding at rest at `x` can never be lifted by the plate alone.
+    /// True if a bead riding at rest at `x` can never be lifted by the plate alone, or only by
+    /// less than `materials.lock_hop_m` (`held_s`).
     #[inline]
     fn plate_holds(&self, x: f64) -> bool {
-        self.drive.still || self.rock(x) * self.drive.max_down_accel < G
+        let s = self.rock(x);
+        self.drive.still || s * self.drive.max_down_accel < G || s <= self.held_s
     }
 
     fn can_sleep(&self, i: usize) -> bool {
@@ -799,6 +805,9 @@ impl Layer {
             }
         }
         self.drive = Drive::new(plate);
+        self.held_s = self
+            .drive
+            .held_amplitude(self.scene.materials.lock_hop_m, 1.0 + self.scene.plate.rocking.abs());
         // The new waveform may start at a slightly different height: a free bead that would now
         // be inside the plate is put on its surface.
         let (zp, vp) = self.drive.zv(now);
