@@ -200,8 +200,7 @@ impl Drive {
     /// than `lock_hop_m` ([`Drive::takeoff_hop_m`], bisected to 1e-6 of s): up to it the plate
     /// holds a resting bead (a lower hop is contact, `materials.lock_hop_m`).
     pub fn held_amplitude(&self, lock_hop_m: f64, s_max: f64) -> f64 {
-        if self.still || s_max * self.max_down_accel < G || self.takeoff_hop_m(s_max) < lock_hop_m
-        {
+        if self.still || s_max * self.max_down_accel < G || self.takeoff_hop_m(s_max) < lock_hop_m {
             return s_max;
         }
         let mut lo = G / self.max_down_accel;

@@ -805,9 +805,10 @@ impl Layer {
             }
         }
         self.drive = Drive::new(plate);
-        self.held_s = self
-            .drive
-            .held_amplitude(self.scene.materials.lock_hop_m, 1.0 + self.scene.plate.rocking.abs());
+        self.held_s = self.drive.held_amplitude(
+            self.scene.materials.lock_hop_m,
+            1.0 + self.scene.plate.rocking.abs(),
+        );
         // The new waveform may start at a slightly different height: a free bead that would now
         // be inside the plate is put on its surface.
         let (zp, vp) = self.drive.zv(now);
