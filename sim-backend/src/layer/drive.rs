@@ -276,7 +276,72 @@ pub(crate) fn sin_cos(x: f64) -> (f64, f64) {
 
 #[cfg(test)]
 mod tests {
-    use super::sin_cos;
+    use super::{Drive, sin_cos};
+    use crate::G;
+    use crate::plate::{Harmonic, HarmonicPlate};
+
+    fn sine(freq_hz: f64, accel_g: f64) -> Drive {
+        let w = std::f64::consts::TAU * freq_hz;
+        Drive::new(HarmonicPlate {
+            freq_hz,
+            harmonics: vec![Harmonic {
+                order: 1,
+                amplitude_m: accel_g * G / (w * w),
+                phase_rad: 0.0,
+            }],
+        })
+    }
+
+    /// The take-off hop against an independent integration: RK4 of h'' = −(g + s·a_p) from
+    /// the analytic take-off phase (cos ωt₀ = 1/(sΓ)) at 1e5 steps per period.
+    #[test]
+    fn takeoff_hop_matches_an_integrated_flight() {
+        for (f, gamma, s) in [(80.0, 1.2, 1.0), (140.0, 0.975, 1.03), (40.0, 1.01, 1.0)] {
+            let d = sine(f, gamma);
+            let w = std::f64::consts::TAU * f;
+            let a0 = gamma * G;
+            // a_p = −A ω² cos ωt: below −g for |ωt| < acos(1/(sΓ)); take-off where it enters.
+            let t0 = -(1.0 / (s * gamma)).acos() / w;
+            let acc = |t: f64| -(G - s * a0 * (w * t).cos());
+            let (mut h, mut v, mut t, mut best) = (0.0f64, 0.0f64, t0, 0.0f64);
+            let dt = 1.0 / (f * 1e5);
+            loop {
+                let (k1h, k1v) = (v, acc(t));
+                let (k2h, k2v) = (v + 0.5 * dt * k1v, acc(t + 0.5 * dt));
+                let (k3h, k3v) = (v + 0.5 * dt * k2v, acc(t + 0.5 * dt));
+                let (k4h, k4v) = (v + dt * k3v, acc(t + dt));
+                h += dt / 6.0 * (k1h + 2.0 * k2h + 2.0 * k3h + k4h);
+                v += dt / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
+                t += dt;
+                if h < 0.0 || t > t0 + 1.0 / f {
+                    break;
+                }
+                best = best.max(h);
+            }
+            let hop = d.takeoff_hop_m(s);
+            // Sampling at 1/1024 period misses the apex by at most ~(π/1024)²/2 relative.
+            assert!(
+                (hop - best).abs() <= 1e-4 * best + 1e-15,
+                "f {f} Γ {gamma} s {s}: hop {hop:e} m, integrated {best:e} m"
+            );
+        }
+        // Below 1 g locally the plate never lets go.
+        assert_eq!(sine(80.0, 0.95).takeoff_hop_m(1.03), 0.0);
+    }
+
+    #[test]
+    fn held_amplitude_is_where_the_hop_reaches_lock_hop() {
+        let d = sine(140.0, 0.99);
+        let s = d.held_amplitude(1e-8, 1.03);
+        assert!(s > 1.0 / 0.99 && s < 1.03, "{s}");
+        assert!(d.takeoff_hop_m(s) < 1e-8);
+        assert!(d.takeoff_hop_m(s + 1e-5) >= 1e-8);
+        // Off: only where nothing lifts the bead.
+        let s0 = d.held_amplitude(0.0, 1.03);
+        assert!((s0 - G / d.max_down_accel).abs() < 1e-12);
+        // Nothing lifted anywhere: the whole plate holds.
+        assert_eq!(sine(80.0, 0.9).held_amplitude(1e-8, 1.03), 1.03);
+    }
     use rand::{RngExt, SeedableRng};
 
     #[test]
