@@ -3,7 +3,8 @@
 //! steps of 0.5 s, each timed, with the engine's work counters by kind.
 //!
 //! Run: `cargo run --release -p shaker-sim --example layer_band_probe -- [scene.toml] [freq_hz]
-//! [accel_g] [warm_s] [steps]` (defaults scenes/small.toml 80 0.88 30 10).
+//! [accel_g] [warm_s] [steps] [kick_m_per_s]` (defaults scenes/small.toml 80 0.88 30 10 0.5; a
+//! kick of 0: no perturbation, as in an a_c trial).
 
 use std::time::Instant;
 
@@ -16,12 +17,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     });
     let arg = |k: usize, d: f64| args.get(k).and_then(|s| s.parse().ok()).unwrap_or(d);
     let (freq, accel, warm, steps) = (arg(2, 80.0), arg(3, 0.88), arg(4, 30.0), arg(5, 10.0));
+    let kick = arg(6, 0.5);
     let s = Scene::from_file(&path)?;
     let mut l = Layer::new(&s, 1);
     l.set_drive(freq, 0.0);
     let q = l.quench();
     l.set_drive(freq, accel);
-    l.perturb_near(0.0, 0.0, 0.5);
+    if kick > 0.0 {
+        l.perturb_near(0.0, 0.0, kick);
+    }
     let t0 = Instant::now();
     let e0 = l.events();
     l.try_advance(warm)?;

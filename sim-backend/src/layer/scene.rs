@@ -98,12 +98,13 @@ pub struct Materials {
     /// collision is elastic. Guards against inelastic collapse.
     pub tc_s: f64,
     /// A bead leaving the plate at a plate-frame speed u whose hop would rise less than this
-    /// (u²/(2(g + a_p)), m) is locked onto the plate: a hop lower than the contact's own scale
-    /// (the Hertz compression of a 1.59 mm steel bead under its weight is ~1 nm, the surface
-    /// roughness ~0.1 µm) is contact, not flight. Default 1e-8 m. Without it (0) a bead where
-    /// the local peak acceleration is just above g takes off every cycle and lands in a chatter
-    /// of ~40 nanometre hops before the exact chatter rule can sum it (docs/physics.md, "Engine
-    /// cost").
+    /// (u²/(2(g + a_p)), m) is locked onto the plate, and a resting bead that the plate would
+    /// lift by less than this is held (it can sleep): a hop at or below the surfaces' own
+    /// roughness (steel balls and plates: ~0.05–1 µm; the Hertz compression of a 1.59 mm bead
+    /// under its weight is ~1 nm) is contact, not a hard-sphere flight, and far below what a
+    /// camera sees as motion. Default 1e-7 m (6e-5 d). Without it (0) the rim, where the local
+    /// peak acceleration is just above g, takes off every cycle and lands in a chatter of ~40
+    /// nanometre hops (docs/physics.md, "Engine cost near 1 g").
     pub lock_hop_m: f64,
 }
 
@@ -210,7 +211,7 @@ impl Default for Materials {
             plate_tangential_restitution: 0.98,
             rolling_resistance_g: 0.02,
             tc_s: 1e-5,
-            lock_hop_m: 1e-8,
+            lock_hop_m: 1e-7,
         }
     }
 }
