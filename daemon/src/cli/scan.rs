@@ -44,7 +44,8 @@ pub struct ScanArgs {
     /// Write scan.json, scan.csv and fig4-phase-diagram.svg into this directory.
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Frequencies run in parallel (one rig each); default: the available cores.
+    /// Worker threads: the a_c and a_l searches of every frequency run in parallel, each on a
+    /// rig of its own (results do not depend on the count); default: the available cores.
     #[arg(long)]
     pub workers: Option<usize>,
     /// Scene file for `--backend sim` (overrides the scan file's `[sim] scene`).
