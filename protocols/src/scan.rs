@@ -695,11 +695,11 @@ pub fn run_scan<F: RigFactory, O: ScanObserver + ?Sized>(
     // frequency; highest frequency first (the costliest trials: thresholds nearest 1 g), so
     // the last unit to start is a cheap one and the workers finish together. The order does
     // not change any result: a unit's rig depends only on the frequency.
+    const A_C: &[TrialKind] = &[TrialKind::ACTrial];
+    const A_L: &[TrialKind] = &[TrialKind::ALTrial];
     const BOTH: &[TrialKind] = &[TrialKind::ACTrial, TrialKind::ALTrial];
     let mut units: Vec<(usize, &[TrialKind])> = if options.rig_per_threshold {
-        (0..n)
-            .flat_map(|i| [(i, &BOTH[1..]), (i, &BOTH[..1])])
-            .collect()
+        (0..n).flat_map(|i| [(i, A_L), (i, A_C)]).collect()
     } else {
         (0..n).map(|i| (i, BOTH)).collect()
     };

@@ -29,7 +29,7 @@ use crate::plate::PlateMotion;
 /// A summable chatter: lock at +Δ₀, true lock time within +Δ₊, with the bound's g₋ and ρ.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Chatter {
-    pub d0: f64,
+    d0: f64,
     dplus: f64,
     gm: f64,
     rho: f64,

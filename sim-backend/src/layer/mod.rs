@@ -187,7 +187,8 @@ pub struct Layer {
     kick_gen: u32,
     kick_rate_max_hz: f64,
     /// Up to this amplitude factor s(x) the plate holds a resting bead: it cannot lift it, or
-    /// only by less than `materials.lock_hop_m` (`Drive::held_amplitude`).
+    /// only by less than `materials.lock_hop_m` (`Drive::held_amplitude`; ∞ on the still plate
+    /// of a new layer).
     held_s: f64,
     positions_cache: OnceLock<Vec<[f64; 3]>>,
     /// (window events, max events per bead per simulated second) of the stall guard.
@@ -755,11 +756,11 @@ impl Layer {
     }
 
     /// True if a bead riding at rest at `x` can never be lifted by the plate alone, or only by
-    /// less than `materials.lock_hop_m` (`held_s`).
+    /// less than `materials.lock_hop_m`: `held_s` covers both (and the still plate), see
+    /// `Drive::held_amplitude`.
     #[inline]
     fn plate_holds(&self, x: f64) -> bool {
-        let s = self.rock(x);
-        self.drive.still || s * self.drive.max_down_accel < G || s <= self.held_s
+        self.rock(x) <= self.held_s
     }
 
     fn can_sleep(&self, i: usize) -> bool {
