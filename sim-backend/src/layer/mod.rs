@@ -3,8 +3,8 @@
 //!
 //! [`Scene`] (a TOML file) describes the plate, the beads, their materials and the plate's
 //! non-idealities; [`Layer`] simulates it. The engine is event-driven molecular dynamics with a
-//! local time per bead (Lubachevsky): an event touches only the beads it involves. Events sit in a
-//! binary heap and are invalidated lazily through per-bead counters; an x–y cell grid (the layer
+//! local time per bead (Lubachevsky): an event touches only the beads it involves. Events sit in
+//! per-bead lists under a tournament tree and are invalidated lazily through per-bead counters; an x–y cell grid (the layer
 //! is a monolayer) limits pair predictions to neighbours, with cell-crossing events. Two free beads
 //! meet at a root of a quadratic (gravity cancels), as do beads riding the plate and a bead and
 //! the circular wall; a free bead meets the plate, or a plate-riding bead, at the first root of a
@@ -13,10 +13,11 @@
 //! it has no events and costs nothing until a moving bead hits it or the drive changes. See
 //! `docs/physics.md` ("Bead layer") for the physics and its justification.
 
+mod calendar;
+mod cells;
 mod drive;
 pub mod scene;
 
-use std::collections::BinaryHeap;
 use std::sync::OnceLock;
 
 use rand::{RngExt, SeedableRng};
@@ -27,6 +28,8 @@ use crate::G;
 use crate::bead::contact::{find_first_root_local, first_root};
 use crate::bead::exact::chatter_window;
 use crate::plate::{Harmonic, HarmonicPlate};
+use calendar::Calendar;
+use cells::CellGrid;
 use drive::Drive;
 pub use scene::{Scene, SceneError};
 
@@ -63,6 +66,7 @@ const MIN_HOP_PERIODS: f64 = 1e-2;
 /// 80 Hz is 1.25 µs: 0.1 m/s covers 1e-4 d in it).
 const JAM_PERIODS: f64 = 1e-4;
 
+/// A predicted event; `ci` (`cj`) is bead `i`'s (`j`'s) counter when it was predicted.
 #[derive(Debug, Clone, Copy)]
 struct Event {
     t: f64,
@@ -72,24 +76,6 @@ struct Event {
     cj: u32,
     kind: u8,
 }
-impl PartialEq for Event {
-    fn eq(&self, o: &Self) -> bool {
-        self.t.total_cmp(&o.t).is_eq()
-    }
-}
-impl Eq for Event {}
-impl PartialOrd for Event {
-    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
-        Some(self.cmp(o))
-    }
-}
-impl Ord for Event {
-    // Reversed: BinaryHeap is a max-heap and the calendar wants the earliest event first.
-    fn cmp(&self, o: &Self) -> std::cmp::Ordering {
-        o.t.total_cmp(&self.t)
-    }
-}
-
 /// Default window of the stall guard (events); see [`Layer::try_advance`].
 pub const STALL_WINDOW_EVENTS: u64 = 1_000_000;
 /// Default limit of the stall guard: events per bead per simulated second over the window.
@@ -175,8 +161,8 @@ pub struct Layer {
     // Cell grid.
     n_cells: usize,
     cell_w: f64,
-    cells: Vec<Vec<u32>>,
-    heap: BinaryHeap<Event>,
+    cells: CellGrid,
+    calendar: Calendar,
     rng: Pcg64Mcg,
     moving: usize,
     events: u64,
@@ -207,6 +193,8 @@ impl Layer {
         let n = scene.bead_count();
         let mut place_rng = Pcg64Mcg::seed_from_u64(seed ^ 0x5eed_1a7e_0000_0001);
         let pos = place_beads(n, d, big_r, &mut place_rng);
+        // One calendar owner per bead, and one for the roughness kicks.
+        let owners = pos.len() + 1;
         let n_cells = ((2.0 * big_r / d).floor() as usize).clamp(1, 4096);
         let cell_w = 2.0 * big_r / n_cells as f64;
         let mut layer = Self {
@@ -232,8 +220,8 @@ impl Layer {
             pos,
             n_cells,
             cell_w,
-            cells: vec![Vec::new(); n_cells * n_cells],
-            heap: BinaryHeap::new(),
+            cells: CellGrid::new(n_cells * n_cells),
+            calendar: Calendar::new(owners),
             rng: Pcg64Mcg::seed_from_u64(seed),
             moving: 0,
             events: 0,
@@ -250,7 +238,7 @@ impl Layer {
         for i in 0..layer.pos.len() {
             let c = layer.cell_index(layer.pos[i][0], layer.pos[i][1]);
             layer.cell_of[i] = c as u32;
-            layer.cells[c].push(i as u32);
+            layer.cells.insert(c, i as u32);
             layer.pos[i][2] = r;
         }
         if !scene.engine.sleeping {
@@ -331,11 +319,17 @@ impl Layer {
         let (window_events, per_bead_s) = self.stall_guard;
         let min_span_s = window_events as f64 / (per_bead_s * self.len().max(1) as f64);
         let (mut w_events, mut w_t) = (self.events, self.now);
-        while let Some(ev) = self.heap.peek().copied() {
+        while let Some((owner, ev)) = self.calendar.peek() {
             if ev.t > t_end {
                 break;
             }
-            self.heap.pop();
+            if owner < self.len() && self.counter[owner] != ev.ci {
+                // The bead moved on since it predicted these: all its events are stale.
+                self.stale_events += 1;
+                self.calendar.drop_owner(owner);
+                continue;
+            }
+            self.calendar.pop(owner);
             self.process(ev);
             if self.events - w_events >= window_events {
                 let span_s = ev.t - w_t;
@@ -369,7 +363,10 @@ impl Layer {
     fn stall_sample(&mut self, n: usize) -> Vec<String> {
         let mut out = Vec::with_capacity(n);
         for _ in 0..n {
-            let Some(ev) = self.heap.pop() else { break };
+            let Some((owner, ev)) = self.calendar.peek() else {
+                break;
+            };
+            self.calendar.pop(owner);
             let (i, j) = (ev.i as usize, ev.j as usize);
             let mode = |k: usize| self.mode.get(k).copied().unwrap_or(u8::MAX);
             let (zi, vi) = if i < self.len() {
@@ -645,7 +642,8 @@ impl Layer {
     fn for_neighbours(&self, x: f64, y: f64, mut f: impl FnMut(usize)) {
         let (cx, cy) = self.cell_coords(x, y);
         self.for_cells_around(cx, cy, |c| {
-            for &j in &self.cells[c] {
+            let (a, b) = self.cells.beads(c);
+            for &j in a.iter().chain(b) {
                 f(j as usize);
             }
         });
@@ -840,7 +838,7 @@ impl Layer {
     /// Rebuilds the event calendar from scratch at `now`.
     fn resync(&mut self) {
         let now = self.now;
-        self.heap.clear();
+        self.calendar.clear();
         for i in 0..self.len() {
             if self.mode[i] == ASLEEP && !self.scene.engine.sleeping {
                 self.t_loc[i] = now;
@@ -883,14 +881,18 @@ impl Layer {
         let total = self.kick_rate_max_hz * self.len() as f64;
         if total > 1e-9 {
             let u: f64 = self.rng.random_range(f64::MIN_POSITIVE..1.0);
-            self.heap.push(Event {
-                t: now - u.ln() / total,
-                i: u32::MAX,
-                j: 0,
-                ci: self.kick_gen,
-                cj: 0,
-                kind: EV_KICK,
-            });
+            let owner = self.len();
+            self.calendar.push(
+                owner,
+                Event {
+                    t: now - u.ln() / total,
+                    i: u32::MAX,
+                    j: 0,
+                    ci: self.kick_gen,
+                    cj: 0,
+                    kind: EV_KICK,
+                },
+            );
         }
     }
 
@@ -1240,10 +1242,8 @@ impl Layer {
 
     fn cross_cell(&mut self, i: usize, t: f64, new_cell: usize) {
         let old = self.cell_of[i] as usize;
-        if let Some(k) = self.cells[old].iter().position(|&b| b as usize == i) {
-            self.cells[old].swap_remove(k);
-        }
-        self.cells[new_cell].push(i as u32);
+        self.cells.remove(old, i as u32);
+        self.cells.insert(new_cell, i as u32);
         self.cell_of[i] = new_cell as u32;
         // The trajectory is unchanged: keep the other predictions, add the new neighbours.
         let n = self.n_cells;
@@ -1553,14 +1553,17 @@ impl Layer {
 
     fn push(&mut self, t: f64, i: usize, j: usize, kind: u8) {
         let cj = if kind == EV_PAIR { self.counter[j] } else { 0 };
-        self.heap.push(Event {
-            t,
-            i: i as u32,
-            j: j as u32,
-            ci: self.counter[i],
-            cj,
-            kind,
-        });
+        self.calendar.push(
+            i,
+            Event {
+                t,
+                i: i as u32,
+                j: j as u32,
+                ci: self.counter[i],
+                cj,
+                kind,
+            },
+        );
     }
 
     /// Predicts every event of awake bead `i` from time `t` (its state is at `t`).
@@ -1685,7 +1688,8 @@ impl Layer {
                 {
                     continue;
                 }
-                for &j in &self.cells[yy * n + xx] {
+                let (a, b) = self.cells.beads(yy * n + xx);
+                for &j in a.iter().chain(b) {
                     let j = j as usize;
                     if j == i || (self.mode[i] == ASLEEP && self.mode[j] == ASLEEP) {
                         continue;
@@ -1979,6 +1983,18 @@ fn quadratic_contact(dr: [f64; 3], dv: [f64; 3], d: f64) -> Option<f64> {
 }
 
 /// Random positions on a jittered hexagonal lattice inside the wall, no two closer than `d`.
+/// Interleaves the bits of `x` and `y` (16 each): the index along a Z-order curve.
+fn z_order(x: u32, y: u32) -> u32 {
+    fn spread(mut v: u32) -> u32 {
+        v &= 0xffff;
+        v = (v | (v << 8)) & 0x00ff_00ff;
+        v = (v | (v << 4)) & 0x0f0f_0f0f;
+        v = (v | (v << 2)) & 0x3333_3333;
+        (v | (v << 1)) & 0x5555_5555
+    }
+    spread(x) | (spread(y) << 1)
+}
+
 fn place_beads(n: usize, d: f64, big_r: f64, rng: &mut Pcg64Mcg) -> Vec<[f64; 3]> {
     let r = 0.5 * d;
     let mut spacing = d * 1.08;
@@ -2009,7 +2025,7 @@ fn place_beads(n: usize, d: f64, big_r: f64, rng: &mut Pcg64Mcg) -> Vec<[f64; 3]
                 let m = rng.random_range(k..sites.len());
                 sites.swap(k, m);
             }
-            return sites[..n]
+            let mut beads: Vec<[f64; 3]> = sites[..n]
                 .iter()
                 .map(|s| {
                     let rho = jitter * rng.random_range(0.0..1.0f64).sqrt();
@@ -2017,6 +2033,11 @@ fn place_beads(n: usize, d: f64, big_r: f64, rng: &mut Pcg64Mcg) -> Vec<[f64; 3]
                     [s[0] + rho * phi.cos(), s[1] + rho * phi.sin(), r]
                 })
                 .collect();
+            // Numbered along a Z-order curve, so that neighbours on the plate are neighbours in
+            // memory (the per-bead arrays are read for every neighbour of every event).
+            beads
+                .sort_by_key(|p| z_order(((p[0] + big_r) / d) as u32, ((p[1] + big_r) / d) as u32));
+            return beads;
         }
         spacing = (spacing * 0.99).max(d * 1.0001);
     }

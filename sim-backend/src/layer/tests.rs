@@ -36,13 +36,11 @@ fn heat(layer: &mut Layer, speed: f64, seed: u64) {
 
 /// Puts every bead in the cell of its position (after a test has set positions directly).
 pub(super) fn rebuild_cells(layer: &mut Layer) {
-    for c in &mut layer.cells {
-        c.clear();
-    }
+    layer.cells.clear();
     for i in 0..layer.len() {
         let c = layer.cell_index(layer.pos[i][0], layer.pos[i][1]);
         layer.cell_of[i] = c as u32;
-        layer.cells[c].push(i as u32);
+        layer.cells.insert(c, i as u32);
     }
 }
 
