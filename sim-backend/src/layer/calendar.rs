@@ -10,16 +10,45 @@
 
 use super::Event;
 
+/// Events kept in the owner's own cache line; the rare further ones (≈1 % of the beads hold
+/// five or more in the paper-scene gas, where the mean is two) go to an overflow list.
+const INLINE: usize = 4;
+/// `Event::kind` is stored in the top bits of the partner word.
+const KIND_SHIFT: u32 = 29;
+const PARTNER_MASK: u32 = (1 << KIND_SHIFT) - 1;
+
+/// An event as its owner stores it: the owner and its counter are implied.
+#[derive(Debug, Clone, Copy, Default)]
+struct Slot {
+    t: f64,
+    /// Partner (bead or cell) in the low 29 bits, kind in the top 3.
+    partner_kind: u32,
+    cj: u32,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+#[repr(C, align(64))]
+struct List {
+    slot: [Slot; INLINE],
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Head {
+    /// The owner counter (`Event::ci`) its events were predicted with.
+    generation: u32,
+    len: u32,
+    /// Index of the earliest event.
+    min_at: u32,
+}
+
 #[derive(Debug, Clone)]
 pub(super) struct Calendar {
-    /// Events of each owner, unordered (a few to a few tens).
-    lists: Vec<Vec<Event>>,
-    /// The owner counter (`Event::ci`) the events in `lists[k]` were predicted with.
-    generation: Vec<u32>,
-    /// Earliest time in `lists[k]` (+∞ if empty), one entry per tree leaf.
+    lists: Vec<List>,
+    heads: Vec<Head>,
+    /// Events past the inline ones, per owner (empty almost everywhere).
+    overflow: Vec<Vec<Slot>>,
+    /// Earliest time of each owner's events (+∞ if none), one entry per tree leaf.
     min_t: Vec<f64>,
-    /// Index of that event in `lists[k]`.
-    min_at: Vec<u32>,
     /// Tournament tree: node `m` holds the leaf (owner) with the earliest time below it; node
     /// `leaves + k` is leaf `k`; the root is node 1.
     tree: Vec<u32>,
@@ -27,6 +56,7 @@ pub(super) struct Calendar {
 }
 
 impl Calendar {
+    /// A calendar for `owners` owners (at most 2²⁹ partners, beads or cells).
     pub(super) fn new(owners: usize) -> Self {
         let leaves = owners.max(1).next_power_of_two();
         let mut tree = vec![0u32; 2 * leaves];
@@ -37,10 +67,10 @@ impl Calendar {
             tree[m] = tree[2 * m];
         }
         Self {
-            lists: vec![Vec::new(); owners],
-            generation: vec![0; owners],
+            lists: vec![List::default(); owners],
+            heads: vec![Head::default(); owners],
+            overflow: vec![Vec::new(); owners],
             min_t: vec![f64::INFINITY; leaves],
-            min_at: vec![0; leaves],
             tree,
             leaves,
         }
@@ -48,8 +78,9 @@ impl Calendar {
 
     /// Removes every event.
     pub(super) fn clear(&mut self) {
-        for l in &mut self.lists {
-            l.clear();
+        for (h, o) in self.heads.iter_mut().zip(&mut self.overflow) {
+            h.len = 0;
+            o.clear();
         }
         self.min_t.fill(f64::INFINITY);
         for m in (1..self.leaves).rev() {
@@ -57,20 +88,42 @@ impl Calendar {
         }
     }
 
+    #[inline]
+    fn slot(&self, owner: usize, at: usize) -> &Slot {
+        if at < INLINE {
+            &self.lists[owner].slot[at]
+        } else {
+            &self.overflow[owner][at - INLINE]
+        }
+    }
+
     /// Adds an event owned by `owner`; `ev.ci` is the owner's current counter. Events of an
-    /// older counter still in the list are dropped first (all stale).
+    /// older counter still held are dropped first (all stale).
     #[inline]
     pub(super) fn push(&mut self, owner: usize, ev: Event) {
-        let list = &mut self.lists[owner];
+        debug_assert!(ev.j <= PARTNER_MASK && ev.kind < 8);
         let old = self.min_t[owner];
-        if self.generation[owner] != ev.ci {
-            self.generation[owner] = ev.ci;
-            list.clear();
+        let head = &mut self.heads[owner];
+        if head.generation != ev.ci {
+            head.generation = ev.ci;
+            head.len = 0;
+            self.overflow[owner].clear();
         }
-        list.push(ev);
-        if list.len() == 1 || ev.t.total_cmp(&old).is_lt() {
+        let at = head.len as usize;
+        let slot = Slot {
+            t: ev.t,
+            partner_kind: (ev.j & PARTNER_MASK) | (u32::from(ev.kind) << KIND_SHIFT),
+            cj: ev.cj,
+        };
+        if at < INLINE {
+            self.lists[owner].slot[at] = slot;
+        } else {
+            self.overflow[owner].push(slot);
+        }
+        head.len += 1;
+        if at == 0 || ev.t.total_cmp(&old).is_lt() {
+            head.min_at = at as u32;
             self.min_t[owner] = ev.t;
-            self.min_at[owner] = (list.len() - 1) as u32;
             self.update(owner, old);
         }
     }
@@ -79,34 +132,64 @@ impl Calendar {
     #[inline]
     pub(super) fn peek(&self) -> Option<(usize, Event)> {
         let k = self.tree[1] as usize;
-        let list = self.lists.get(k)?;
-        list.get(self.min_at[k] as usize).map(|ev| (k, *ev))
+        let head = self.heads.get(k)?;
+        if head.len == 0 {
+            return None;
+        }
+        let s = self.slot(k, head.min_at as usize);
+        Some((
+            k,
+            Event {
+                t: s.t,
+                i: k as u32,
+                j: s.partner_kind & PARTNER_MASK,
+                ci: head.generation,
+                cj: s.cj,
+                kind: (s.partner_kind >> KIND_SHIFT) as u8,
+            },
+        ))
     }
 
     /// Removes `owner`'s earliest event.
     #[inline]
     pub(super) fn pop(&mut self, owner: usize) {
-        let list = &mut self.lists[owner];
-        if list.is_empty() {
+        let head = self.heads[owner];
+        let n = head.len as usize;
+        if n == 0 {
             return;
         }
-        list.swap_remove(self.min_at[owner] as usize);
-        let (mut best_t, mut best_at) = (f64::INFINITY, 0u32);
-        for (a, ev) in list.iter().enumerate() {
-            if ev.t.total_cmp(&best_t).is_lt() || a == 0 {
-                (best_t, best_at) = (ev.t, a as u32);
+        // The last event takes the removed one's place.
+        let last = *self.slot(owner, n - 1);
+        let at = head.min_at as usize;
+        if at < INLINE {
+            self.lists[owner].slot[at] = last;
+        } else {
+            self.overflow[owner][at - INLINE] = last;
+        }
+        if n > INLINE {
+            self.overflow[owner].pop();
+        }
+        let n = n - 1;
+        let (mut best_t, mut best_at) = (f64::INFINITY, 0usize);
+        for a in 0..n {
+            let t = self.slot(owner, a).t;
+            if a == 0 || t.total_cmp(&best_t).is_lt() {
+                (best_t, best_at) = (t, a);
             }
         }
+        let h = &mut self.heads[owner];
+        h.len = n as u32;
+        h.min_at = best_at as u32;
         let old = self.min_t[owner];
         self.min_t[owner] = best_t;
-        self.min_at[owner] = best_at;
         self.update(owner, old);
     }
 
     /// Drops all of `owner`'s events (its counter moved on).
     #[inline]
     pub(super) fn drop_owner(&mut self, owner: usize) {
-        self.lists[owner].clear();
+        self.heads[owner].len = 0;
+        self.overflow[owner].clear();
         let old = self.min_t[owner];
         self.min_t[owner] = f64::INFINITY;
         self.update(owner, old);
@@ -115,7 +198,7 @@ impl Calendar {
     /// Number of events held (diagnostic; O(owners)).
     #[cfg(test)]
     pub(super) fn len(&self) -> usize {
-        self.lists.iter().map(Vec::len).sum()
+        self.heads.iter().map(|h| h.len as usize).sum()
     }
 
     /// Restores the tournament after leaf `k`'s time changed from `old`. An earlier time climbs
@@ -158,14 +241,16 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
+    /// An event whose partner, partner counter and kind are derived from its time, so that a
+    /// popped event can be checked field by field.
     fn ev(t: f64, i: u32, ci: u32) -> Event {
         Event {
             t,
             i,
-            j: 0,
+            j: (t.to_bits() >> 20) as u32 & PARTNER_MASK,
             ci,
-            cj: 0,
-            kind: 0,
+            cj: t.to_bits() as u32,
+            kind: (t.to_bits() >> 8) as u8 & 7,
         }
     }
 
@@ -196,6 +281,12 @@ mod tests {
                                 .map(|x| x.0)
                                 .fold(f64::INFINITY, f64::min);
                             prop_assert_eq!(e.t, earliest);
+                            let pushed_gen = reference[k].iter().find(|x| x.0 == e.t).unwrap().1;
+                            let want = ev(e.t, k as u32, pushed_gen);
+                            prop_assert_eq!(
+                                (e.i, e.j, e.ci, e.cj, e.kind),
+                                (want.i, want.j, want.ci, want.cj, want.kind)
+                            );
                             cal.pop(k);
                             let r = &mut reference[k];
                             let at = r.iter().position(|x| x.0 == e.t).unwrap();

@@ -66,6 +66,20 @@ const MIN_HOP_PERIODS: f64 = 1e-2;
 /// 80 Hz is 1.25 µs: 0.1 m/s covers 1e-4 d in it).
 const JAM_PERIODS: f64 = 1e-4;
 
+/// What a pair prediction reads of a bead, in one cache line.
+#[derive(Debug, Clone, Copy)]
+#[repr(C, align(64))]
+struct Kin {
+    /// Position and velocity at the bead's local time `t_loc`; a bead on the plate has
+    /// z = r + s(x)·z_p(t) and v_z = s(x)·v_p(t) implied.
+    pos: [f64; 3],
+    vel: [f64; 3],
+    t_loc: f64,
+    /// Time of the bead's next own trajectory change (plate impact, take-off, rolling update):
+    /// nothing is predicted beyond it, since the bead re-predicts everything there.
+    horizon: f64,
+}
+
 /// A predicted event; `ci` (`cj`) is bead `i`'s (`j`'s) counter when it was predicted.
 #[derive(Debug, Clone, Copy)]
 struct Event {
@@ -138,11 +152,9 @@ pub struct Layer {
     /// Fundamental (f, Γ) last set by `set_drive` (Γ = 0 when off).
     drive_setting: (f64, f64),
     now: f64,
-    // Per-bead state (struct of arrays). Position/velocity hold at the bead's local time; a bead
-    // on the plate has z = r + s(x)·z_p(t) and v_z = s(x)·v_p(t) implied.
-    pos: Vec<[f64; 3]>,
-    vel: Vec<[f64; 3]>,
-    t_loc: Vec<f64>,
+    // Per-bead state (struct of arrays, but for the kinematics every pair prediction reads,
+    // which share one cache line per bead in `kin`).
+    kin: Vec<Kin>,
     mode: Vec<u8>,
     counter: Vec<u32>,
     cell_of: Vec<u32>,
@@ -153,9 +165,6 @@ pub struct Layer {
     /// (see `plate_impact`).
     chatter_exit: Vec<f64>,
     roll_t: Vec<f64>,
-    /// Time of the bead's next own trajectory change (plate impact, take-off, rolling update):
-    /// nothing is predicted beyond it, since the bead re-predicts everything there.
-    horizon: Vec<f64>,
     /// After a take-off, the plate cannot be met before this time (see `takeoff`).
     search_from: Vec<f64>,
     // Cell grid.
@@ -206,8 +215,15 @@ impl Layer {
             drive: Drive::still(),
             drive_setting: (scene.quench.freq_hz, 0.0),
             now: 0.0,
-            vel: vec![[0.0; 3]; pos.len()],
-            t_loc: vec![0.0; pos.len()],
+            kin: pos
+                .iter()
+                .map(|&pos| Kin {
+                    pos,
+                    vel: [0.0; 3],
+                    t_loc: 0.0,
+                    horizon: f64::INFINITY,
+                })
+                .collect(),
             mode: vec![ASLEEP; pos.len()],
             counter: vec![0; pos.len()],
             cell_of: vec![0; pos.len()],
@@ -215,9 +231,7 @@ impl Layer {
             last_partner: vec![u32::MAX; pos.len()],
             chatter_exit: vec![f64::NAN; pos.len()],
             roll_t: vec![0.0; pos.len()],
-            horizon: vec![f64::INFINITY; pos.len()],
             search_from: vec![f64::NEG_INFINITY; pos.len()],
-            pos,
             n_cells,
             cell_w,
             cells: CellGrid::new(n_cells * n_cells),
@@ -235,11 +249,11 @@ impl Layer {
             stall: None,
             scratch_pairs: Vec::new(),
         };
-        for i in 0..layer.pos.len() {
-            let c = layer.cell_index(layer.pos[i][0], layer.pos[i][1]);
+        for i in 0..layer.kin.len() {
+            let c = layer.cell_index(layer.kin[i].pos[0], layer.kin[i].pos[1]);
             layer.cell_of[i] = c as u32;
             layer.cells.insert(c, i as u32);
-            layer.pos[i][2] = r;
+            layer.kin[i].pos[2] = r;
         }
         if !scene.engine.sleeping {
             layer.resync();
@@ -370,7 +384,7 @@ impl Layer {
             let (i, j) = (ev.i as usize, ev.j as usize);
             let mode = |k: usize| self.mode.get(k).copied().unwrap_or(u8::MAX);
             let (zi, vi) = if i < self.len() {
-                (self.pos[i], self.vel[i])
+                (self.kin[i].pos, self.kin[i].vel)
             } else {
                 ([f64::NAN; 3], [f64::NAN; 3])
             };
@@ -447,7 +461,7 @@ impl Layer {
         let now = self.now;
         let mut best = None;
         let mut best_d2 = f64::INFINITY;
-        for i in 0..self.pos.len() {
+        for i in 0..self.kin.len() {
             let p = self.pos_at(i, now);
             let d2 = (p[0] - x).powi(2) + (p[1] - y).powi(2);
             if d2 < best_d2 {
@@ -465,10 +479,10 @@ impl Layer {
 
     /// Number of beads.
     pub fn len(&self) -> usize {
-        self.pos.len()
+        self.kin.len()
     }
     pub fn is_empty(&self) -> bool {
-        self.pos.is_empty()
+        self.kin.is_empty()
     }
     /// Beads that are not asleep.
     pub fn moving_count(&self) -> usize {
@@ -478,7 +492,7 @@ impl Layer {
     /// surface (m). Computed on first call after each change.
     pub fn positions_m(&self) -> &[[f64; 3]] {
         self.positions_cache.get_or_init(|| {
-            (0..self.pos.len())
+            (0..self.kin.len())
                 .map(|i| self.pos_at(i, self.now))
                 .collect()
         })
@@ -662,9 +676,9 @@ impl Layer {
     /// Position of bead `i` at time `t` (≥ its local time), without changing it.
     #[inline]
     fn pos_at(&self, i: usize, t: f64) -> [f64; 3] {
-        let p = self.pos[i];
-        let v = self.vel[i];
-        let tau = t - self.t_loc[i];
+        let p = self.kin[i].pos;
+        let v = self.kin[i].vel;
+        let tau = t - self.kin[i].t_loc;
         match self.mode[i] {
             FREE => [
                 p[0] + v[0] * tau,
@@ -685,17 +699,17 @@ impl Layer {
 
     #[inline]
     fn vel_at(&self, i: usize, t: f64) -> [f64; 3] {
-        let v = self.vel[i];
+        let v = self.kin[i].vel;
         match self.mode[i] {
-            FREE => [v[0], v[1], v[2] - G * (t - self.t_loc[i])],
+            FREE => [v[0], v[1], v[2] - G * (t - self.kin[i].t_loc)],
             RIDING => {
                 let (zp, vp) = self.drive.zv(t);
-                let x = self.pos[i][0] + v[0] * (t - self.t_loc[i]);
+                let x = self.kin[i].pos[0] + v[0] * (t - self.kin[i].t_loc);
                 [v[0], v[1], self.surface_vz(x, v[0], zp, vp)]
             }
             _ => {
                 let (_, vp) = self.drive.zv(t);
-                [0.0, 0.0, self.rock(self.pos[i][0]) * vp]
+                [0.0, 0.0, self.rock(self.kin[i].pos[0]) * vp]
             }
         }
     }
@@ -714,14 +728,14 @@ impl Layer {
         if self.mode[i] == FREE {
             let p = self.pos_at(i, t);
             let v = self.vel_at(i, t);
-            self.pos[i] = p;
-            self.vel[i] = v;
+            self.kin[i].pos = p;
+            self.kin[i].vel = v;
         } else if self.mode[i] == RIDING {
-            let tau = t - self.t_loc[i];
-            self.pos[i][0] += self.vel[i][0] * tau;
-            self.pos[i][1] += self.vel[i][1] * tau;
+            let tau = t - self.kin[i].t_loc;
+            self.kin[i].pos[0] += self.kin[i].vel[0] * tau;
+            self.kin[i].pos[1] += self.kin[i].vel[1] * tau;
         }
-        self.t_loc[i] = t;
+        self.kin[i].t_loc = t;
     }
 
     /// Rolling resistance of a riding bead: the constant deceleration accrued since the last
@@ -730,7 +744,7 @@ impl Layer {
         let mu = self.scene.materials.rolling_resistance_g * G;
         let dv = mu * (t - self.roll_t[i]).max(0.0);
         self.roll_t[i] = t;
-        let v = &mut self.vel[i];
+        let v = &mut self.kin[i].vel;
         let sp = v[0].hypot(v[1]);
         // A bead that would stop within a nanosecond stops now (the stop time is computed in
         // floating point and may land a rounding short of it).
@@ -750,7 +764,7 @@ impl Layer {
     fn rolls_to_rest(&self, i: usize) -> bool {
         let mu = self.scene.materials.rolling_resistance_g * G;
         let window = MIN_HOP_PERIODS * self.drive.period_s();
-        self.vel[i][0].hypot(self.vel[i][1]) <= mu * window
+        self.kin[i].vel[0].hypot(self.kin[i].vel[1]) <= mu * window
     }
 
     /// True if a bead riding at rest at `x` can never be lifted by the plate alone, or only by
@@ -764,26 +778,26 @@ impl Layer {
     fn can_sleep(&self, i: usize) -> bool {
         self.scene.engine.sleeping
             && self.mode[i] == RIDING
-            && self.vel[i][0] == 0.0
-            && self.vel[i][1] == 0.0
-            && self.plate_holds(self.pos[i][0])
+            && self.kin[i].vel[0] == 0.0
+            && self.kin[i].vel[1] == 0.0
+            && self.plate_holds(self.kin[i].pos[0])
     }
 
     fn wake(&mut self, i: usize) {
         if self.mode[i] == ASLEEP {
             self.mode[i] = RIDING;
             self.moving += 1;
-            self.roll_t[i] = self.t_loc[i];
-            self.vel[i] = [0.0; 3];
+            self.roll_t[i] = self.kin[i].t_loc;
+            self.kin[i].vel = [0.0; 3];
         }
     }
 
     fn fall_asleep(&mut self, i: usize, t: f64) {
         self.mode[i] = ASLEEP;
         self.moving -= 1;
-        self.vel[i] = [0.0; 3];
-        self.t_loc[i] = t;
-        self.horizon[i] = f64::INFINITY;
+        self.kin[i].vel = [0.0; 3];
+        self.kin[i].t_loc = t;
+        self.kin[i].horizon = f64::INFINITY;
         self.counter[i] = self.counter[i].wrapping_add(1);
         // Moving neighbours must learn about the now static bead.
         self.predict_pairs(i, t, None);
@@ -813,21 +827,21 @@ impl Layer {
         let (zp, vp) = self.drive.zv(now);
         for i in 0..self.len() {
             if self.mode[i] == FREE {
-                let s = self.rock(self.pos[i][0]);
+                let s = self.rock(self.kin[i].pos[0]);
                 let floor = self.radius_m + s * zp;
-                if self.pos[i][2] < floor {
-                    self.pos[i][2] = floor;
-                    self.vel[i][2] = self.vel[i][2].max(s * vp);
+                if self.kin[i].pos[2] < floor {
+                    self.kin[i].pos[2] = floor;
+                    self.kin[i].vel[2] = self.kin[i].vel[2].max(s * vp);
                 }
-            } else if self.mode[i] == ASLEEP && !self.plate_holds(self.pos[i][0]) {
-                self.t_loc[i] = now;
+            } else if self.mode[i] == ASLEEP && !self.plate_holds(self.kin[i].pos[0]) {
+                self.kin[i].t_loc = now;
                 self.wake(i);
             }
         }
         if !self.scene.engine.sleeping {
             for i in 0..self.len() {
                 if self.mode[i] == ASLEEP {
-                    self.t_loc[i] = now;
+                    self.kin[i].t_loc = now;
                     self.wake(i);
                 }
             }
@@ -841,7 +855,7 @@ impl Layer {
         self.calendar.clear();
         for i in 0..self.len() {
             if self.mode[i] == ASLEEP && !self.scene.engine.sleeping {
-                self.t_loc[i] = now;
+                self.kin[i].t_loc = now;
                 self.wake(i);
             }
             if self.mode[i] != ASLEEP {
@@ -906,7 +920,7 @@ impl Layer {
         let i = self.rng.random_range(0..n);
         let accept: f64 = self.rng.random_range(0.0..1.0);
         if self.mode[i] == FREE
-            || accept * self.kick_rate_max_hz >= self.kick_rate_hz(self.pos[i][0])
+            || accept * self.kick_rate_max_hz >= self.kick_rate_hz(self.kin[i].pos[0])
         {
             return;
         }
@@ -921,7 +935,7 @@ impl Layer {
     /// Gives bead `i` an upward speed `up` relative to the plate and adds `horizontal`.
     fn kick(&mut self, i: usize, t: f64, up: f64, horizontal: [f64; 2]) {
         if self.mode[i] == ASLEEP {
-            self.t_loc[i] = t;
+            self.kin[i].t_loc = t;
             self.wake(i);
         }
         self.sync(i, t);
@@ -929,14 +943,14 @@ impl Layer {
             self.apply_roll(i, t);
             let p = self.pos_at(i, t);
             let v = self.vel_at(i, t);
-            self.pos[i] = p;
-            self.vel[i] = [v[0], v[1], v[2] + up];
+            self.kin[i].pos = p;
+            self.kin[i].vel = [v[0], v[1], v[2] + up];
             self.mode[i] = FREE;
         } else {
-            self.vel[i][2] += up;
+            self.kin[i].vel[2] += up;
         }
-        self.vel[i][0] += horizontal[0];
-        self.vel[i][1] += horizontal[1];
+        self.kin[i].vel[0] += horizontal[0];
+        self.kin[i].vel[1] += horizontal[1];
         self.search_from[i] = f64::NEG_INFINITY;
         self.chatter_exit[i] = f64::NAN;
         self.counter[i] = self.counter[i].wrapping_add(1);
@@ -1002,19 +1016,19 @@ impl Layer {
     /// remaining chatter sequence is negligibly short.
     fn plate_impact(&mut self, i: usize, t: f64) {
         self.sync(i, t);
-        let s = self.rock(self.pos[i][0]);
+        let s = self.rock(self.kin[i].pos[0]);
         let (zp, vp, ap) = self.drive.zva(t);
-        let vpl = self.surface_vz(self.pos[i][0], self.vel[i][0], zp, vp);
+        let vpl = self.surface_vz(self.kin[i].pos[0], self.kin[i].vel[0], zp, vp);
         let (zpl, apl) = (s * zp, s * ap);
         let alpha = self.scene.materials.alpha_plate;
         let kt = self.scene.materials.plate_tangential_restitution;
-        let u_in = self.vel[i][2] - vpl;
+        let u_in = self.kin[i].vel[2] - vpl;
         let tilt = self.scene.roughness.tilt_rad;
         let mut u_out = if u_in < 0.0 && tilt > 0.0 {
             self.rough_impact(i, u_in, alpha, tilt)
         } else if u_in < 0.0 {
-            self.vel[i][0] *= kt;
-            self.vel[i][1] *= kt;
+            self.kin[i].vel[0] *= kt;
+            self.kin[i].vel[1] *= kt;
             -alpha * u_in
         } else {
             u_in
@@ -1024,9 +1038,9 @@ impl Layer {
             u_out = self.chatter_exit[i];
             self.chatter_exit[i] = f64::NAN;
         }
-        self.pos[i][2] = self.radius_m + zpl;
+        self.kin[i].pos[2] = self.radius_m + zpl;
         self.search_from[i] = f64::NEG_INFINITY;
-        if self.locks(u_out, apl, alpha, self.vel[i][0]) {
+        if self.locks(u_out, apl, alpha, self.kin[i].vel[0]) {
             self.mode[i] = RIDING;
             self.roll_t[i] = t;
         } else {
@@ -1060,18 +1074,18 @@ impl Layer {
                     2.0 * u_out * k / hold
                 };
                 let kt_rest = kt.powf(k - 1.0);
-                self.vel[i][0] *= kt_rest;
-                self.vel[i][1] *= kt_rest;
+                self.kin[i].vel[0] *= kt_rest;
+                self.kin[i].vel[1] *= kt_rest;
                 self.chatter_exit[i] = u_out * ak;
                 u_out = 0.5 * hold * span;
             }
-            self.vel[i][2] = vpl + u_out;
+            self.kin[i].vel[2] = vpl + u_out;
             if G + apl <= 1e-6 {
                 // The plate falls away faster than g: the gap (h = 0, h' = u_out > 0, h'' =
                 // −g − a_p ≥ 0) can only open until the plate's acceleration is back above −g.
                 // Searching before that finds round-off roots ~1e-10 s apart, for ever (a stall
                 // seen in a 40 Hz scan: a bead wedged at the wall during a 2 g quench).
-                self.search_from[i] = self.plate_release_end(self.pos[i][0], t);
+                self.search_from[i] = self.plate_release_end(self.kin[i].pos[0], t);
             }
         }
         self.bump_and_predict(i, t);
@@ -1134,16 +1148,16 @@ impl Layer {
         let ty: f64 = tilt * Distribution::<f64>::sample(&StandardNormal, &mut self.rng);
         let norm = (1.0 + tx * tx + ty * ty).sqrt();
         let n = [tx / norm, ty / norm, 1.0 / norm];
-        let u = [self.vel[i][0], self.vel[i][1], u_in];
+        let u = [self.kin[i].vel[0], self.kin[i].vel[1], u_in];
         let un = u[0] * n[0] + u[1] * n[1] + u[2] * n[2];
         if un >= 0.0 {
-            self.vel[i][0] *= kt;
-            self.vel[i][1] *= kt;
+            self.kin[i].vel[0] *= kt;
+            self.kin[i].vel[1] *= kt;
             return -alpha * u_in;
         }
         let out: [f64; 3] = std::array::from_fn(|k| kt * (u[k] - un * n[k]) - alpha * un * n[k]);
-        self.vel[i][0] = out[0];
-        self.vel[i][1] = out[1];
+        self.kin[i].vel[0] = out[0];
+        self.kin[i].vel[1] = out[1];
         // The vertical rebound keeps the flat law: the tilt only scatters sideways, so the
         // vertical dynamics (locking, chatter, the guaranteed root searches) are the flat plate's.
         -alpha * u_in
@@ -1186,8 +1200,8 @@ impl Layer {
         self.apply_roll(i, t);
         let p = self.pos_at(i, t);
         let v = self.vel_at(i, t);
-        self.pos[i] = p;
-        self.vel[i] = v;
+        self.kin[i].pos = p;
+        self.kin[i].vel = v;
         self.mode[i] = FREE;
         self.search_from[i] = self.plate_release_end(p[0], t);
         self.counter[i] = self.counter[i].wrapping_add(1);
@@ -1199,11 +1213,11 @@ impl Layer {
         if self.mode[i] == RIDING {
             self.apply_roll(i, t);
         }
-        let p = self.pos[i];
+        let p = self.kin[i].pos;
         let rr = p[0].hypot(p[1]);
         if rr > 0.0 {
             let n = [p[0] / rr, p[1] / rr];
-            let v = self.vel[i];
+            let v = self.kin[i].vel;
             let vn = v[0] * n[0] + v[1] * n[1];
             if vn > 0.0 {
                 // Leave inward at α·vn, but never slower than the floor: a bead sliding along
@@ -1217,16 +1231,16 @@ impl Layer {
                 let floor =
                     (window * vt2 / (2.0 * self.wall_radius_m)).max(SEPARATION_FLOOR_M_PER_S);
                 let k = vn + (self.scene.materials.alpha_wall * vn).max(floor);
-                self.vel[i][0] -= k * n[0];
-                self.vel[i][1] -= k * n[1];
+                self.kin[i].vel[0] -= k * n[0];
+                self.kin[i].vel[1] -= k * n[1];
             }
             if self.mode[i] == RIDING && self.rolls_to_rest(i) {
-                self.vel[i] = [0.0; 3]; // see `rolls_to_rest`
+                self.kin[i].vel = [0.0; 3]; // see `rolls_to_rest`
             }
             if rr > self.wall_radius_m {
                 let f = self.wall_radius_m / rr;
-                self.pos[i][0] *= f;
-                self.pos[i][1] *= f;
+                self.kin[i].pos[0] *= f;
+                self.kin[i].pos[1] *= f;
             }
         }
         self.bump_and_predict(i, t);
@@ -1259,7 +1273,7 @@ impl Layer {
     fn collide(&mut self, i: usize, j: usize, t: f64) {
         for k in [i, j] {
             if self.mode[k] == ASLEEP {
-                self.t_loc[k] = t;
+                self.kin[k].t_loc = t;
                 self.wake(k);
             }
             self.sync(k, t);
@@ -1383,14 +1397,14 @@ impl Layer {
                 // Not pushed down (see above): it stays on the plate or leaves it upward.
                 let u_out = (v[2] - vpl).max(0.0);
                 if self.locks(u_out, apl, self.scene.materials.alpha_plate, v[0]) {
-                    self.vel[b] = [v[0], v[1], 0.0];
+                    self.kin[b].vel = [v[0], v[1], 0.0];
                 } else {
                     self.mode[b] = FREE;
-                    self.pos[b] = p;
-                    self.vel[b] = [v[0], v[1], vpl + u_out];
+                    self.kin[b].pos = p;
+                    self.kin[b].vel = [v[0], v[1], vpl + u_out];
                 }
             } else {
-                self.vel[b] = v;
+                self.kin[b].vel = v;
             }
         }
         if jammed {
@@ -1409,11 +1423,11 @@ impl Layer {
             // session-2 scans; `stall_tests`).
             for (idx, &b) in [i, j].iter().enumerate() {
                 if self.mode[b] == FREE {
-                    self.pos[b] = if idx == 0 { pi } else { pj };
+                    self.kin[b].pos = if idx == 0 { pi } else { pj };
                     self.mode[b] = RIDING;
                     self.roll_t[b] = t;
                 }
-                self.vel[b] = [0.0; 3];
+                self.kin[b].vel = [0.0; 3];
             }
         } else {
             if on_plate[0] != on_plate[1] && len > 0.0 {
@@ -1435,8 +1449,8 @@ impl Layer {
                 // beads passes floor-level speeds (SEPARATION_FLOOR_M_PER_S) around at ever
                 // shorter intervals — millions of events before rolling resistance has stopped
                 // them all.
-                self.vel[i] = [0.0; 3];
-                self.vel[j] = [0.0; 3];
+                self.kin[i].vel = [0.0; 3];
+                self.kin[j].vel = [0.0; 3];
             }
         }
         self.bump_and_predict(i, t);
@@ -1469,7 +1483,9 @@ impl Layer {
             // |n_z| = 1 assumed, a free bead wedged at plate level between riding neighbours
             // (n nearly horizontal) got ~0.7 mm/s sideways at every contact (140 Hz) and
             // bounced between them and the wall ~1e-10 s per event (a scan stall, session 3).
-            let s = self.rock(self.pos[i][0]).max(self.rock(self.pos[j][0]));
+            let s = self
+                .rock(self.kin[i].pos[0])
+                .max(self.rock(self.kin[j].pos[0]));
             (0.5 * (G + s * self.drive.a_max) * n[2].abs() * stack_window)
                 .max(SEPARATION_FLOOR_M_PER_S)
         } else {
@@ -1487,7 +1503,7 @@ impl Layer {
         } else {
             return; // both still on the plate: the contact is left horizontally by the rounds
         };
-        for (v, nk) in self.vel[b].iter_mut().zip(n) {
+        for (v, nk) in self.kin[b].vel.iter_mut().zip(n) {
             *v += sign * extra * nk;
         }
     }
@@ -1546,7 +1562,7 @@ impl Layer {
         let vh = separating_velocity([v[0], v[1]], normals);
         let hop = 0.5 * (G + rock * self.drive.a_max) * stack_window;
         let u = (v[2] - support_vz).max(hop);
-        self.vel[f] = [vh[0], vh[1], support_vz + u];
+        self.kin[f].vel = [vh[0], vh[1], support_vz + u];
     }
 
     // ----- prediction -------------------------------------------------------------------------
@@ -1576,9 +1592,9 @@ impl Layer {
             horizon = tp;
             own = Some((tp, if exact { EV_PLATE } else { EV_PLATE_CHECK }));
         } else {
-            let sp = self.vel[i][0].hypot(self.vel[i][1]);
+            let sp = self.kin[i].vel[0].hypot(self.kin[i].vel[1]);
             let period = self.drive.period_s();
-            if !self.plate_holds(self.pos[i][0]) {
+            if !self.plate_holds(self.kin[i].pos[0]) {
                 match self.next_takeoff(i, t) {
                     Some(tt) => {
                         horizon = tt;
@@ -1607,7 +1623,7 @@ impl Layer {
                 own = Some((horizon, EV_ROLL));
             }
         }
-        self.horizon[i] = horizon;
+        self.kin[i].horizon = horizon;
         if let Some((tt, kind)) = own {
             self.push(tt, i, i, kind);
         }
@@ -1623,7 +1639,7 @@ impl Layer {
 
     fn wall_time(&self, i: usize, t: f64) -> Option<f64> {
         let p = self.pos_at(i, t);
-        let v = self.vel[i];
+        let v = self.kin[i].vel;
         let a = v[0] * v[0] + v[1] * v[1];
         if a == 0.0 {
             return None;
@@ -1650,7 +1666,7 @@ impl Layer {
 
     fn predict_cell(&mut self, i: usize, t: f64) {
         let p = self.pos_at(i, t);
-        let v = self.vel[i];
+        let v = self.kin[i].vel;
         let n = self.n_cells;
         let c = self.cell_of[i] as usize;
         let (cx, cy) = (c % n, c / n);
@@ -1667,7 +1683,7 @@ impl Layer {
             best = best.min_by_time(((edge(cy) - p[1]) / v[1], c - n));
         }
         let tc = t + best.0.max(0.0);
-        if best.0.is_finite() && tc < self.horizon[i] {
+        if best.0.is_finite() && tc < self.kin[i].horizon {
             self.push(tc, i, best.1, EV_CELL);
         }
     }
@@ -1708,7 +1724,7 @@ impl Layer {
 
     /// Time of the next contact of beads `i` and `j` after `t`, if before both horizons.
     fn pair_time(&self, i: usize, j: usize, t: f64) -> Option<f64> {
-        let limit = self.horizon[i].min(self.horizon[j]);
+        let limit = self.kin[i].horizon.min(self.kin[j].horizon);
         let (pi, pj) = (self.pos_at(i, t), self.pos_at(j, t));
         let (vi, vj) = (self.vel_at(i, t), self.vel_at(j, t));
         let d = self.diameter_m;
@@ -1762,7 +1778,7 @@ impl Layer {
         // The riding partner's amplitude factor follows its x: s(τ) = s0 + ds·τ.
         let pq = self.pos_at(q, t);
         let s0 = self.rock(pq[0]);
-        let ds = self.scene.plate.rocking * self.vel[q][0] / self.plate_radius_m;
+        let ds = self.scene.plate.rocking * self.kin[q].vel[0] / self.plate_radius_m;
         let s = 1.0 + self.scene.plate.rocking.abs(); // bound on s (|x| ≤ R)
         let r = self.radius_m;
         let drive = &self.drive;
@@ -1812,9 +1828,9 @@ impl Layer {
     /// then). Three in four flights predicted in a gas end in a collision before that (a
     /// collision re-predicts the bead), so most searches are never needed.
     fn next_plate_contact(&self, i: usize, t: f64) -> (f64, bool) {
-        let p = self.pos[i];
-        let v = self.vel[i];
-        let tau0 = t - self.t_loc[i];
+        let p = self.kin[i].pos;
+        let v = self.kin[i].vel;
+        let tau0 = t - self.kin[i].t_loc;
         let z0 = p[2] + v[2] * tau0 - 0.5 * G * tau0 * tau0;
         let vz0 = v[2] - G * tau0;
         // The local amplitude factor s = 1 + rocking·x/R changes along the flight: s(τ) =

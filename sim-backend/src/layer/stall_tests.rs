@@ -41,9 +41,9 @@ fn layer_from_beads(
     l.now = t;
     for (i, b) in beads.iter().enumerate() {
         l.mode[i] = b.mode;
-        l.pos[i] = b.pos;
-        l.vel[i] = b.vel;
-        l.t_loc[i] = b.t_loc;
+        l.kin[i].pos = b.pos;
+        l.kin[i].vel = b.vel;
+        l.kin[i].t_loc = b.t_loc;
         l.last_coll[i] = b.last_coll;
         l.last_partner[i] = b.last_partner;
         l.chatter_exit[i] = b.chatter_exit;
@@ -429,21 +429,21 @@ fn free_bead_at_plate_level_is_not_pushed_sideways_by_the_stacking_floor() {
     let d = l.diameter_m;
     let (x0, y0) = (-0.02, 0.0);
     for k in 0..2 {
-        l.t_loc[k] = t;
+        l.kin[k].t_loc = t;
         l.roll_t[k] = t;
         if l.mode[k] == ASLEEP {
             l.moving += 1;
         }
     }
     l.mode[0] = RIDING;
-    l.pos[0] = [x0, y0, 0.0];
-    l.vel[0] = [0.0; 3];
+    l.kin[0].pos = [x0, y0, 0.0];
+    l.kin[0].vel = [0.0; 3];
     l.mode[1] = FREE;
     let x1 = x0 + d;
     let (zp, vp) = l.drive.zv(t);
     let approach = 1e-4;
-    l.pos[1] = [x1, y0, l.radius_m + l.rock(x1) * zp];
-    l.vel[1] = [-approach, 0.0, l.surface_vz(x1, -approach, zp, vp)];
+    l.kin[1].pos = [x1, y0, l.radius_m + l.rock(x1) * zp];
+    l.kin[1].vel = [-approach, 0.0, l.surface_vz(x1, -approach, zp, vp)];
     // A repeat for the free bead (within the stacking window), but not a jam.
     l.last_coll[1] = t - 1e-7;
     rebuild_cells(&mut l);
@@ -480,9 +480,9 @@ fn free_bead_over_asleep_ones(
     for (k, q) in supports.iter().enumerate() {
         let b = k + 1;
         l.mode[b] = ASLEEP;
-        l.pos[b] = [cx + q[0], cy + q[1], r];
-        l.vel[b] = [0.0; 3];
-        l.t_loc[b] = t0;
+        l.kin[b].pos = [cx + q[0], cy + q[1], r];
+        l.kin[b].vel = [0.0; 3];
+        l.kin[b].t_loc = t0;
     }
     let (x, y) = (cx + free_xy[0], cy + free_xy[1]);
     let touch = supports
@@ -493,9 +493,9 @@ fn free_bead_over_asleep_ones(
         })
         .fold(f64::NEG_INFINITY, f64::max);
     l.mode[0] = FREE;
-    l.pos[0] = [x, y, touch + lift_m];
-    l.vel[0] = [v_h[0], v_h[1], l.surface_vz(x, v_h[0], zp, vp)];
-    l.t_loc[0] = t0;
+    l.kin[0].pos = [x, y, touch + lift_m];
+    l.kin[0].vel = [v_h[0], v_h[1], l.surface_vz(x, v_h[0], zp, vp)];
+    l.kin[0].t_loc = t0;
     l.moving = 1;
     rebuild_cells(&mut l);
     l.resync();

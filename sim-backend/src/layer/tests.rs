@@ -38,7 +38,7 @@ fn heat(layer: &mut Layer, speed: f64, seed: u64) {
 pub(super) fn rebuild_cells(layer: &mut Layer) {
     layer.cells.clear();
     for i in 0..layer.len() {
-        let c = layer.cell_index(layer.pos[i][0], layer.pos[i][1]);
+        let c = layer.cell_index(layer.kin[i].pos[0], layer.kin[i].pos[1]);
         layer.cell_of[i] = c as u32;
         layer.cells.insert(c, i as u32);
     }
@@ -82,10 +82,10 @@ fn pair_collision_conserves_momentum_and_dissipates_as_alpha_says() {
     let d = layer.diameter_m;
     layer.mode = vec![FREE, FREE];
     layer.moving = 2;
-    layer.pos[0] = [-2.0 * d, 0.0, 0.02];
-    layer.pos[1] = [2.0 * d, 0.3 * d, 0.02];
-    layer.vel[0] = [0.5, 0.0, 0.0];
-    layer.vel[1] = [-0.5, 0.0, 0.0];
+    layer.kin[0].pos = [-2.0 * d, 0.0, 0.02];
+    layer.kin[1].pos = [2.0 * d, 0.3 * d, 0.02];
+    layer.kin[0].vel = [0.5, 0.0, 0.0];
+    layer.kin[1].vel = [-0.5, 0.0, 0.0];
     rebuild_cells(&mut layer);
     layer.resync();
     // Momentum and normal velocity before and after, a few ms later (no plate contact yet:
@@ -208,11 +208,12 @@ fn wall_time_survives_tiny_speeds() {
     layer.mode = vec![FREE, FREE];
     layer.moving = 2;
     let t = 0.1;
-    layer.t_loc = vec![t, t];
+    layer.kin[0].t_loc = t;
+    layer.kin[1].t_loc = t;
     let rw = layer.wall_radius_m;
     for (k, v) in [1e-160, 1e-155, 1e-100, 1e-20].into_iter().enumerate() {
-        layer.pos[0] = [0.8 * rw, 0.0, 0.01];
-        layer.vel[0] = [v, 0.02 * v, 0.0];
+        layer.kin[0].pos = [0.8 * rw, 0.0, 0.01];
+        layer.kin[0].vel = [v, 0.02 * v, 0.0];
         if let Some(tw) = layer.wall_time(0, t) {
             assert!(tw >= t, "case {k}: wall time {tw} before now {t}");
         }

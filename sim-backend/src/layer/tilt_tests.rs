@@ -23,11 +23,11 @@ fn tilted_impact_scatters_sideways_with_the_small_angle_rms() {
     let n = 20_000;
     let (mut sx, mut sy, mut sxx, mut syy) = (0.0, 0.0, 0.0, 0.0);
     for _ in 0..n {
-        layer.vel[0] = [0.0, 0.0, -u];
+        layer.kin[0].vel = [0.0, 0.0, -u];
         let up = layer.rough_impact(0, -u, alpha, theta);
         // The vertical rebound is the flat law's.
         assert_eq!(up, alpha * u);
-        let [vx, vy, _] = layer.vel[0];
+        let [vx, vy, _] = layer.kin[0].vel;
         sx += vx;
         sy += vy;
         sxx += vx * vx;
