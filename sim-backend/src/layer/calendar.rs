@@ -17,6 +17,16 @@ const INLINE: usize = 4;
 const KIND_SHIFT: u32 = 29;
 const PARTNER_MASK: u32 = (1 << KIND_SHIFT) - 1;
 
+/// The key of an empty leaf (+∞).
+const NEVER: i64 = order_key(f64::INFINITY);
+
+/// A time as an integer with the order of `f64::total_cmp` (the same transform).
+#[inline]
+const fn order_key(t: f64) -> i64 {
+    let b = t.to_bits() as i64;
+    b ^ (((b >> 63) as u64) >> 1) as i64
+}
+
 /// An event as its owner stores it: the owner and its counter are implied.
 #[derive(Debug, Clone, Copy, Default)]
 struct Slot {
@@ -47,8 +57,9 @@ pub(super) struct Calendar {
     heads: Vec<Head>,
     /// Events past the inline ones, per owner (empty almost everywhere).
     overflow: Vec<Vec<Slot>>,
-    /// Earliest time of each owner's events (+∞ if none), one entry per tree leaf.
-    min_t: Vec<f64>,
+    /// Earliest time of each owner's events (+∞ if none) as an [`order_key`], one entry per tree
+    /// leaf: integer compares let the tournament select without branches.
+    min_t: Vec<i64>,
     /// Tournament tree: node `m` holds the leaf (owner) with the earliest time below it; node
     /// `leaves + k` is leaf `k`; the root is node 1.
     tree: Vec<u32>,
@@ -70,7 +81,7 @@ impl Calendar {
             lists: vec![List::default(); owners],
             heads: vec![Head::default(); owners],
             overflow: vec![Vec::new(); owners],
-            min_t: vec![f64::INFINITY; leaves],
+            min_t: vec![NEVER; leaves],
             tree,
             leaves,
         }
@@ -82,7 +93,7 @@ impl Calendar {
             h.len = 0;
             o.clear();
         }
-        self.min_t.fill(f64::INFINITY);
+        self.min_t.fill(NEVER);
         for m in (1..self.leaves).rev() {
             self.tree[m] = self.tree[2 * m];
         }
@@ -121,9 +132,10 @@ impl Calendar {
             self.overflow[owner].push(slot);
         }
         head.len += 1;
-        if at == 0 || ev.t.total_cmp(&old).is_lt() {
+        let key = order_key(ev.t);
+        if at == 0 || key < old {
             head.min_at = at as u32;
-            self.min_t[owner] = ev.t;
+            self.min_t[owner] = key;
             self.update(owner, old);
         }
     }
@@ -170,10 +182,10 @@ impl Calendar {
             self.overflow[owner].pop();
         }
         let n = n - 1;
-        let (mut best_t, mut best_at) = (f64::INFINITY, 0usize);
+        let (mut best_t, mut best_at) = (NEVER, 0usize);
         for a in 0..n {
-            let t = self.slot(owner, a).t;
-            if a == 0 || t.total_cmp(&best_t).is_lt() {
+            let t = order_key(self.slot(owner, a).t);
+            if a == 0 || t < best_t {
                 (best_t, best_at) = (t, a);
             }
         }
@@ -191,7 +203,7 @@ impl Calendar {
         self.heads[owner].len = 0;
         self.overflow[owner].clear();
         let old = self.min_t[owner];
-        self.min_t[owner] = f64::INFINITY;
+        self.min_t[owner] = NEVER;
         self.update(owner, old);
     }
 
@@ -205,14 +217,14 @@ impl Calendar {
     /// until a node's winner is earlier still; a later one replays only the nodes `k` was
     /// winning (above them the winners are not `k`, and nothing below got earlier).
     #[inline]
-    fn update(&mut self, k: usize, old: f64) {
+    fn update(&mut self, k: usize, old: i64) {
         let key = self.min_t[k];
         let mut m = (self.leaves + k) >> 1;
-        if key.total_cmp(&old).is_le() {
+        if key <= old {
             while m >= 1 {
                 let w = self.tree[m] as usize;
                 if w != k {
-                    if self.min_t[w].total_cmp(&key).is_le() {
+                    if self.min_t[w] <= key {
                         return;
                     }
                     self.tree[m] = k as u32;
@@ -222,10 +234,7 @@ impl Calendar {
         } else {
             while m >= 1 && self.tree[m] as usize == k {
                 let (a, b) = (self.tree[2 * m], self.tree[2 * m + 1]);
-                self.tree[m] = if self.min_t[a as usize]
-                    .total_cmp(&self.min_t[b as usize])
-                    .is_le()
-                {
+                self.tree[m] = if self.min_t[a as usize] <= self.min_t[b as usize] {
                     a
                 } else {
                     b
