@@ -978,9 +978,12 @@ impl Layer {
         }
         self.kind_events[ev.kind as usize & 7] += 1;
         if ev.kind == EV_PLATE_CHECK {
-            // The trajectory is unchanged; its predictions are redone with the exact contact.
-            self.sync(i, ev.t);
-            self.bump_and_predict(i, ev.t);
+            // The trajectory is unchanged and its other predictions already reach the latest
+            // possible contact (see `predict`): only the exact contact is added, under the same
+            // counter, and the horizon tightened to it.
+            let (tp, exact, latest) = self.next_plate_contact(i, ev.t);
+            self.kin[i].horizon = latest;
+            self.push(tp, i, i, if exact { EV_PLATE } else { EV_PLATE_CHECK });
             return;
         }
         self.events += 1;
@@ -1588,8 +1591,11 @@ impl Layer {
         let mut horizon = f64::INFINITY;
         let mut own = None;
         if self.mode[i] == FREE {
-            let (tp, exact) = self.next_plate_contact(i, t);
-            horizon = tp;
+            // A deferred plate search (a check) leaves the horizon at the latest the bead can
+            // meet the plate, so that the check adds only the contact; whatever is predicted
+            // past the contact is dropped there with the bead's counter.
+            let (tp, exact, latest) = self.next_plate_contact(i, t);
+            horizon = latest;
             own = Some((tp, if exact { EV_PLATE } else { EV_PLATE_CHECK }));
         } else {
             let sp = self.kin[i].vel[0].hypot(self.kin[i].vel[1]);
@@ -1822,12 +1828,13 @@ impl Layer {
         }
     }
 
-    /// Next contact of free bead `i` with the plate (always exists: the bead falls), and true;
-    /// or, if the bead cannot reach the plate for more than a lock window yet, the time it comes
-    /// down to the top of the plate's reach, and false (`EV_PLATE_CHECK`: the search is done
-    /// then). Three in four flights predicted in a gas end in a collision before that (a
-    /// collision re-predicts the bead), so most searches are never needed.
-    fn next_plate_contact(&self, i: usize, t: f64) -> (f64, bool) {
+    /// Next contact of free bead `i` with the plate (always exists: the bead falls), true, and
+    /// the contact again; or, if the bead cannot reach the plate for more than a lock window
+    /// yet, the time it comes down to the top of the plate's reach, false (`EV_PLATE_CHECK`: the
+    /// search is done then) and the latest time the contact can be (the bead is down to the
+    /// plate's lowest reach). Three in four flights predicted in a gas end in a collision before
+    /// the check (a collision re-predicts the bead), so most searches are never needed.
+    fn next_plate_contact(&self, i: usize, t: f64) -> (f64, bool, f64) {
         let p = self.kin[i].pos;
         let v = self.kin[i].vel;
         let tau0 = t - self.kin[i].t_loc;
@@ -1847,18 +1854,19 @@ impl Layer {
         let t_low = t + (vz0 + (vz0 * vz0 + 2.0 * G * h_low).sqrt()) / G;
         if drive.still {
             let h0 = (z0 - r).max(0.0);
-            return (t + (vz0 + (vz0 * vz0 + 2.0 * G * h0).sqrt()) / G, true);
+            let tp = t + (vz0 + (vz0 * vz0 + 2.0 * G * h0).sqrt()) / G;
+            return (tp, true, tp);
         }
         // Nor can it touch before it comes down to the top of the plate's reach (analytic).
         let t_top = t + self.free_above_time(z0, vz0, r + s_hi * drive.x_max_m);
         let start = self.search_from[i].max(t_top);
         if start >= t_low {
-            return (t_low, true);
+            return (t_low, true, t_low);
         }
         // The lock window as the minimum deferral: at the check the bead is at the top of the
         // reach (start − t ≈ 0), so the search is done then, never deferred again.
         if start - t > CHATTER_LOCK_PERIODS * drive.period_s() {
-            return (start, false);
+            return (start, false, t_low);
         }
         // (h, h', h''): the local bound h'' ≥ h''(t) − J·S finds a short hop (chatter, where
         // h'' = −(g + s·a_p) is far from the global bound near take-off) in a few evaluations.
@@ -1875,10 +1883,8 @@ impl Layer {
         // h'' = −g − 2 ds·v_p − s·a_p; h''' = −3 ds·a_p − s·j_p.
         let bound = G + s_hi * drive.a_max + 2.0 * ds.abs() * drive.v_max;
         let jerk = s_hi * drive.jerk_max + 3.0 * ds.abs() * drive.a_max;
-        (
-            first_root_leaving_local(h, start, t_low + 1e-12, bound, jerk).unwrap_or(t_low),
-            true,
-        )
+        let tp = first_root_leaving_local(h, start, t_low + 1e-12, bound, jerk).unwrap_or(t_low);
+        (tp, true, tp)
     }
 
     /// Next time the local plate's downward acceleration reaches g, within two periods.
