@@ -117,8 +117,10 @@ impl Calendar {
         let head = &mut self.heads[owner];
         if head.generation != ev.ci {
             head.generation = ev.ci;
+            if head.len as usize > INLINE {
+                self.overflow[owner].clear();
+            }
             head.len = 0;
-            self.overflow[owner].clear();
         }
         let at = head.len as usize;
         let slot = Slot {
@@ -200,8 +202,10 @@ impl Calendar {
     /// Drops all of `owner`'s events (its counter moved on).
     #[inline]
     pub(super) fn drop_owner(&mut self, owner: usize) {
+        if self.heads[owner].len as usize > INLINE {
+            self.overflow[owner].clear();
+        }
         self.heads[owner].len = 0;
-        self.overflow[owner].clear();
         let old = self.min_t[owner];
         self.min_t[owner] = NEVER;
         self.update(owner, old);
