@@ -1702,6 +1702,8 @@ impl Layer {
         let (cx, cy) = (c % n, c / n);
         let mut found = std::mem::take(&mut self.scratch_pairs);
         found.clear();
+        // Bead i's side of every pair, once.
+        let own = (self.pos_at(i, t), self.vel_at(i, t));
         for yy in cy.saturating_sub(1)..=(cy + 1).min(n - 1) {
             for xx in cx.saturating_sub(1)..=(cx + 1).min(n - 1) {
                 if let Some((ox, oy)) = old
@@ -1716,7 +1718,7 @@ impl Layer {
                     if j == i || (self.mode[i] == ASLEEP && self.mode[j] == ASLEEP) {
                         continue;
                     }
-                    if let Some(tp) = self.pair_time(i, j, t) {
+                    if let Some(tp) = self.pair_time(i, j, t, own) {
                         found.push((tp, j));
                     }
                 }
@@ -1729,10 +1731,10 @@ impl Layer {
     }
 
     /// Time of the next contact of beads `i` and `j` after `t`, if before both horizons.
-    fn pair_time(&self, i: usize, j: usize, t: f64) -> Option<f64> {
+    /// `own` is bead i's (position, velocity) at `t`.
+    fn pair_time(&self, i: usize, j: usize, t: f64, own: ([f64; 3], [f64; 3])) -> Option<f64> {
         let limit = self.kin[i].horizon.min(self.kin[j].horizon);
-        let (pi, pj) = (self.pos_at(i, t), self.pos_at(j, t));
-        let (vi, vj) = (self.vel_at(i, t), self.vel_at(j, t));
+        let ((pi, vi), pj, vj) = (own, self.pos_at(j, t), self.vel_at(j, t));
         let d = self.diameter_m;
         let dh = [pi[0] - pj[0], pi[1] - pj[1]];
         let dvh = [vi[0] - vj[0], vi[1] - vj[1]];
