@@ -1885,8 +1885,32 @@ impl Layer {
         // h'' = −g − 2 ds·v_p − s·a_p; h''' = −3 ds·a_p − s·j_p.
         let bound = G + s_hi * drive.a_max + 2.0 * ds.abs() * drive.v_max;
         let jerk = s_hi * drive.jerk_max + 3.0 * ds.abs() * drive.a_max;
-        let tp = first_root_leaving_local(h, start, t_low + 1e-12, bound, jerk).unwrap_or(t_low);
-        (tp, true, tp)
+        // A bead rising out of the reach (a rebound) is searched only until it leaves it; its
+        // landing is then a check when it comes back down, like any other flight: the full
+        // search took ~7 evaluations, and three in four such flights end in a collision.
+        let top = r + s_hi * drive.x_max_m;
+        let mut t_end = t_low + 1e-12;
+        let mut back_down = None;
+        let disc = vz0 * vz0 - 2.0 * G * (top - z0);
+        if vz0 > 0.0 && top > z0 && disc > 0.0 {
+            let sq = disc.sqrt();
+            // Rising through the top at 2(top − z0)/(vz0 + √disc) (free of cancellation),
+            // back down through it at (vz0 + √disc)/g.
+            let (exit, down) = (t + 2.0 * (top - z0) / (vz0 + sq), t + (vz0 + sq) / G);
+            if down - exit > CHATTER_LOCK_PERIODS * drive.period_s() {
+                (t_end, back_down) = (exit, Some(down));
+            }
+        }
+        let root = if start < t_end {
+            first_root_leaving_local(h, start, t_end, bound, jerk)
+        } else {
+            None
+        };
+        match (root, back_down) {
+            (Some(tp), _) => (tp, true, tp),
+            (None, Some(down)) => (down, false, t_low),
+            (None, None) => (t_low, true, t_low),
+        }
     }
 
     /// Next time the local plate's downward acceleration reaches g, within two periods.
