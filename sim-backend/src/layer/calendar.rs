@@ -164,6 +164,16 @@ impl Calendar {
         ))
     }
 
+    /// Prefetches the current earliest event's calendar entries and returns its owner.
+    #[inline]
+    pub(super) fn prefetch_next(&self) -> Option<usize> {
+        let k = self.tree[1] as usize;
+        let head = self.heads.get(k)?;
+        super::prefetch(head);
+        super::prefetch(&self.lists[k]);
+        Some(k)
+    }
+
     /// Removes `owner`'s earliest event.
     #[inline]
     pub(super) fn pop(&mut self, owner: usize) {

@@ -49,6 +49,16 @@ impl CellGrid {
         }
     }
 
+    /// Prefetches the three rows of the 3×3 block around cell `c` (`row` cells a row).
+    #[inline]
+    pub(super) fn prefetch(&self, c: usize, row: usize) {
+        for r in [c.wrapping_sub(row), c, c + row] {
+            if let Some(cell) = self.cells.get(r) {
+                super::prefetch(cell);
+            }
+        }
+    }
+
     #[inline]
     pub(super) fn insert(&mut self, c: usize, bead: u32) {
         let cell = &mut self.cells[c];

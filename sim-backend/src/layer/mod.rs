@@ -344,6 +344,17 @@ impl Layer {
                 continue;
             }
             self.calendar.pop(owner);
+            // The earliest event left is, nearly always, the next one (what this one predicts
+            // lies further ahead): its owner's calendar line and kinematics are fetched while
+            // this one is processed.
+            if let Some(next) = self.calendar.prefetch_next()
+                && next < self.kin.len()
+            {
+                prefetch(&self.kin[next]);
+                prefetch(&self.counter[next]);
+                self.cells
+                    .prefetch(self.cell_of[next] as usize, self.n_cells);
+            }
             self.process(ev);
             if self.events - w_events >= window_events {
                 let span_s = ev.t - w_t;
@@ -2031,6 +2042,21 @@ fn quadratic_contact(dr: [f64; 3], dv: [f64; 3], d: f64) -> Option<f64> {
 }
 
 /// Random positions on a jittered hexagonal lattice inside the wall, no two closer than `d`.
+/// Asks the CPU to bring `x`'s cache line in (a hint: no effect on the program's meaning).
+#[inline(always)]
+pub(super) fn prefetch<T>(x: &T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: a prefetch reads nothing into the program and cannot fault; SSE (which has it)
+    // is part of the x86-64 baseline.
+    unsafe {
+        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
+            (x as *const T).cast::<i8>(),
+        );
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = x;
+}
+
 /// Interleaves the bits of `x` and `y` (16 each): the index along a Z-order curve.
 fn z_order(x: u32, y: u32) -> u32 {
     fn spread(mut v: u32) -> u32 {
