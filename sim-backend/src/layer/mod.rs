@@ -1729,12 +1729,22 @@ impl Layer {
                     if j == i || (self.mode[i] == ASLEEP && self.mode[j] == ASLEEP) {
                         continue;
                     }
-                    if let Some(tp) = self.pair_time(i, j, t, own) {
-                        found.push((tp, j));
-                    }
+                    prefetch(&self.kin[j]);
+                    found.push((f64::NAN, j));
                 }
             }
         }
+        // The partners are gathered (and their kinematics fetched) first, so that the cache
+        // misses overlap instead of queueing behind each pair's prediction.
+        let mut kept = 0;
+        for k in 0..found.len() {
+            let j = found[k].1;
+            if let Some(tp) = self.pair_time(i, j, t, own) {
+                found[kept] = (tp, j);
+                kept += 1;
+            }
+        }
+        found.truncate(kept);
         for &(tp, j) in &found {
             self.push(tp, i, j, EV_PAIR);
         }
