@@ -64,10 +64,12 @@ fn asleep(c: &mut Criterion) {
     // Fully asleep paper-scale layer (18,400 beads) at 0.9 g: only roughness kicks cost anything.
     let mut asleep = Layer::new(&s, 1);
     asleep.set_drive(80.0, 0.9);
+    // `iter_batched_ref`: the clone is made and dropped outside the timing (dropping a paper
+    // layer's ~60 k per-bead and per-cell lists takes ~50 µs, more than the advance).
     g.bench_function("advance_1s_0.9g_sleeping", |b| {
-        b.iter_batched(
+        b.iter_batched_ref(
             || asleep.clone(),
-            |mut l| {
+            |l| {
                 l.advance(1.0);
                 black_box(l.moving_count())
             },
