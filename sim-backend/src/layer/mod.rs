@@ -75,8 +75,10 @@ struct Kin {
     pos: [f64; 3],
     vel: [f64; 3],
     t_loc: f64,
-    /// Time of the bead's next own trajectory change (plate impact, take-off, rolling update):
-    /// nothing is predicted beyond it, since the bead re-predicts everything there.
+    /// Time of the bead's next own trajectory change (plate impact, take-off, rolling update),
+    /// or, while its plate search is deferred to a check, the latest time it can meet the
+    /// plate: nothing is predicted beyond it, since the bead re-predicts everything there (what
+    /// lies between the contact and that bound is dropped with the counter at the contact).
     horizon: f64,
 }
 
