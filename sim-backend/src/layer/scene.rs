@@ -363,8 +363,12 @@ impl Scene {
                 format!("= {n} beads do not fit on the plate (at most {max})"),
             ));
         }
-        if n > u32::MAX as usize / 2 {
-            return Err(bad("beads.count", format!("= {n} is too large")));
+        // The event calendar packs a partner's index into 29 bits.
+        if n >= 1 << 29 {
+            return Err(bad(
+                "beads.count",
+                format!("= {n} is too large (at most {})", (1u32 << 29) - 1),
+            ));
         }
         Ok(())
     }
