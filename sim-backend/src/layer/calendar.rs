@@ -1,11 +1,11 @@
 //! The event calendar: one short event list per owner (a bead, or the roughness kicks), and a
-//! tournament tree over the owners' earliest times.
+//! 4-ary tournament over the owners' earliest times.
 //!
 //! A bead's predictions all carry its counter; when the counter moves on, every event the bead
 //! owns is stale at once, so its list is dropped whole (on the next push, or when it reaches the
-//! top) instead of each entry being popped from one global heap. The tree holds one leaf per
-//! owner, so its size is the bead count, not the (several times larger, mostly stale) number of
-//! predictions: on the paper scene the global binary heap it replaces spent 46 % of the run in
+//! top) instead of each entry being popped from one global heap. The tournament holds one entry
+//! per owner, so its size is the bead count, not the (several times larger, mostly stale) number
+//! of predictions: on the paper scene the global binary heap it replaces spent 46 % of the run in
 //! `pop` (docs/benchmarks.md, session 5).
 
 use super::Event;
@@ -57,33 +57,18 @@ pub(super) struct Calendar {
     heads: Vec<Head>,
     /// Events past the inline ones, per owner (empty almost everywhere).
     overflow: Vec<Vec<Slot>>,
-    /// Earliest time of each owner's events (+∞ if none) as an [`order_key`], one entry per tree
-    /// leaf: integer compares let the tournament select without branches.
-    min_t: Vec<i64>,
-    /// Tournament tree: node `m` holds the leaf (owner) with the earliest time below it; node
-    /// `leaves + k` is leaf `k`; the root is node 1.
-    tree: Vec<u32>,
-    leaves: usize,
+    /// The owners' earliest times, and the earliest of all.
+    tournament: Tournament,
 }
 
 impl Calendar {
     /// A calendar for `owners` owners (at most 2²⁹ partners, beads or cells).
     pub(super) fn new(owners: usize) -> Self {
-        let leaves = owners.max(1).next_power_of_two();
-        let mut tree = vec![0u32; 2 * leaves];
-        for k in 0..leaves {
-            tree[leaves + k] = k as u32;
-        }
-        for m in (1..leaves).rev() {
-            tree[m] = tree[2 * m];
-        }
         Self {
             lists: vec![List::default(); owners],
             heads: vec![Head::default(); owners],
             overflow: vec![Vec::new(); owners],
-            min_t: vec![NEVER; leaves],
-            tree,
-            leaves,
+            tournament: Tournament::new(owners),
         }
     }
 
@@ -93,10 +78,7 @@ impl Calendar {
             h.len = 0;
             o.clear();
         }
-        self.min_t.fill(NEVER);
-        for m in (1..self.leaves).rev() {
-            self.tree[m] = self.tree[2 * m];
-        }
+        self.tournament.clear();
     }
 
     #[inline]
@@ -113,7 +95,7 @@ impl Calendar {
     #[inline]
     pub(super) fn push(&mut self, owner: usize, ev: Event) {
         debug_assert!(ev.j <= PARTNER_MASK && ev.kind < 8);
-        let old = self.min_t[owner];
+        let old = self.tournament.key(owner);
         let head = &mut self.heads[owner];
         if head.generation != ev.ci {
             head.generation = ev.ci;
@@ -137,15 +119,14 @@ impl Calendar {
         let key = order_key(ev.t);
         if at == 0 || key < old {
             head.min_at = at as u32;
-            self.min_t[owner] = key;
-            self.update(owner, old);
+            self.tournament.set(owner, key);
         }
     }
 
     /// The earliest event and its owner (None if the calendar is empty).
     #[inline]
     pub(super) fn peek(&self) -> Option<(usize, Event)> {
-        let k = self.tree[1] as usize;
+        let k = self.tournament.winner();
         let head = self.heads.get(k)?;
         if head.len == 0 {
             return None;
@@ -167,7 +148,7 @@ impl Calendar {
     /// Prefetches the current earliest event's calendar entries and returns its owner.
     #[inline]
     pub(super) fn prefetch_next(&self) -> Option<usize> {
-        let k = self.tree[1] as usize;
+        let k = self.tournament.winner();
         let head = self.heads.get(k)?;
         super::prefetch(head);
         super::prefetch(&self.lists[k]);
@@ -204,9 +185,7 @@ impl Calendar {
         let h = &mut self.heads[owner];
         h.len = n as u32;
         h.min_at = best_at as u32;
-        let old = self.min_t[owner];
-        self.min_t[owner] = best_t;
-        self.update(owner, old);
+        self.tournament.set(owner, best_t);
     }
 
     /// Drops all of `owner`'s events (its counter moved on).
@@ -216,9 +195,7 @@ impl Calendar {
             self.overflow[owner].clear();
         }
         self.heads[owner].len = 0;
-        let old = self.min_t[owner];
-        self.min_t[owner] = NEVER;
-        self.update(owner, old);
+        self.tournament.set(owner, NEVER);
     }
 
     /// Number of events held (diagnostic; O(owners)).
@@ -226,35 +203,110 @@ impl Calendar {
     pub(super) fn len(&self) -> usize {
         self.heads.iter().map(|h| h.len as usize).sum()
     }
+}
 
-    /// Restores the tournament after leaf `k`'s time changed from `old`. An earlier time climbs
-    /// until a node's winner is earlier still; a later one replays only the nodes `k` was
-    /// winning (above them the winners are not `k`, and nothing below got earlier).
+/// Four entries (key, index) of one tournament level: the children of one node above.
+#[derive(Debug, Clone, Copy)]
+#[repr(C, align(64))]
+struct Group {
+    key: [i64; 4],
+    index: [u32; 4],
+}
+
+impl Group {
+    const EMPTY: Group = Group {
+        key: [NEVER; 4],
+        index: [0; 4],
+    };
+
+    /// The earliest entry (the lowest slot among equal keys), without branches.
     #[inline]
-    fn update(&mut self, k: usize, old: i64) {
-        let key = self.min_t[k];
-        let mut m = (self.leaves + k) >> 1;
-        if key <= old {
-            while m >= 1 {
-                let w = self.tree[m] as usize;
-                if w != k {
-                    if self.min_t[w] <= key {
-                        return;
-                    }
-                    self.tree[m] = k as u32;
+    fn min(&self) -> (i64, u32) {
+        let pick = |a: (i64, u32), b: (i64, u32)| if b.0 < a.0 { b } else { a };
+        let lo = pick((self.key[0], self.index[0]), (self.key[1], self.index[1]));
+        let hi = pick((self.key[2], self.index[2]), (self.key[3], self.index[3]));
+        pick(lo, hi)
+    }
+}
+
+/// A 4-ary tournament over owners' keys: level 0 holds the owners in groups of four, each
+/// higher level the minima of the groups below, up to one group; a change climbs until a minimum
+/// comes out unchanged. One group is one cache line, so a climb reads one line a level, and the
+/// 18,368-owner paper scene has 8 levels (a binary tree: 15, two lines a level).
+#[derive(Debug, Clone)]
+struct Tournament {
+    levels: Vec<Vec<Group>>,
+}
+
+impl Tournament {
+    fn new(owners: usize) -> Self {
+        let mut levels = Vec::new();
+        let mut n = owners.max(1);
+        loop {
+            let groups = n.div_ceil(4);
+            levels.push(vec![Group::EMPTY; groups]);
+            if groups == 1 {
+                break;
+            }
+            n = groups;
+        }
+        let mut t = Self { levels };
+        t.clear();
+        t
+    }
+
+    fn clear(&mut self) {
+        for level in &mut self.levels {
+            for (g, group) in level.iter_mut().enumerate() {
+                group.key = [NEVER; 4];
+                group.index = std::array::from_fn(|s| (4 * g + s) as u32);
+            }
+        }
+        // Above level 0 an entry's index is the owner winning it: with every key +∞, the
+        // lowest owner below it.
+        for l in 1..self.levels.len() {
+            let (below, here) = self.levels.split_at_mut(l);
+            let below = &below[l - 1];
+            for (g, group) in here[0].iter_mut().enumerate() {
+                for s in 0..4 {
+                    let child = 4 * g + s;
+                    group.index[s] = below.get(child).map_or(0, |c| c.min().1);
                 }
-                m >>= 1;
             }
-        } else {
-            while m >= 1 && self.tree[m] as usize == k {
-                let (a, b) = (self.tree[2 * m], self.tree[2 * m + 1]);
-                self.tree[m] = if self.min_t[a as usize] <= self.min_t[b as usize] {
-                    a
-                } else {
-                    b
-                };
-                m >>= 1;
+        }
+    }
+
+    /// Owner `k`'s key.
+    #[inline]
+    fn key(&self, k: usize) -> i64 {
+        self.levels[0][k / 4].key[k % 4]
+    }
+
+    /// The owner with the earliest key (the lowest among equal keys).
+    #[inline]
+    fn winner(&self) -> usize {
+        match self.levels.last() {
+            Some(top) => top[0].min().1 as usize,
+            None => 0,
+        }
+    }
+
+    /// Sets owner `k`'s key and replays the levels above it until a group's minimum is what the
+    /// level above already holds.
+    #[inline]
+    fn set(&mut self, k: usize, key: i64) {
+        let mut pos = k;
+        self.levels[0][pos / 4].key[pos % 4] = key;
+        for l in 1..self.levels.len() {
+            let (key, index) = self.levels[l - 1][pos / 4].min();
+            pos /= 4;
+            let up = &mut self.levels[l][pos / 4];
+            let s = pos % 4;
+            if up.key[s] == key && up.index[s] == index {
+                return;
             }
+            up.key[s] = key;
+            up.index[s] = index;
         }
     }
 }
@@ -337,6 +389,28 @@ mod tests {
                 cal.pop(k);
             }
             prop_assert_eq!(cal.len(), 0);
+        }
+    }
+
+    proptest! {
+        /// The winner is the owner with the smallest key, the lowest owner among equal keys,
+        /// for any owner count (full and partial groups, one to four levels).
+        #[test]
+        fn tournament_winner_is_the_lowest_smallest_key(
+            owners in 1usize..300,
+            sets in prop::collection::vec((0usize..300, 0i64..20), 1..400)
+        ) {
+            let mut t = Tournament::new(owners);
+            let mut keys = vec![NEVER; owners];
+            for (k, key) in sets {
+                let k = k % owners;
+                let key = if key == 0 { NEVER } else { key };
+                t.set(k, key);
+                keys[k] = key;
+                let want = (0..owners).min_by_key(|&o| (keys[o], o)).unwrap();
+                prop_assert_eq!(t.winner(), want);
+                prop_assert_eq!(t.key(k), key);
+            }
         }
     }
 
