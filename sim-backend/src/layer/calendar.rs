@@ -1,5 +1,5 @@
 //! The event calendar: one short event list per owner (a bead, or the roughness kicks), and a
-//! 4-ary tournament over the owners' earliest times.
+//! 8-ary tournament over the owners' earliest times.
 //!
 //! A bead's predictions all carry its counter; when the counter moves on, every event the bead
 //! owns is stale at once, so its list is dropped whole (on the next push, or when it reaches the
@@ -205,34 +205,39 @@ impl Calendar {
     }
 }
 
-/// Four entries (key, index) of one tournament level: the children of one node above.
+/// `W` entries (key, index) of one tournament level: the children of one node above (two
+/// adjacent cache lines).
 #[derive(Debug, Clone, Copy)]
-#[repr(C, align(64))]
+#[repr(C, align(128))]
 struct Group {
-    key: [i64; 4],
-    index: [u32; 4],
+    key: [i64; W],
+    index: [u32; W],
 }
+
+const W: usize = 8;
 
 impl Group {
     const EMPTY: Group = Group {
-        key: [NEVER; 4],
-        index: [0; 4],
+        key: [NEVER; W],
+        index: [0; W],
     };
 
     /// The earliest entry (the lowest slot among equal keys), without branches.
     #[inline]
     fn min(&self) -> (i64, u32) {
         let pick = |a: (i64, u32), b: (i64, u32)| if b.0 < a.0 { b } else { a };
-        let lo = pick((self.key[0], self.index[0]), (self.key[1], self.index[1]));
-        let hi = pick((self.key[2], self.index[2]), (self.key[3], self.index[3]));
-        pick(lo, hi)
+        let e = |s: usize| (self.key[s], self.index[s]);
+        let a = pick(pick(e(0), e(1)), pick(e(2), e(3)));
+        let b = pick(pick(e(4), e(5)), pick(e(6), e(7)));
+        pick(a, b)
     }
 }
 
-/// A 4-ary tournament over owners' keys: level 0 holds the owners in groups of four, each
-/// higher level the minima of the groups below, up to one group; a change climbs until a minimum
-/// comes out unchanged. One group is one cache line, so a climb reads one line a level, and the
-/// 18,368-owner paper scene has 8 levels (a binary tree: 15, two lines a level).
+/// An 8-ary tournament over owners' keys: level 0 holds the owners in groups of `W`, each higher
+/// level the minima of the groups below, up to one group; a change climbs until a minimum comes
+/// out unchanged. A group is two adjacent cache lines, so the 18,368-owner paper scene has 5
+/// levels to climb (a binary tree: 15 of two scattered lines each; measured: 4-ary 2–4 % slower,
+/// 16-ary 3–6 % slower than 8-ary, binary ~7 % slower on the paper scene).
 #[derive(Debug, Clone)]
 struct Tournament {
     levels: Vec<Vec<Group>>,
@@ -243,7 +248,7 @@ impl Tournament {
         let mut levels = Vec::new();
         let mut n = owners.max(1);
         loop {
-            let groups = n.div_ceil(4);
+            let groups = n.div_ceil(W);
             levels.push(vec![Group::EMPTY; groups]);
             if groups == 1 {
                 break;
@@ -258,8 +263,8 @@ impl Tournament {
     fn clear(&mut self) {
         for level in &mut self.levels {
             for (g, group) in level.iter_mut().enumerate() {
-                group.key = [NEVER; 4];
-                group.index = std::array::from_fn(|s| (4 * g + s) as u32);
+                group.key = [NEVER; W];
+                group.index = std::array::from_fn(|s| (W * g + s) as u32);
             }
         }
         // Above level 0 an entry's index is the owner winning it: with every key +∞, the
@@ -268,8 +273,8 @@ impl Tournament {
             let (below, here) = self.levels.split_at_mut(l);
             let below = &below[l - 1];
             for (g, group) in here[0].iter_mut().enumerate() {
-                for s in 0..4 {
-                    let child = 4 * g + s;
+                for s in 0..W {
+                    let child = W * g + s;
                     group.index[s] = below.get(child).map_or(0, |c| c.min().1);
                 }
             }
@@ -279,7 +284,7 @@ impl Tournament {
     /// Owner `k`'s key.
     #[inline]
     fn key(&self, k: usize) -> i64 {
-        self.levels[0][k / 4].key[k % 4]
+        self.levels[0][k / W].key[k % W]
     }
 
     /// The owner with the earliest key (the lowest among equal keys).
@@ -296,12 +301,12 @@ impl Tournament {
     #[inline]
     fn set(&mut self, k: usize, key: i64) {
         let mut pos = k;
-        self.levels[0][pos / 4].key[pos % 4] = key;
+        self.levels[0][pos / W].key[pos % W] = key;
         for l in 1..self.levels.len() {
-            let (key, index) = self.levels[l - 1][pos / 4].min();
-            pos /= 4;
-            let up = &mut self.levels[l][pos / 4];
-            let s = pos % 4;
+            let (key, index) = self.levels[l - 1][pos / W].min();
+            pos /= W;
+            let up = &mut self.levels[l][pos / W];
+            let s = pos % W;
             if up.key[s] == key && up.index[s] == index {
                 return;
             }
