@@ -8,6 +8,8 @@
 
 use std::time::Instant;
 
+mod common;
+
 use shaker_sim::layer::{Layer, Scene};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -40,27 +42,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let c0 = l.event_counts();
     // Mean bead modes over the steps: asleep, riding, free.
     let mut modes = [0usize; 3];
-    let (mut events, mut wall) = (0u64, 0.0f64);
-    for _ in 0..steps as usize {
-        let e = l.events();
-        let t0 = Instant::now();
-        l.try_advance(0.5)?;
-        let dt = t0.elapsed().as_secs_f64();
-        let de = l.events() - e;
-        (events, wall) = (events + de, wall + dt);
+    let (events, wall) = common::timed_steps(&mut l, steps as usize, |l| {
         for (sum, m) in modes.iter_mut().zip(l.mode_counts()) {
             *sum += m;
         }
-        println!(
-            "t={:.1} s: {} events ({:.0} per simulated s), {:.3} s wall ({:.3e} events/s), moving {}",
-            l.time_s(),
-            de,
-            de as f64 / 0.5,
-            dt,
-            de as f64 / dt,
-            l.moving_count(),
-        );
-    }
+        format!("moving {}", l.moving_count())
+    })?;
     let c = l.event_counts();
     let n = steps.max(1.0);
     println!(
@@ -69,7 +56,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         modes[1] as f64 / n,
         modes[2] as f64 / n
     );
-    let per_s = |a: u64, b: u64| (a - b) as f64 / (0.5 * steps);
+    let per_s = |a: u64, b: u64| (a - b) as f64 / (common::STEP_S * steps);
     println!(
         "per simulated s: plate {:.0}, takeoff {:.0}, wall {:.0}, cell {:.0}, pair {:.0}, roll {:.0}, \
          kick {:.0}, plate_check {:.0}, stale {:.0}",
@@ -83,10 +70,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         per_s(c.plate_check, c0.plate_check),
         per_s(c.stale, c0.stale),
     );
-    println!(
-        "total: {events} events in {wall:.3} s wall: {:.3e} events/s, {:.3} s wall per simulated s",
-        events as f64 / wall,
-        wall / (0.5 * steps)
-    );
+    common::print_total(events, wall, steps as usize);
     Ok(())
 }

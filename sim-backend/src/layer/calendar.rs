@@ -215,6 +215,8 @@ struct Group {
 }
 
 const W: usize = 8;
+// `Group::min` is written out for eight entries.
+const _: () = assert!(W == 8);
 
 impl Group {
     const EMPTY: Group = Group {

@@ -4,11 +4,12 @@
 //! [`Scene`] (a TOML file) describes the plate, the beads, their materials and the plate's
 //! non-idealities; [`Layer`] simulates it. The engine is event-driven molecular dynamics with a
 //! local time per bead (Lubachevsky): an event touches only the beads it involves. Events sit in
-//! per-bead lists under a tournament tree and are invalidated lazily through per-bead counters; an x–y cell grid (the layer
-//! is a monolayer) limits pair predictions to neighbours, with cell-crossing events. Two free beads
-//! meet at a root of a quadratic (gravity cancels), as do beads riding the plate and a bead and
-//! the circular wall; a free bead meets the plate, or a plate-riding bead, at the first root of a
-//! gap function found by the guaranteed search of [`crate::bead::contact`]. A bead that rides the
+//! per-bead lists under an 8-ary tournament (`calendar`) and are invalidated lazily through
+//! per-bead counters; an x–y cell grid (the layer is a monolayer) limits pair predictions to
+//! neighbours, with cell-crossing events. Two free beads meet at a root of a quadratic (gravity
+//! cancels), as do beads riding the plate and a bead and the circular wall; a free bead meets the
+//! plate, or a plate-riding bead, at the first root of a gap function found by the guaranteed
+//! search of [`crate::bead::contact`]. A bead that rides the
 //! plate with no horizontal speed where the local plate acceleration never reaches g is *asleep*:
 //! it has no events and costs nothing until a moving bead hits it or the drive changes. See
 //! `docs/physics.md` ("Bead layer") for the physics and its justification.
@@ -2053,7 +2054,6 @@ fn quadratic_contact(dr: [f64; 3], dv: [f64; 3], d: f64) -> Option<f64> {
     Some(c / (-b + disc.sqrt()))
 }
 
-/// Random positions on a jittered hexagonal lattice inside the wall, no two closer than `d`.
 /// Asks the CPU to bring `x`'s cache line in (a hint: no effect on the program's meaning).
 #[inline(always)]
 pub(super) fn prefetch<T>(x: &T) {
@@ -2081,6 +2081,7 @@ fn z_order(x: u32, y: u32) -> u32 {
     spread(x) | (spread(y) << 1)
 }
 
+/// Random positions on a jittered hexagonal lattice inside the wall, no two closer than `d`.
 fn place_beads(n: usize, d: f64, big_r: f64, rng: &mut Pcg64Mcg) -> Vec<[f64; 3]> {
     let r = 0.5 * d;
     let mut spacing = d * 1.08;
