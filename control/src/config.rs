@@ -7,7 +7,7 @@ use crate::error::ControlError;
 /// Settings of the loop. [`ControlConfig::new`] fills in defaults suited to the simulated shaker
 /// and the paper's rig (40–140 Hz, 0.5–3 g).
 #[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct ControlConfig {
     /// Drive frequency, Hz.
     pub freq_hz: f64,

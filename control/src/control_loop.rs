@@ -364,6 +364,7 @@ impl ControlLoop {
             setpoint_g: self.setpoint_g,
             measured_g: self.last.map(|m| m.amplitude_g),
             phase_rad: self.last.map(|m| m.phase_rad),
+            measured_sigma_g: self.last.map(|m| m.sigma_g),
             thd: self.last.and_then(|m| m.thd),
             gain_g_per_volt: self.gain.gain,
             updated: self.updated,

@@ -14,7 +14,7 @@ use shaker_drivers::{AccelBlock, Accelerometer, DriveSource, Error as _};
 use crate::abort::AbortReason;
 use crate::control_loop::ControlLoop;
 use crate::error::ControlError;
-use crate::signals::ControlOutput;
+use crate::signals::{ControlOutput, DemodReading};
 
 /// A drive source and an accelerometer used as one rig.
 #[derive(Debug)]
@@ -148,6 +148,31 @@ pub fn step<I: DriveSource + Accelerometer>(
         }
     };
     apply(lp, io, out)
+}
+
+/// One update from a reading the instruments demodulated themselves (a lock-in's R and θ, in
+/// g): the reading goes to [`ControlLoop::update_demodulated`] (a timeout is a missed update,
+/// any other error an abort) and the answer to the drive, as [`step`] does for a block.
+pub fn step_demodulated<D, E>(
+    lp: &mut ControlLoop,
+    drive: &mut D,
+    reading: Result<DemodReading, E>,
+) -> Result<ControlOutput, ControlError>
+where
+    D: DriveSource,
+    E: shaker_drivers::Error,
+{
+    let out = match reading {
+        Ok(r) => lp.update_demodulated(&r),
+        Err(e) => match e.kind() {
+            shaker_drivers::ErrorKind::Timeout => lp.report_missing(&e.to_string()),
+            kind => lp.abort(AbortReason::Instrument {
+                kind,
+                message: format!("reading the lock-in: {e}"),
+            }),
+        },
+    };
+    apply(lp, drive, out)
 }
 
 /// Runs the loop until `until_s` on the accelerometer's clock (or until it stops), calling

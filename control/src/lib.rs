@@ -5,7 +5,9 @@
 //! readings ([`ControlLoop::update_demodulated`], for an SR830 that reports R and θ) and answers
 //! with the next drive amplitude and what it measured ([`ControlOutput`]). It never touches an
 //! instrument; [`driver`] runs it against any [`DriveSource`](shaker_drivers::DriveSource) +
-//! [`Accelerometer`](shaker_drivers::Accelerometer), in virtual time for the simulator.
+//! [`Accelerometer`](shaker_drivers::Accelerometer), in virtual time for the simulator, and
+//! ([`driver::step_demodulated`]) on a lock-in's own readings for the instruments: one law for
+//! both.
 //!
 //! One update per demodulation window (whole drive cycles, ≥ 50 ms by default; [`lockin`]):
 //! the plant gain K = measured/drive is estimated, filtered with a noise-aware gain (a change
@@ -41,7 +43,7 @@ pub mod state;
 pub use abort::AbortReason;
 pub use config::ControlConfig;
 pub use control_loop::ControlLoop;
-pub use driver::{Instruments, RunOutcome, make_safe, run_for, start, step};
+pub use driver::{Instruments, RunOutcome, make_safe, run_for, start, step, step_demodulated};
 pub use error::ControlError;
 pub use lockin::{Demodulated, LockIn, StreamFault};
 pub use signals::{ControlOutput, DemodReading};

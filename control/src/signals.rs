@@ -36,6 +36,8 @@ pub struct ControlOutput {
     /// Fundamental of the last completed window, g.
     pub measured_g: Option<f64>,
     pub phase_rad: Option<f64>,
+    /// Standard deviation of `measured_g` the loop used, g.
+    pub measured_sigma_g: Option<f64>,
     pub thd: Option<f64>,
     /// Filtered plant gain, g/V.
     pub gain_g_per_volt: Option<f64>,

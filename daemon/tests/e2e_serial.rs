@@ -296,8 +296,9 @@ fn daemon_holds_gamma_on_emulated_instruments_and_runs_quench_perturb() {
     let s = emu.status();
     assert_eq!(s["fgen"]["output_on"], false);
 
-    // A short quench/perturb protocol, two trials.
-    let uid = daemon.submit("quench-perturb", &steps(2, 1.0));
+    // A short quench/perturb protocol, two trials, each holding 0.9 g for 2 s before its kick
+    // (about 1.5 s of it with the loop in its hold, after the loop check and the ramp).
+    let uid = daemon.submit("quench-perturb", &steps(2, 2.0));
     let entry = daemon.wait_ended(&uid, Duration::from_secs(40));
     assert_eq!(entry["outcome"], "completed", "{entry}\n{}", log(&dir));
     let trials = entry["results"]["trials"].as_array().unwrap();
@@ -305,6 +306,8 @@ fn daemon_holds_gamma_on_emulated_instruments_and_runs_quench_perturb() {
     for t in trials {
         eprintln!("steps trial: {t}");
         assert_eq!(t["kicks"], 1);
+        // The statistics cover the loop's hold (not its ramp), through the kick and after it.
+        assert!(t["hold_updates"].as_u64().unwrap() >= 8, "{t}");
         assert!(t["gamma_max_error_pct"].as_f64().unwrap() < 0.5, "{t}");
         assert!(t["gamma_rms_error_pct"].as_f64().unwrap() < 0.2, "{t}");
     }
@@ -380,6 +383,7 @@ fn injected_faults_end_with_drive_off_a_reason_and_no_lost_data() {
         "{links}"
     );
     assert!(links["fgen"]["retries"].as_u64().unwrap() >= 1, "{links}");
+    assert!(t["hold_updates"].as_u64().unwrap() >= 40, "{t}");
     assert!(t["gamma_rms_error_pct"].as_f64().unwrap() < 0.2, "{t}");
     assert_drive_off(&mut emu, "after the recovered run");
 

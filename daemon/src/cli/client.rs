@@ -10,7 +10,11 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{Context, bail};
-use serde_json::{Value, json};
+use serde::de::DeserializeOwned;
+use serde_json::Value;
+
+use crate::service::api_types::{Empty, History, NewItem, Queue, Queued, Reply, Request, Status};
+use crate::service::types::{Event, RunOutcome};
 
 /// Where the daemon listens.
 #[derive(Debug, Clone, clap::Args)]
@@ -157,13 +161,9 @@ impl Client {
         })
     }
 
-    /// Sends one request and returns the reply.
-    pub fn call(&mut self, method: &str, params: Value) -> anyhow::Result<Value> {
-        let mut req = json!({"method": method});
-        if !params.is_null() {
-            req["params"] = params;
-        }
-        let mut line = serde_json::to_vec(&req)?;
+    /// Sends one request and returns the reply as the daemon sent it.
+    pub fn call(&mut self, req: &Request) -> anyhow::Result<Value> {
+        let mut line = serde_json::to_vec(req)?;
         line.push(b'\n');
         // A daemon that refuses us replies and closes at once: read its reply even if the
         // request could not be written.
@@ -193,27 +193,27 @@ impl Client {
     }
 }
 
-fn ok_or_bail(reply: &Value) -> anyhow::Result<()> {
-    if reply["success"].as_bool() == Some(true) {
-        Ok(())
-    } else {
-        bail!(
-            "{}",
-            reply["msg"]
-                .as_str()
-                .unwrap_or("the daemon refused the request")
-        )
+/// The reply's body, or the daemon's refusal as the error.
+fn body<T: DeserializeOwned>(reply: &Value) -> anyhow::Result<T> {
+    let head: Reply<Empty> = serde_json::from_value(reply.clone())
+        .with_context(|| format!("bad reply from the daemon: {reply}"))?;
+    if !head.success {
+        bail!("{}", head.msg);
     }
+    let r: Reply<T> = serde_json::from_value(reply.clone())
+        .with_context(|| format!("bad reply from the daemon: {reply}"))?;
+    Ok(r.body)
 }
 
-fn simple(conn: &Conn, method: &str, params: Value) -> anyhow::Result<()> {
-    let reply = Client::connect(conn)?.call(method, params)?;
+/// Sends a request whose reply is only a message; prints it (or the JSON).
+fn simple(conn: &Conn, req: &Request) -> anyhow::Result<()> {
+    let reply = Client::connect(conn)?.call(req)?;
     if conn.json {
         crate::cli::output::print_json(&reply)?;
-    } else if let Some(m) = reply["msg"].as_str() {
-        println!("{m}");
+    } else if let Ok(r) = serde_json::from_value::<Reply<Empty>>(reply.clone()) {
+        println!("{}", r.msg);
     }
-    ok_or_bail(&reply)
+    body::<Empty>(&reply).map(|_| ())
 }
 
 pub fn run(cmd: ClientCommand) -> anyhow::Result<()> {
@@ -223,58 +223,59 @@ pub fn run(cmd: ClientCommand) -> anyhow::Result<()> {
                 .with_context(|| format!("cannot read {}", a.file.display()))?;
             let path = std::fs::canonicalize(&a.file).unwrap_or(a.file.clone());
             let mut c = Client::connect(&a.conn)?;
-            let reply = c.call(
-                "queue_item_add",
-                json!({"item": {"name": a.name, "protocol_text": text,
-                    "protocol_path": path.to_string_lossy(), "seed": a.seed}}),
-            )?;
-            ok_or_bail(&reply)?;
+            let reply = c.call(&Request::QueueItemAdd {
+                item: NewItem {
+                    name: a.name,
+                    protocol_text: text,
+                    protocol_path: Some(path.to_string_lossy().into_owned()),
+                    seed: Some(a.seed),
+                },
+            })?;
+            let queued: Queued = body(&reply)?;
             if a.start {
-                ok_or_bail(&c.call("queue_start", Value::Null)?)?;
+                body::<Empty>(&c.call(&Request::QueueStart)?)?;
             }
             if a.conn.json {
                 crate::cli::output::print_json(&reply)?;
             } else {
-                println!("queued {}", reply["item"]["uid"].as_str().unwrap_or("?"));
+                println!("queued {}", queued.item.uid);
             }
             Ok(())
         }
         ClientCommand::Status(a) => {
-            let reply = Client::connect(&a.conn)?.call("status", Value::Null)?;
-            ok_or_bail(&reply)?;
+            let reply = Client::connect(&a.conn)?.call(&Request::Status)?;
+            let status: Status = body(&reply)?;
             if a.conn.json {
                 return crate::cli::output::print_json(&reply);
             }
-            print_status(&reply);
+            print_status(&status);
             Ok(())
         }
         ClientCommand::Queue(a) => {
-            let (method, params) = match a.action.unwrap_or(QueueAction::List) {
-                QueueAction::List => ("queue_get", Value::Null),
-                QueueAction::Remove { uid } => ("queue_item_remove", json!({"uid": uid})),
-                QueueAction::Move { uid, to } => {
-                    ("queue_item_move", json!({"uid": uid, "pos": to}))
-                }
-                QueueAction::Start => ("queue_start", Value::Null),
-                QueueAction::Stop => ("queue_stop", Value::Null),
+            let req = match a.action.unwrap_or(QueueAction::List) {
+                QueueAction::List => Request::QueueGet,
+                QueueAction::Remove { uid } => Request::QueueItemRemove { uid },
+                QueueAction::Move { uid, to } => Request::QueueItemMove { uid, pos: to },
+                QueueAction::Start => Request::QueueStart,
+                QueueAction::Stop => Request::QueueStop,
             };
-            if method != "queue_get" {
-                return simple(&a.conn, method, params);
+            if req != Request::QueueGet {
+                return simple(&a.conn, &req);
             }
-            let reply = Client::connect(&a.conn)?.call(method, params)?;
-            ok_or_bail(&reply)?;
+            let reply = Client::connect(&a.conn)?.call(&req)?;
+            let queue: Queue = body(&reply)?;
             if a.conn.json {
                 return crate::cli::output::print_json(&reply);
             }
-            let running = reply["running_item_uid"].as_str().unwrap_or("");
-            for (i, it) in reply["items"].as_array().into_iter().flatten().enumerate() {
-                let uid = it["uid"].as_str().unwrap_or("?");
+            let running = queue.running_item_uid.as_deref().unwrap_or("");
+            for (i, it) in queue.items.iter().enumerate() {
                 println!(
-                    "{i:>3} {uid} {:<24} trials done {:>3}{}{}",
-                    it["name"].as_str().unwrap_or(""),
-                    it["finished_trials"].as_array().map_or(0, Vec::len),
-                    if uid == running { "  [running]" } else { "" },
-                    if it["interrupted"].is_null() {
+                    "{i:>3} {} {:<24} trials done {:>3}{}{}",
+                    it.uid,
+                    it.name,
+                    it.finished_trials.len(),
+                    if it.uid == running { "  [running]" } else { "" },
+                    if it.interrupted.is_none() {
                         ""
                     } else {
                         "  [interrupted; resumes]"
@@ -283,27 +284,27 @@ pub fn run(cmd: ClientCommand) -> anyhow::Result<()> {
             }
             Ok(())
         }
-        ClientCommand::Pause(a) => simple(&a.conn, "re_pause", Value::Null),
-        ClientCommand::Resume(a) => simple(&a.conn, "re_resume", Value::Null),
-        ClientCommand::Abort(a) => simple(&a.conn, "re_abort", json!({"reason": a.reason})),
+        ClientCommand::Pause(a) => simple(&a.conn, &Request::RePause),
+        ClientCommand::Resume(a) => simple(&a.conn, &Request::ReResume),
+        ClientCommand::Abort(a) => simple(&a.conn, &Request::ReAbort { reason: a.reason }),
         ClientCommand::Estop(a) if a.signal => estop_signal(&a.conn, a.pid),
-        ClientCommand::Estop(a) => simple(&a.conn, "estop", Value::Null)
+        ClientCommand::Estop(a) => simple(&a.conn, &Request::Estop)
             .context("e-stop over the socket failed; `shaker estop --signal` needs no socket"),
         ClientCommand::History(a) => {
-            let reply = Client::connect(&a.conn)?.call("history_get", Value::Null)?;
-            ok_or_bail(&reply)?;
+            let reply = Client::connect(&a.conn)?.call(&Request::HistoryGet)?;
+            let history: History = body(&reply)?;
             if a.conn.json {
                 return crate::cli::output::print_json(&reply);
             }
-            for h in reply["items"].as_array().into_iter().flatten() {
+            for h in &history.items {
                 println!(
                     "{} {:<24} attempt {} {:<11} trials {:>3} {}",
-                    h["uid"].as_str().unwrap_or("?"),
-                    h["name"].as_str().unwrap_or(""),
-                    h["attempt"],
-                    h["outcome"].as_str().unwrap_or("?"),
-                    h["trials"],
-                    h["reason"].as_str().unwrap_or("")
+                    h.uid,
+                    h.name,
+                    h.attempt,
+                    outcome_name(h.outcome),
+                    h.trials,
+                    h.reason.as_deref().unwrap_or("")
                 );
             }
             Ok(())
@@ -357,44 +358,49 @@ fn estop_signal(conn: &Conn, pid: Option<i32>) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn print_status(s: &Value) {
-    let f = |v: &Value| v.as_f64().map_or("-".to_string(), |x| format!("{x:.4}"));
+fn outcome_name(o: RunOutcome) -> &'static str {
+    match o {
+        RunOutcome::Completed => "completed",
+        RunOutcome::Aborted => "aborted",
+        RunOutcome::Failed => "failed",
+        RunOutcome::Interrupted => "interrupted",
+    }
+}
+
+fn print_status(s: &Status) {
+    let f = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.4}"));
     println!(
         "state {}  queue {} item(s) ({})",
-        s["manager_state"].as_str().unwrap_or("?"),
-        s["items_in_queue"],
-        if s["queue_started"].as_bool() == Some(true) {
+        s.manager_state.name(),
+        s.items_in_queue,
+        if s.queue_started {
             "started"
         } else {
             "stopped"
         }
     );
-    if let Some(r) = s["run"].as_object() {
+    if let Some(r) = &s.run {
         println!(
             "run {} ({}) attempt {}  step {}  trial {}  done {}",
-            r["uid"].as_str().unwrap_or("?"),
-            r["name"].as_str().unwrap_or(""),
-            r["attempt"],
-            r["step"].as_str().unwrap_or("-"),
-            r["trial"],
-            r["trials_done"]
+            r.uid,
+            r.name,
+            r.attempt,
+            r.step.as_deref().unwrap_or("-"),
+            r.trial.map_or("-".to_string(), |t| t.to_string()),
+            r.trials_done
         );
     }
     println!(
         "Γ target {} g  measured {} g  drive {} V  output {}",
-        f(&s["gamma_target_g"]),
-        f(&s["gamma_measured_g"]),
-        f(&s["drive_volts"]),
-        if s["output_on"].as_bool() == Some(true) {
-            "on"
-        } else {
-            "off"
-        }
+        f(s.gamma_target_g),
+        f(s.gamma_measured_g),
+        f(Some(s.drive_volts)),
+        if s.output_on { "on" } else { "off" }
     );
-    if !s["last_safety"].is_null() {
+    if let Some(safety) = &s.last_safety {
         println!(
             "last safety action: {}",
-            s["last_safety"]["reason"].as_str().unwrap_or("?")
+            safety["reason"].as_str().unwrap_or("?")
         );
     }
 }
@@ -410,10 +416,62 @@ fn bar(done: usize, total: Option<usize>) -> String {
     }
 }
 
+/// One event for people (None: not shown); live Γ at most 10 times a second, since a terminal
+/// cannot show more.
+fn describe(ev: &Event, last_control: &mut std::time::Instant) -> Option<String> {
+    let trial = |t: &Option<usize>| t.map_or("-".to_string(), |t| t.to_string());
+    match ev {
+        Event::Control { update, .. } => {
+            if last_control.elapsed() < Duration::from_millis(100) {
+                return None;
+            }
+            *last_control = std::time::Instant::now();
+            Some(format!(
+                "t {:>9.2} s  Γ target {:.4} g  measured {:.4} g  drive {:.4} V",
+                update.t_s, update.gamma_target_g, update.gamma_measured_g, update.drive_volts
+            ))
+        }
+        Event::Step { step, trial: t, .. } => Some(format!("step {step} (trial {})", trial(t))),
+        Event::TrialFinished {
+            trial: t,
+            record,
+            total,
+            ..
+        } => Some(format!("trial {t} → {record}  {}", bar(t + 1, *total))),
+        Event::RunStarted {
+            uid,
+            attempt,
+            recording,
+            resumed_trials,
+        } => Some(format!(
+            "run {uid} attempt {attempt} started ({resumed_trials} trials already done) → \
+             {recording}"
+        )),
+        Event::RunEnded {
+            uid,
+            outcome,
+            trials,
+            reason,
+            ..
+        } => Some(format!(
+            "run {uid} {} after {trials} trials{}",
+            outcome_name(*outcome),
+            reason
+                .as_deref()
+                .map(|r| format!(": {r}"))
+                .unwrap_or_default()
+        )),
+        Event::Safety { kind, reason, .. } => Some(format!("SAFETY {kind}: {reason}")),
+        Event::Paused { after_trials, .. } => Some(format!("paused after {after_trials} trials")),
+        Event::Resumed { .. } => Some("resumed".into()),
+        Event::Lagged { missed } => Some(format!("(fell behind: {missed} events missed)")),
+        Event::TrialStarted { .. } | Event::QueueChanged { .. } => None,
+    }
+}
+
 fn watch(a: WatchArgs) -> anyhow::Result<()> {
     let mut c = Client::connect(&a.conn)?;
-    let reply = c.call("subscribe", Value::Null)?;
-    ok_or_bail(&reply)?;
+    body::<Empty>(&c.call(&Request::Subscribe)?)?;
     let deadline = a
         .timeout_s
         .map(|s| std::time::Instant::now() + Duration::from_secs_f64(s));
@@ -426,7 +484,7 @@ fn watch(a: WatchArgs) -> anyhow::Result<()> {
         if deadline.is_some_and(|d| std::time::Instant::now() > d) {
             return Ok(());
         }
-        let ev = match c.next_line() {
+        let line = match c.next_line() {
             Ok(Some(v)) => v,
             Ok(None) => return Ok(()),
             Err(e) => {
@@ -443,70 +501,15 @@ fn watch(a: WatchArgs) -> anyhow::Result<()> {
             }
         };
         n += 1;
-        let kind = ev["event"].as_str().unwrap_or("");
+        // An event this client does not know (a newer daemon) is shown raw in JSON mode only.
+        let ev: Option<Event> = serde_json::from_value(line.clone()).ok();
         if a.conn.json {
-            println!("{ev}");
-        } else {
-            match kind {
-                // Live Γ at most 10 times a second: a terminal cannot show more.
-                "control" if last_control.elapsed() >= Duration::from_millis(100) => {
-                    last_control = std::time::Instant::now();
-                    println!(
-                        "t {:>9.2} s  Γ target {:.4} g  measured {:.4} g  drive {:.4} V",
-                        ev["t_s"].as_f64().unwrap_or(0.0),
-                        ev["gamma_target_g"].as_f64().unwrap_or(0.0),
-                        ev["gamma_measured_g"].as_f64().unwrap_or(0.0),
-                        ev["drive_volts"].as_f64().unwrap_or(0.0)
-                    );
-                }
-                "control" => {}
-                "step" => println!(
-                    "step {} (trial {})",
-                    ev["step"].as_str().unwrap_or("?"),
-                    ev["trial"]
-                ),
-                "trial_finished" => {
-                    let done = ev["trial"].as_u64().unwrap_or(0) as usize + 1;
-                    let total = ev["total"].as_u64().map(|t| t as usize);
-                    println!(
-                        "trial {} → {}  {}",
-                        ev["trial"],
-                        ev["record"],
-                        bar(done, total)
-                    );
-                }
-                "run_started" => {
-                    let done = ev["resumed_trials"].as_u64().unwrap_or(0) as usize;
-                    println!(
-                        "run {} attempt {} started ({} trials already done) → {}",
-                        ev["uid"].as_str().unwrap_or("?"),
-                        ev["attempt"],
-                        done,
-                        ev["recording"].as_str().unwrap_or("")
-                    );
-                }
-                "run_ended" => println!(
-                    "run {} {} after {} trials{}",
-                    ev["uid"].as_str().unwrap_or("?"),
-                    ev["outcome"].as_str().unwrap_or("?"),
-                    ev["trials"],
-                    ev["reason"]
-                        .as_str()
-                        .map(|r| format!(": {r}"))
-                        .unwrap_or_default()
-                ),
-                "safety" => println!(
-                    "SAFETY {}: {}",
-                    ev["kind"].as_str().unwrap_or("?"),
-                    ev["reason"].as_str().unwrap_or("")
-                ),
-                "paused" => println!("paused after {} trials", ev["after_trials"]),
-                "resumed" => println!("resumed"),
-                _ => {}
-            }
+            println!("{line}");
+        } else if let Some(text) = ev.as_ref().and_then(|e| describe(e, &mut last_control)) {
+            println!("{text}");
         }
         let _ = std::io::stdout().flush();
-        if a.until_run_end && kind == "run_ended" {
+        if a.until_run_end && matches!(ev, Some(Event::RunEnded { .. })) {
             return Ok(());
         }
         if a.count.is_some_and(|c| n >= c) {

@@ -4,10 +4,11 @@
 
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
+use shaker_control::ControlConfig;
 use shaker_drivers::{Accelerometer, DriveSource};
 
 use super::errors::toml_error;
-use crate::rig::serial::serial_shaker;
+use crate::rig::serial::{loop_settings, serial_shaker};
 use crate::rig::setpoint::{LawError, SetpointLaw};
 use crate::rig::sim::guarded::GuardedSimShakers;
 use crate::service::config::{BackendConfig, SafetyConfig};
@@ -94,36 +95,54 @@ impl HoldProtocol {
         Ok(())
     }
 
+    /// On the instruments the loop is fed the lock-in's readings, on the simulator the
+    /// accelerometer's blocks: the same loop either way ([`SetpointLaw`]).
     fn run_any(&self, ctx: &mut RunCtx) -> Result<Value, JobError> {
         if let BackendConfig::Serial(cfg) = ctx.config.backend.clone() {
             let mut shaker = serial_shaker(&ctx.guard_maker(), &cfg)?;
-            return self.run_on(ctx, &mut shaker);
+            let law = Law {
+                base: loop_settings(&cfg),
+                update: SetpointLaw::update_lockin,
+            };
+            return self.run_on(ctx, &mut shaker, &law);
         }
         let mut shaker = GuardedSimShakers::new(ctx.guard_maker(), ctx.seed)?.make()?;
-        self.run_on(ctx, &mut shaker)
+        let law = Law {
+            base: ControlConfig::default(),
+            update: SetpointLaw::update,
+        };
+        self.run_on(ctx, &mut shaker, &law)
     }
 
     fn run_on<S: DriveSource + Accelerometer>(
         &self,
         ctx: &mut RunCtx,
         shaker: &mut GuardedShaker<S>,
+        law: &Law<S>,
     ) -> Result<Value, JobError> {
         let total = self.gamma_g.len();
         let start = ctx.finished().len();
         for (i, &gamma) in self.gamma_g.iter().enumerate().skip(start) {
             ctx.safe_point()?;
             ctx.trial_started(i, json!({"freq_hz": self.freq_hz, "gamma_g": gamma}))?;
-            let rec = hold_one(ctx, shaker, i, self, gamma)?;
+            let rec = hold_one(ctx, shaker, law, i, self, gamma)?;
             ctx.trial_finished(i, rec, Some(total))?;
         }
         Ok(json!({"kind": "hold", "trials": ctx.finished()}))
     }
 }
 
+/// The loop's settings and its entry for the backend's measurements.
+struct Law<S> {
+    base: ControlConfig,
+    update: fn(&mut SetpointLaw, &mut GuardedShaker<S>) -> Result<f64, LawError>,
+}
+
 /// Approach Γ from below, hold, measure, switch off.
 fn hold_one<S: DriveSource + Accelerometer>(
     ctx: &mut RunCtx,
     sh: &mut GuardedShaker<S>,
+    how: &Law<S>,
     trial: usize,
     p: &HoldProtocol,
     gamma: f64,
@@ -136,7 +155,8 @@ fn hold_one<S: DriveSource + Accelerometer>(
         }
         (None, e) => JobError::Failed(e.to_string()),
     };
-    let mut law = SetpointLaw::default();
+    let mut law = SetpointLaw::with_config(how.base.clone());
+    let update = how.update;
     ctx.step("set_gamma", Some(trial));
     let block_s = sh.block_duration_s();
     // The loop ramps its setpoint to Γ at the protocol's rate, approaching from below.
@@ -146,7 +166,7 @@ fn hold_one<S: DriveSource + Accelerometer>(
     // Until the loop holds the target (bounded: a loop that cannot get there is a failure).
     let mut waited = 0;
     while !law.at_target() {
-        law.update(sh).map_err(|e| err(sh, e))?;
+        update(&mut law, sh).map_err(|e| err(sh, e))?;
         waited += 1;
         if waited as f64 * block_s > 20.0 + gamma / p.ramp_g_per_s {
             law.set_target(sh, p.freq_hz, 0.0).map_err(|e| err(sh, e))?;
@@ -157,13 +177,13 @@ fn hold_one<S: DriveSource + Accelerometer>(
     }
     ctx.step("settle", Some(trial));
     for _ in 0..(p.settle_s / block_s).ceil() as usize {
-        law.update(sh).map_err(|e| err(sh, e))?;
+        update(&mut law, sh).map_err(|e| err(sh, e))?;
     }
     ctx.step("hold", Some(trial));
     let n_hold = (p.hold_s / block_s).ceil().max(1.0) as usize;
     let mut measured = Vec::with_capacity(n_hold);
     for _ in 0..n_hold {
-        measured.push(law.update(sh).map_err(|e| err(sh, e))?);
+        measured.push(update(&mut law, sh).map_err(|e| err(sh, e))?);
     }
     ctx.step("drive_off", Some(trial));
     law.set_target(sh, p.freq_hz, 0.0).map_err(|e| err(sh, e))?;

@@ -8,7 +8,7 @@ use shaker_protocols::executor;
 use shaker_protocols::steps::{self, Step};
 
 use crate::rig::limits::daemon_limits;
-use crate::rig::serial::{SerialRig, serial_shaker};
+use crate::rig::serial::{SerialRig, loop_settings, serial_shaker};
 use crate::service::config::{BackendConfig, SafetyConfig};
 use crate::service::job::Job;
 use crate::service::run_ctx::{JobError, RunCtx};
@@ -45,7 +45,12 @@ impl StepsProtocol {
             ));
         };
         let sh = serial_shaker(&ctx.guard_maker(), &cfg)?;
-        let mut rig = SerialRig::new(sh, *cfg, ctx.config.safety.max_gamma_g);
+        let mut rig = SerialRig::new(
+            sh,
+            loop_settings(&cfg),
+            cfg.update_interval_s,
+            ctx.config.safety.max_gamma_g,
+        );
         let start = ctx.finished().len();
         for trial in start..self.trials {
             if let Err(e) = ctx.safe_point() {
@@ -87,19 +92,18 @@ impl StepsProtocol {
     }
 }
 
-/// Updates at a set point before its hold statistics start (0.5 s at the default interval).
-const SETTLE_UPDATES: u32 = 5;
-
 /// The trial's record: how well the last set point of the trial was held (measured by the
-/// lock-in, after `SETTLE_UPDATES`), the kicks, and what the serial links had to do.
+/// lock-in, over the updates at which the loop was holding it: the loop check, the ramp and the
+/// settling into the band are not a hold), the kicks, and what the serial links had to do.
 fn trial_record(trial: usize, rig: &SerialRig, duration_s: f64, kicks: u32) -> Value {
-    let last = rig.holds.last().map_or(0.0, |h| h.0);
-    let errs: Vec<f64> = rig
+    let last = rig.holds.last().map_or(0.0, |h| h.target_g);
+    let held: Vec<f64> = rig
         .holds
         .iter()
-        .filter(|(t, _, k)| *t == last && *k >= SETTLE_UPDATES)
-        .map(|(t, a, _)| (a - t) / t)
+        .filter(|h| h.target_g == last && h.holding)
+        .map(|h| h.measured_g)
         .collect();
+    let errs: Vec<f64> = held.iter().map(|a| (a - last) / last).collect();
     let n = errs.len().max(1) as f64;
     let rms = (errs.iter().map(|e| e * e).sum::<f64>() / n).sqrt();
     let max = errs.iter().fold(0.0f64, |m, e| m.max(e.abs()));
@@ -108,12 +112,7 @@ fn trial_record(trial: usize, rig: &SerialRig, duration_s: f64, kicks: u32) -> V
         "duration_s": duration_s,
         "kicks": kicks,
         "hold_gamma_g": last,
-        "hold_measured_g": rig
-            .holds
-            .iter()
-            .filter(|(t, _, k)| *t == last && *k >= SETTLE_UPDATES)
-            .map(|h| h.1)
-            .collect::<Vec<_>>(),
+        "hold_measured_g": held,
         "hold_updates": errs.len(),
         "gamma_rms_error_pct": 100.0 * rms,
         "gamma_max_error_pct": 100.0 * max,

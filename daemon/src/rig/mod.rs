@@ -17,6 +17,9 @@ pub mod serial;
 pub mod setpoint;
 pub mod sim;
 
+#[cfg(test)]
+mod same_law_tests;
+
 use crate::service::config::BackendConfig;
 
 /// Forces the backend's drive off at daemon start. The simulated backend starts with its

@@ -14,18 +14,16 @@
 //! command or lock-in reading switches the drive off (bounded retries) before the error is
 //! returned, and the error says whether the off was confirmed.
 //!
-//! [`SerialRig`] implements the protocols' `Rig` (set Γ, advance, quench, perturb) with a
-//! constant-amplitude update law on the lock-in readings; the daemon runs `[steps]` protocols
-//! (quench / set Γ / wait / perturb / drive off) on it ([`crate::jobs::steps`]). The settings
-//! are [`crate::service::serial_config`]'s. The settings are
-//! [`crate::service::serial_config`]'s.
+//! [`SerialRig`] implements the protocols' `Rig` (set Γ, advance, quench, perturb), holding Γ
+//! with the control crate's loop on the lock-in's readings (the same law as the simulator, see
+//! [`crate::rig::setpoint`]); the daemon runs `[steps]` and `[hold]` protocols on it
+//! ([`crate::jobs`]). The settings are [`crate::service::serial_config`]'s.
 
 use std::f64::consts::{PI, SQRT_2};
 use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
-use shaker_control::lockin::block_amplitude_g;
-use shaker_drivers::error::BasicError;
+use shaker_control::{ControlConfig, DemodReading};
 use shaker_drivers::serial::{
     FunctionGenerator, LockIn, SerialError, SerialPerturber, Sr830, Sr830Config,
 };
@@ -37,6 +35,7 @@ use shaker_protocols::steps::{Limits, Observable, Quench};
 
 use crate::rig::errors::instrument_error;
 use crate::rig::limits::{daemon_limits, refuse_drive};
+use crate::rig::setpoint::{LawError, LockInReadings, SetpointLaw};
 use crate::service::guard::{GuardedShaker, Stop};
 use crate::service::run_ctx::{GuardMaker, JobError};
 use crate::service::serial_config::{DriveChoice, SerialBackendConfig};
@@ -58,6 +57,8 @@ pub struct SerialInstruments {
     next_t0_s: Option<f64>,
     /// The last reading needed a retry (timeout, invalid reply, reconnect).
     last_read_retried: bool,
+    /// The lock-in's reading behind the last block, in the loop's terms.
+    last_reading: Option<DemodReading>,
 }
 
 impl SerialInstruments {
@@ -90,6 +91,7 @@ impl SerialInstruments {
             opened: Instant::now(),
             next_t0_s: None,
             last_read_retried: false,
+            last_reading: None,
         };
         me.drive_mut().set_output(false)?;
         Ok(me)
@@ -276,6 +278,14 @@ impl Accelerometer for SerialInstruments {
             .map(|k| r.amplitude_g * (w * (t0_s + k as f64 / fs) + phase).sin())
             .collect();
         self.next_t0_s = Some(t0_s + n as f64 / fs);
+        self.last_reading = Some(DemodReading {
+            t_s: t0_s + n as f64 / fs,
+            amplitude_g: r.amplitude_g,
+            phase_rad: phase,
+            thd: None,
+            // The SR830 reports no noise figure: the loop assumes its relative default.
+            amplitude_sigma_g: None,
+        });
         Ok(AccelBlock {
             t0_s,
             sample_rate_hz: fs,
@@ -329,44 +339,127 @@ pub fn serial_shaker(
     Ok(guards.guard(inner, None))
 }
 
-/// The protocols' `Rig` on the guarded serial instruments, with its own constant-amplitude
-/// update law: the plant's gain g/V is estimated from each reading (convergence factor `c`), and
-/// the drive set to target/gain, never raised by more than `max_step_up` per update, so the
-/// target is approached from below.
-pub struct SerialRig {
-    sh: GuardedShaker<SerialInstruments>,
-    cfg: SerialBackendConfig,
+/// What the instrument rig needs from its instruments beyond driving and reading: the lock-in's
+/// own reading behind each block, and the drive switched off for certain. The serial
+/// instruments implement it; so can a test double.
+pub trait LabInstruments: DriveSource + Accelerometer + LockInReadings + Send + 'static {
+    /// Switches the drive off, retrying within the instruments' budget; the error says why not.
+    fn drive_off_confirmed(&mut self) -> Result<(), String>;
+    /// Kicks the layer; the error's kind and message.
+    fn kick(&mut self, kick: PerturbKick) -> Result<(), (ErrorKind, String)>;
+    /// What the links had to do (retries, reconnects), for trial records.
+    fn link_stats(&self) -> Value {
+        Value::Null
+    }
+}
+
+impl LockInReadings for SerialInstruments {
+    fn last_reading(&self) -> Option<DemodReading> {
+        self.last_reading
+    }
+    fn last_read_retried(&self) -> bool {
+        self.last_read_retried
+    }
+}
+
+impl LabInstruments for SerialInstruments {
+    fn drive_off_confirmed(&mut self) -> Result<(), String> {
+        SerialInstruments::drive_off_confirmed(self)
+            .map(|_| ())
+            .map_err(|e| e.to_string())
+    }
+    fn kick(&mut self, kick: PerturbKick) -> Result<(), (ErrorKind, String)> {
+        self.perturb(kick).map_err(|e| (e.kind(), e.to_string()))
+    }
+    fn link_stats(&self) -> Value {
+        SerialInstruments::link_stats(self)
+    }
+}
+
+/// The loop's settings on the instruments: the config's `[backend.control]`, with one update
+/// per lock-in reading (the update interval is the loop's window).
+pub fn loop_settings(cfg: &SerialBackendConfig) -> ControlConfig {
+    ControlConfig {
+        min_window_s: cfg.update_interval_s,
+        ..cfg.control.clone()
+    }
+}
+
+/// One control update at a set point, as the lock-in measured it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HoldSample {
+    pub target_g: f64,
+    pub measured_g: f64,
+    /// The loop was in [`shaker_control::LoopState::Holding`] (setpoint at the target, amplitude
+    /// inside the settle band) through this update's window, before and after it: the reading
+    /// was taken while holding, not while checking the loop, ramping or settling (the reading
+    /// that brings the loop into the band belongs to its approach).
+    pub holding: bool,
+}
+
+/// The protocols' `Rig` on the guarded instruments. Γ is held by the control crate's loop
+/// through [`SetpointLaw`], fed the lock-in's demodulated readings
+/// (`ControlLoop::update_demodulated`): the same limits, ramps, bands, loop check and abort rules
+/// as on the simulator. A reading that needed a retry is not fed to the loop (it may predate the
+/// last drive change): the drive is held for that update.
+pub struct SerialRig<I: LabInstruments = SerialInstruments> {
+    sh: GuardedShaker<I>,
+    law: SetpointLaw,
+    update_interval_s: f64,
     limits: Limits,
     freq_hz: f64,
     target_g: f64,
-    drive_volts: f64,
-    gain_g_per_v: Option<f64>,
     started: Instant,
-    /// Every update with a target: (target, measured, updates since the target last changed).
-    pub holds: Vec<(f64, f64, u32)>,
-    steady_updates: u32,
+    /// Every update with a target, with the loop's state after it.
+    pub holds: Vec<HoldSample>,
     pub kicks: u32,
 }
 
-impl SerialRig {
-    pub fn new(sh: GuardedShaker<SerialInstruments>, cfg: SerialBackendConfig, max_g: f64) -> Self {
+impl<I: LabInstruments> SerialRig<I> {
+    /// A rig on `sh` with the loop's settings `control` (see [`loop_settings`]), Γ capped at
+    /// `max_g`.
+    pub fn new(
+        sh: GuardedShaker<I>,
+        control: ControlConfig,
+        update_interval_s: f64,
+        max_g: f64,
+    ) -> Self {
+        let limits = daemon_limits(max_g);
+        let mut law = SetpointLaw::with_config(control);
+        // The protocol ramps; the loop's own ramp must not be the slower one (as on the
+        // simulator).
+        law.ramp_rate_g_per_s = Some(
+            law.config()
+                .ramp_rate_g_per_s
+                .max(limits.max_ramp_rate_g_per_s),
+        );
         Self {
             sh,
-            cfg,
-            limits: daemon_limits(max_g),
+            law,
+            update_interval_s,
+            limits,
             freq_hz: 0.0,
             target_g: 0.0,
-            drive_volts: 0.0,
-            gain_g_per_v: None,
             started: Instant::now(),
             holds: Vec::new(),
-            steady_updates: 0,
             kicks: 0,
         }
     }
 
-    fn err(&self, e: BasicError) -> RigError {
-        instrument_error(self.sh.stopped(), e.kind, e.message)
+    fn law_err(&self, e: LawError) -> RigError {
+        match (self.sh.stopped(), e) {
+            // Not a simulation here: the instruments or the loop's settings failed.
+            (None, LawError::Loop(message)) => RigError::Instrument {
+                kind: ErrorKind::Other,
+                message,
+            },
+            (stopped, e) => e.into_rig_error(stopped),
+        }
+    }
+
+    /// The loop's setpoint ramp rate (the larger of the loop's and the limits').
+    pub fn loop_ramp_rate_g_per_s(&self) -> Option<f64> {
+        self.law.ramp_rate_g_per_s
     }
 
     /// Why the guard stopped the drive, if it did.
@@ -374,59 +467,25 @@ impl SerialRig {
         self.sh.stopped()
     }
 
-    /// Low-level loop check: 2 % of the maximum drive must give a plausible response.
-    fn loop_check(&mut self) -> Result<f64, RigError> {
-        let v0 = 0.02 * self.sh.max_amplitude_volts();
-        self.sh.set_amplitude_volts(v0).map_err(|e| self.err(e))?;
-        self.sh.set_output(true).map_err(|e| self.err(e))?;
-        let mut a = 0.0;
-        for _ in 0..3 {
-            let b = self.sh.read_block().map_err(|e| self.err(e))?;
-            a = block_amplitude_g(&b, self.freq_hz);
-        }
-        let gain = a / v0;
-        if !(gain.is_finite() && gain > 1e-3) {
-            self.sh.force_off();
-            return Err(RigError::Instrument {
-                kind: ErrorKind::Other,
-                message: format!(
-                    "loop check: {v0:.3} V gives {a:.5} g; the shaker does not respond"
-                ),
-            });
-        }
-        self.drive_volts = v0;
-        Ok(gain)
+    /// The guarded instruments (for tests and records).
+    pub fn instruments(&self) -> &GuardedShaker<I> {
+        &self.sh
     }
 
-    /// One control update.
-    fn update(&mut self) -> Result<(), RigError> {
-        self.sh.target().set_gamma_g(self.target_g);
-        let b = self.sh.read_block().map_err(|e| self.err(e))?;
-        let a = block_amplitude_g(&b, self.freq_hz);
-        if self.target_g <= 0.0 {
-            return Ok(());
+    /// One control update: one lock-in reading through the guard, fed to the loop.
+    pub fn update(&mut self) -> Result<(), RigError> {
+        let was_holding = self.law.at_target();
+        let a = self
+            .law
+            .update_lockin(&mut self.sh)
+            .map_err(|e| self.law_err(e))?;
+        if self.target_g > 0.0 {
+            self.holds.push(HoldSample {
+                target_g: self.target_g,
+                measured_g: a,
+                holding: was_holding && self.law.at_target(),
+            });
         }
-        let retried = self
-            .sh
-            .with_inner(|s| s.last_read_retried())
-            .unwrap_or(true);
-        if retried {
-            // Hold the drive: this reading may predate the last drive change.
-            tracing::warn!("lock-in reading needed a retry; drive held for this update");
-            return Ok(());
-        }
-        if self.drive_volts > 0.0 && a > 1e-6 {
-            let g_now = a / self.drive_volts;
-            let g = self.gain_g_per_v.get_or_insert(g_now);
-            *g += self.cfg.convergence * (g_now - *g);
-        }
-        self.holds.push((self.target_g, a, self.steady_updates));
-        self.steady_updates += 1;
-        let gain = self.gain_g_per_v.unwrap_or(1.0);
-        let want = (self.target_g / gain).clamp(0.0, self.sh.max_amplitude_volts());
-        let v = want.min(self.drive_volts.max(1e-3) * (1.0 + self.cfg.max_step_up));
-        self.sh.set_amplitude_volts(v).map_err(|e| self.err(e))?;
-        self.drive_volts = v;
         Ok(())
     }
 
@@ -434,7 +493,7 @@ impl SerialRig {
     pub fn shutdown(&mut self) -> Result<(), String> {
         self.sh.force_off();
         match self.sh.with_inner(|s| s.drive_off_confirmed()) {
-            Ok(Ok(_)) => Ok(()),
+            Ok(Ok(())) => Ok(()),
             Ok(Err(e)) => Err(format!("DRIVE OFF NOT CONFIRMED: {e}")),
             Err(e) => Err(format!("DRIVE OFF NOT CONFIRMED: {e}")),
         }
@@ -447,7 +506,7 @@ impl SerialRig {
     }
 }
 
-impl Rig for SerialRig {
+impl<I: LabInstruments> Rig for SerialRig<I> {
     fn limits(&self) -> Limits {
         self.limits
     }
@@ -463,26 +522,10 @@ impl Rig for SerialRig {
 
     fn set_drive(&mut self, freq_hz: f64, accel_g: f64) -> Result<(), RigError> {
         refuse_drive(&self.limits, freq_hz, accel_g)?;
-        if accel_g == 0.0 {
-            self.target_g = 0.0;
-            self.sh.target().set_gamma_g(0.0);
-            self.sh.set_amplitude_volts(0.0).map_err(|e| self.err(e))?;
-            self.sh.set_output(false).map_err(|e| self.err(e))?;
-            self.drive_volts = 0.0;
-            return Ok(());
-        }
-        if (freq_hz - self.freq_hz).abs() > 1e-9 {
-            self.sh.set_frequency_hz(freq_hz).map_err(|e| self.err(e))?;
-            self.freq_hz = freq_hz;
-            self.gain_g_per_v = None;
-        }
-        if self.drive_volts <= 0.0 {
-            let g = self.loop_check()?;
-            self.gain_g_per_v = Some(self.gain_g_per_v.unwrap_or(g));
-        }
-        if (accel_g - self.target_g).abs() > 1e-12 {
-            self.steady_updates = 0;
-        }
+        self.law
+            .set_target(&mut self.sh, freq_hz, accel_g)
+            .map_err(|e| self.law_err(e))?;
+        self.freq_hz = freq_hz;
         self.target_g = accel_g;
         Ok(())
     }
@@ -498,9 +541,9 @@ impl Rig for SerialRig {
     fn perturb(&mut self, kick: &PerturbKick) -> Result<(), RigError> {
         let r = self
             .sh
-            .with_inner(|s| s.perturb(*kick))
-            .map_err(|e| self.err(e))?;
-        r.map_err(|e| instrument_error(None, e.kind(), e.to_string()))?;
+            .with_inner(|s| s.kick(*kick))
+            .map_err(|e| instrument_error(self.sh.stopped(), e.kind, e.message))?;
+        r.map_err(|(kind, message)| instrument_error(None, kind, message))?;
         self.kicks += 1;
         Ok(())
     }
@@ -512,7 +555,7 @@ impl Rig for SerialRig {
     }
 
     fn ramp_step_s(&self) -> f64 {
-        self.cfg.update_interval_s
+        self.update_interval_s
     }
 
     /// Without a camera the rig cannot see the layer settle: it waits the full `settle_max_s`.

@@ -5,19 +5,39 @@
 //! ramps its setpoint and approaches from below), runs one read–update–apply cycle per control
 //! update through the guard, and switches off at once when the target is 0. A loop abort (band,
 //! NaN, saturation, missing samples, instrument error) ends the hold with the loop's reason.
+//!
+//! Both backends hold Γ here, with the same loop: [`SetpointLaw::update`] feeds it accelerometer
+//! blocks (the simulated shaker), [`SetpointLaw::update_lockin`] the readings of a lock-in that
+//! demodulates itself (the instruments, through `ControlLoop::update_demodulated`).
 
 use shaker_control::lockin::block_amplitude_g;
-use shaker_control::{ControlConfig, ControlError, ControlLoop, LoopState, driver};
-use shaker_drivers::{Accelerometer, DriveSource};
+use shaker_control::{
+    ControlConfig, ControlError, ControlLoop, ControlOutput, DemodReading, LoopState, driver,
+};
+use shaker_drivers::error::BasicError;
+use shaker_drivers::{Accelerometer, DriveSource, ErrorKind};
 use shaker_protocols::rig::RigError;
 
 use crate::service::guard::{GuardedShaker, Stop};
 use crate::service::types::Event;
 
+/// Instruments that demodulate the accelerometer themselves (a lock-in): the reading behind the
+/// block just read.
+pub trait LockInReadings {
+    /// The reading behind the last block read (None before the first).
+    fn last_reading(&self) -> Option<DemodReading>;
+    /// The last reading needed a retry (it may predate the last drive change).
+    fn last_read_retried(&self) -> bool {
+        false
+    }
+}
+
 /// The loop on one shaker.
 #[derive(Debug, Default)]
 pub struct SetpointLaw {
     lp: Option<ControlLoop>,
+    /// The loop's settings (frequency and target are set per drive).
+    base: ControlConfig,
     freq_hz: f64,
     target_g: f64,
     /// The loop's setpoint ramp rate (None: the loop's default).
@@ -54,6 +74,16 @@ impl LawError {
 }
 
 impl SetpointLaw {
+    /// A law whose loops start from `base` (frequency and target set per drive).
+    pub fn with_config(base: ControlConfig) -> Self {
+        Self {
+            base,
+            ..Self::default()
+        }
+    }
+    pub fn config(&self) -> &ControlConfig {
+        &self.base
+    }
     pub fn target_g(&self) -> f64 {
         self.target_g
     }
@@ -95,7 +125,11 @@ impl SetpointLaw {
             return Ok(());
         }
         self.freq_hz = freq_hz;
-        let mut cfg = ControlConfig::new(freq_hz, target_g);
+        let mut cfg = ControlConfig {
+            freq_hz,
+            target_g,
+            ..self.base.clone()
+        };
         if let Some(r) = self.ramp_rate_g_per_s {
             cfg.ramp_rate_g_per_s = r;
         }
@@ -123,6 +157,50 @@ impl SetpointLaw {
             return Ok(self.measured_g);
         };
         let out = driver::step(lp, sh)?;
+        self.answered(sh, out)
+    }
+
+    /// One control update on a lock-in's reading: the block is read through the guard (which
+    /// records it and watches Γ), the lock-in's own reading behind it goes to the loop. A reading
+    /// that needed a retry is not used (it may predate the last drive change): the drive is held
+    /// for this update. Returns the measured amplitude, g.
+    pub fn update_lockin<S: DriveSource + Accelerometer + LockInReadings>(
+        &mut self,
+        sh: &mut GuardedShaker<S>,
+    ) -> Result<f64, LawError> {
+        let read = sh.read_block();
+        let Some(lp) = self.lp.as_mut() else {
+            // Drive off: time still passes, one reading per update.
+            let b = read.map_err(|e| LawError::Loop(e.to_string()))?;
+            self.measured_g = block_amplitude_g(&b, self.freq_hz);
+            return Ok(self.measured_g);
+        };
+        let reading = match read {
+            Err(e) => Err(e),
+            Ok(_) => match sh.with_inner(|s| (s.last_reading(), s.last_read_retried())) {
+                Ok((_, true)) => {
+                    tracing::warn!("lock-in reading needed a retry; drive held for this update");
+                    return Ok(self.measured_g);
+                }
+                Ok((Some(r), false)) => Ok(r),
+                Ok((None, false)) => Err(BasicError::new(
+                    ErrorKind::Other,
+                    "the instruments gave a block without a lock-in reading",
+                )),
+                Err(e) => Err(e),
+            },
+        };
+        let out = driver::step_demodulated(lp, sh, reading)?;
+        self.answered(sh, out)
+    }
+
+    /// After the loop's answer: an abort is recorded and ends the hold; otherwise the guard
+    /// watches Γ against the loop's setpoint (not during the loop check's small drive).
+    fn answered<S: DriveSource + Accelerometer>(
+        &mut self,
+        sh: &mut GuardedShaker<S>,
+        out: ControlOutput,
+    ) -> Result<f64, LawError> {
         if let Some(r) = &out.abort_reason {
             // The driver has made the drive safe; record that and why.
             sh.target().set_gamma_g(0.0);
@@ -139,7 +217,6 @@ impl SetpointLaw {
         if let Some(m) = out.measured_g {
             self.measured_g = m;
         }
-        // The guard watches Γ against the loop's setpoint (outside the loop check).
         let watched = if out.state == LoopState::LoopCheck {
             0.0
         } else {

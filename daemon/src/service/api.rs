@@ -2,74 +2,26 @@
 //!
 //! Modelled on bluesky-queueserver: each request is one JSON object `{"method": ..., "params":
 //! {...}, "id": ...}` on one line, each reply one JSON object with `"success"` and `"msg"` (and the
-//! request's `id` echoed back). Methods: `status`, `queue_get`, `queue_item_add`,
-//! `queue_item_remove`, `queue_item_move`, `queue_start`, `queue_stop`, `re_pause`, `re_resume`,
-//! `re_abort`, `estop`, `history_get`, `subscribe` (the connection then streams events, one JSON
-//! object a line) and `inject_fault` (only if the config allows it). Anything malformed gets an
-//! error reply and the connection stays usable; a line longer than [`MAX_LINE`] closes it.
-//! Unix-socket peers whose uid is not the daemon's are refused before any request is read.
+//! request's `id` echoed back); the messages are [`super::api_types`]'s, shared with the client.
+//! Methods: `status`, `queue_get`, `queue_item_add`, `queue_item_remove`, `queue_item_move`,
+//! `queue_start`, `queue_stop`, `re_pause`, `re_resume`, `re_abort`, `estop`, `history_get`,
+//! `subscribe` (the connection then streams events, one JSON object a line) and `inject_fault`
+//! (only if the config allows it). Lines are split by tokio-util's `LinesCodec` with a maximum
+//! length of [`MAX_LINE`]. A malformed request (not UTF-8, not JSON, not a known method) or an
+//! unknown field gets an error reply naming it and the connection stays usable; a line longer
+//! than [`MAX_LINE`] gets an error reply and closes the connection. Unix-socket peers whose uid
+//! is not the daemon's are refused before any request is read.
 
 use std::sync::Arc;
 use std::time::Duration;
 
-use serde::Deserialize;
+use bytes::BytesMut;
+use futures_util::StreamExt;
 use serde_json::{Value, json};
-use tokio::io::{AsyncBufReadExt, AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt, BufReader};
+use tokio::io::{AsyncRead, AsyncWrite, AsyncWriteExt};
+use tokio_util::codec::{Decoder, FramedRead, LinesCodec, LinesCodecError};
 
-use super::guard::InjectedFault;
-
-/// Longest accepted request line (protocol files are sent inline; 1 MiB is plenty).
-pub const MAX_LINE: usize = 1 << 20;
-
-/// A new queue item as a client submits it.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct NewItem {
-    #[serde(default)]
-    pub name: Option<String>,
-    pub protocol_text: String,
-    #[serde(default)]
-    pub protocol_path: Option<String>,
-    #[serde(default)]
-    pub seed: Option<u64>,
-}
-
-/// One API request.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(
-    tag = "method",
-    content = "params",
-    rename_all = "snake_case",
-    deny_unknown_fields
-)]
-pub enum Request {
-    Status,
-    QueueGet,
-    QueueItemAdd {
-        item: NewItem,
-    },
-    QueueItemRemove {
-        uid: String,
-    },
-    QueueItemMove {
-        uid: String,
-        pos: usize,
-    },
-    QueueStart,
-    QueueStop,
-    RePause,
-    ReResume,
-    ReAbort {
-        #[serde(default)]
-        reason: Option<String>,
-    },
-    Estop,
-    HistoryGet,
-    Subscribe,
-    InjectFault {
-        fault: InjectedFault,
-    },
-}
+pub use super::api_types::{Empty, MAX_LINE, NewItem, Reply, Request, fail};
 
 /// What answers the requests of a connection (the service's shared state).
 pub trait Handler: Send + Sync + 'static {
@@ -77,6 +29,41 @@ pub trait Handler: Send + Sync + 'static {
     fn handle(&self, req: Request) -> impl std::future::Future<Output = Value> + Send;
     /// A receiver of the event stream, one JSON line per event.
     fn subscribe(&self) -> tokio::sync::broadcast::Receiver<Arc<str>>;
+}
+
+/// One request line as read.
+#[derive(Debug, PartialEq)]
+enum Line {
+    Text(String),
+    /// A line that is not UTF-8 (consumed; the next line is read normally).
+    NotUtf8,
+}
+
+/// `LinesCodec` with its length limit, but a line that is not UTF-8 is a bad request to answer,
+/// not the end of the stream (the codec has consumed it, so reading goes on after it).
+struct RequestLines(LinesCodec);
+
+impl Decoder for RequestLines {
+    type Item = Line;
+    type Error = LinesCodecError;
+    fn decode(&mut self, buf: &mut BytesMut) -> Result<Option<Line>, LinesCodecError> {
+        not_utf8_is_a_line(self.0.decode(buf))
+    }
+    fn decode_eof(&mut self, buf: &mut BytesMut) -> Result<Option<Line>, LinesCodecError> {
+        not_utf8_is_a_line(self.0.decode_eof(buf))
+    }
+}
+
+fn not_utf8_is_a_line(
+    r: Result<Option<String>, LinesCodecError>,
+) -> Result<Option<Line>, LinesCodecError> {
+    match r {
+        Ok(line) => Ok(line.map(Line::Text)),
+        Err(LinesCodecError::Io(e)) if e.kind() == std::io::ErrorKind::InvalidData => {
+            Ok(Some(Line::NotUtf8))
+        }
+        Err(e) => Err(e),
+    }
 }
 
 /// Refuses a peer whose uid differs from the daemon's.
@@ -129,11 +116,6 @@ fn with_id(mut reply: Value, id: &Value) -> Value {
     reply
 }
 
-/// Error reply.
-pub fn fail(msg: impl Into<String>) -> Value {
-    json!({"success": false, "msg": msg.into()})
-}
-
 /// Time limits of a connection (from `[socket]`).
 #[derive(Debug, Clone, Copy)]
 pub struct Limits {
@@ -180,51 +162,70 @@ where
     S: AsyncRead + AsyncWrite + Unpin,
 {
     let (rd, mut wr) = tokio::io::split(stream);
-    let mut rd = BufReader::new(rd);
-    let mut line = Vec::new();
+    let codec = RequestLines(LinesCodec::new_with_max_length(MAX_LINE));
+    let mut lines = FramedRead::new(rd, codec);
+    // `idle` runs from the last request; once bytes of a line are buffered, `line` runs from when
+    // they were first seen (checked every `tick`; cancelling `next()` keeps the buffer).
+    let tick = (limits.line / 4).max(Duration::from_millis(5));
+    let mut idle_from = tokio::time::Instant::now();
+    let mut begun: Option<tokio::time::Instant> = None;
     loop {
-        line.clear();
-        // The next request may be a while; once it begins, its line must end soon.
-        match tokio::time::timeout(limits.idle, rd.fill_buf()).await {
-            Err(_) => {
-                let msg = format!("closing: no request for {} s", limits.idle.as_secs());
-                let _ = write_line(&mut wr, &fail(msg)).await;
-                return;
-            }
-            Ok(Err(_)) => return,
-            Ok(Ok([])) => return,
-            Ok(Ok(_)) => {}
+        let now = tokio::time::Instant::now();
+        if begun.is_none() && !lines.read_buffer().is_empty() {
+            begun = Some(now);
         }
-        let mut limited = (&mut rd).take(MAX_LINE as u64 + 1);
-        let read = limited.read_until(b'\n', &mut line);
-        let n = match tokio::time::timeout(limits.line, read).await {
-            Err(_) => {
-                let msg = format!(
+        let deadline = match begun {
+            Some(t) => t + limits.line,
+            None => idle_from + limits.idle,
+        };
+        if now >= deadline {
+            let msg = match begun {
+                Some(_) => format!(
                     "closing: request line not finished within {} ms",
                     limits.line.as_millis()
-                );
+                ),
+                None => format!("closing: no request for {} s", limits.idle.as_secs()),
+            };
+            let _ = write_line(&mut wr, &fail(msg)).await;
+            return;
+        }
+        let wake = if begun.is_some() {
+            deadline
+        } else {
+            deadline.min(now + tick)
+        };
+        let next = match tokio::time::timeout_at(wake, lines.next()).await {
+            Err(_) => continue,
+            Ok(None) => return,
+            Ok(Some(next)) => next,
+        };
+        idle_from = tokio::time::Instant::now();
+        begun = None;
+        let line = match next {
+            Ok(Line::Text(line)) => line,
+            Ok(Line::NotUtf8) => {
+                let reply = fail("malformed request: the line is not UTF-8");
+                if write_line(&mut wr, &reply).await.is_err() {
+                    return;
+                }
+                continue;
+            }
+            Err(LinesCodecError::MaxLineLengthExceeded) => {
+                let msg = format!("request line longer than {MAX_LINE} bytes; closing");
                 let _ = write_line(&mut wr, &fail(msg)).await;
                 return;
             }
-            Ok(Ok(n)) => n,
-            Ok(Err(_)) => return,
+            Err(LinesCodecError::Io(_)) => return,
         };
-        if n == 0 {
-            return;
-        }
-        if line.len() > MAX_LINE {
-            let _ = write_line(&mut wr, &fail("request line too long; closing")).await;
-            return;
-        }
-        if line.iter().all(u8::is_ascii_whitespace) {
+        if line.trim().is_empty() {
             continue;
         }
-        let (id, req) = parse_request(&line);
+        let (id, req) = parse_request(line.as_bytes());
         let reply = match req {
             Err(msg) => fail(msg),
             Ok(Request::Subscribe) => {
                 let rx = shared.subscribe();
-                let ok = with_id(json!({"success": true, "msg": "subscribed"}), &id);
+                let ok = with_id(Reply::ok("subscribed", Empty {}).to_value(), &id);
                 if write_line(&mut wr, &ok).await.is_err() {
                     return;
                 }
@@ -272,6 +273,75 @@ async fn stream_events<W: AsyncWrite + Unpin>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use tokio::io::{AsyncBufReadExt, BufReader};
+
+    /// Answers every request with its method's name.
+    struct Echo;
+
+    impl Handler for Echo {
+        fn handle(&self, req: Request) -> impl std::future::Future<Output = Value> + Send {
+            let name = serde_json::to_value(&req).unwrap_or(Value::Null)["method"].clone();
+            async move { json!({"success": true, "msg": name}) }
+        }
+        fn subscribe(&self) -> tokio::sync::broadcast::Receiver<Arc<str>> {
+            tokio::sync::broadcast::channel(1).1
+        }
+    }
+
+    /// Over a real stream: an unknown field is refused by name and the connection stays
+    /// usable; a line over MAX_LINE gets a clear error and closes the connection.
+    #[tokio::test]
+    async fn unknown_fields_and_oversize_lines_are_refused_over_the_stream() {
+        let (client, server) = tokio::io::duplex(1 << 16);
+        let limits = Limits {
+            line: Duration::from_secs(5),
+            idle: Duration::from_secs(60),
+        };
+        let task = tokio::spawn(serve(Arc::new(Echo), server, limits));
+        let (rd, mut wr) = tokio::io::split(client);
+        let mut rd = BufReader::new(rd);
+        let mut reply = String::new();
+        wr.write_all(b"{\"method\":\"status\",\"params\":{\"extra\":1},\"id\":4}\n")
+            .await
+            .unwrap();
+        rd.read_line(&mut reply).await.unwrap();
+        let v: Value = serde_json::from_str(&reply).unwrap();
+        assert_eq!(
+            (v["success"].clone(), v["id"].clone()),
+            (json!(false), json!(4))
+        );
+        assert!(v["msg"].as_str().unwrap().contains("status"), "{v}");
+        reply.clear();
+        wr.write_all(b"\xff\xfe{}\n").await.unwrap();
+        rd.read_line(&mut reply).await.unwrap();
+        let v: Value = serde_json::from_str(&reply).unwrap();
+        assert!(v["msg"].as_str().unwrap().contains("UTF-8"), "{v}");
+        reply.clear();
+        wr.write_all(b"{\"method\":\"queue_get\"}\n").await.unwrap();
+        rd.read_line(&mut reply).await.unwrap();
+        assert_eq!(
+            serde_json::from_str::<Value>(&reply).unwrap()["msg"],
+            "queue_get"
+        );
+        reply.clear();
+        let long = vec![b'x'; MAX_LINE + 10];
+        let writer = tokio::spawn(async move {
+            let _ = wr.write_all(&long).await;
+            let _ = wr.write_all(b"\n").await;
+        });
+        rd.read_line(&mut reply).await.unwrap();
+        let v: Value = serde_json::from_str(&reply).unwrap();
+        assert_eq!(v["success"], false);
+        assert!(v["msg"].as_str().unwrap().contains("longer than"), "{v}");
+        reply.clear();
+        assert_eq!(
+            rd.read_line(&mut reply).await.unwrap(),
+            0,
+            "closed: {reply}"
+        );
+        task.await.unwrap();
+        writer.abort();
+    }
 
     #[test]
     fn peers_of_other_users_are_refused() {

@@ -16,6 +16,7 @@
 //! instrument a run touches; [`safe_point`] is where pauses land.
 
 pub mod api;
+pub mod api_types;
 pub mod config;
 pub mod daemon;
 pub mod data_dir;

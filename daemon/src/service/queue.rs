@@ -3,12 +3,12 @@
 
 use std::collections::BTreeMap;
 
-use serde_json::{Value, json};
+use serde_json::Value;
 
-use super::api::{NewItem, fail};
+use super::api_types::{Moved, NewItem, Queued, Removed, Reply, Running, fail};
 use super::journal::Record;
 use super::runner::{RunOrder, RunnerCmd};
-use super::shared::{Running, Shared};
+use super::shared::Shared;
 use super::types::{Event, QueueItem, unix_now_s};
 
 impl Shared {
@@ -63,7 +63,7 @@ impl Shared {
         drop(s);
         self.broadcast(&Event::QueueChanged { queue_counter: qc });
         self.wake.notify_one();
-        json!({"success": true, "msg": "queued", "item": item, "qsize": qc})
+        Reply::ok("queued", Queued { item, qsize: qc }).to_value()
     }
 
     pub(super) fn queue_remove(&self, uid: &str) -> Value {
@@ -82,7 +82,7 @@ impl Shared {
         let qc = s.queue_counter;
         drop(s);
         self.broadcast(&Event::QueueChanged { queue_counter: qc });
-        json!({"success": true, "msg": "removed", "item": item})
+        Reply::ok("removed", Removed { item }).to_value()
     }
 
     pub(super) fn queue_move(&self, uid: &str, pos: usize) -> Value {
@@ -109,7 +109,7 @@ impl Shared {
         let qc = s.queue_counter;
         drop(s);
         self.broadcast(&Event::QueueChanged { queue_counter: qc });
-        json!({"success": true, "msg": format!("moved to {pos}"), "pos": pos})
+        Reply::ok(format!("moved to {pos}"), Moved { pos }).to_value()
     }
 
     /// Starts the head of the queue if the queue is started and nothing runs.

@@ -2,7 +2,6 @@
 //! amplifier, the update interval, the SR830, generator and perturber links).
 //!
 //! ```toml
-//! ```toml
 //! # shaker.toml: point the daemon at the instruments (or at `shaker sim instruments`' links)
 //! [safety]
 //! watchdog_ms = 5000          # above attempts × timeout + off_retry_s
@@ -19,8 +18,13 @@
 //! path = "/dev/ttyUSB1"
 //! [backend.perturber.link]    # omit the table for no perturber
 //! path = "/dev/ttyUSB2"
+//! [backend.control]           # the loop's limits on this rig (shaker_control::ControlConfig)
+//! plausible_gain_g_per_volt = [0.2, 10.0]
+//! max_drive_volts = 4.0
+//! ```
 
 use serde::{Deserialize, Serialize};
+use shaker_control::ControlConfig;
 use shaker_drivers::serial::{FunctionGeneratorConfig, SerialPerturberConfig, Sr830Config};
 
 /// Which instrument drives the power amplifier.
@@ -46,10 +50,10 @@ pub struct SerialBackendConfig {
     pub fgen: FunctionGeneratorConfig,
     /// No perturber: `perturb` steps are refused.
     pub perturber: Option<SerialPerturberConfig>,
-    /// Convergence factor of the update law (0 < c ≤ 1).
-    pub convergence: f64,
-    /// Largest relative drive increase per update (slew limit on the way up).
-    pub max_step_up: f64,
+    /// The control loop's settings (`[backend.control]`: limits, ramp, bands, loop check; see
+    /// `shaker_control::ControlConfig`). Its frequency and target are set per drive and its
+    /// window is the update interval.
+    pub control: ControlConfig,
     /// How long to keep trying to switch the drive off after a fault, s.
     pub off_retry_s: f64,
 }
@@ -65,8 +69,7 @@ impl Default for SerialBackendConfig {
             },
             fgen: FunctionGeneratorConfig::default(),
             perturber: None,
-            convergence: 0.6,
-            max_step_up: 1.0,
+            control: ControlConfig::default(),
             off_retry_s: 3.0,
         }
     }
@@ -83,18 +86,11 @@ impl SerialBackendConfig {
                 3.0 * tc
             ));
         }
-        if !(self.convergence > 0.0 && self.convergence <= 1.0) {
-            return Err(format!(
-                "backend.convergence = {}: must be in (0, 1]",
-                self.convergence
-            ));
-        }
-        if !(self.max_step_up > 0.0 && self.max_step_up.is_finite()) {
-            return Err(format!(
-                "backend.max_step_up = {}: must be > 0",
-                self.max_step_up
-            ));
-        }
+        let mut control = self.control.clone();
+        control.min_window_s = self.update_interval_s;
+        control
+            .validate()
+            .map_err(|e| format!("backend.control: {e}"))?;
         if !(self.off_retry_s >= 0.0 && self.off_retry_s.is_finite()) {
             return Err(format!(
                 "backend.off_retry_s = {}: must be ≥ 0",

@@ -6,10 +6,13 @@
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 
-use serde_json::{Value, json};
+use serde_json::Value;
 use tokio::sync::{Notify, broadcast};
 
-use super::api::{Handler, Request, fail};
+use super::api::Handler;
+use super::api_types::{
+    Empty, History, ManagerState, Queue, Reply, Request, Running, Status, fail,
+};
 use super::config::Config;
 use super::guard::RunFlags;
 use super::job::JobCatalog;
@@ -17,22 +20,6 @@ use super::journal::{Journal, Record};
 use super::runner::RunnerCmd;
 use super::types::{ControlUpdate, Event, HistoryEntry, QueueItem, unix_now_s};
 use super::watchdog::Heartbeat;
-
-/// The run currently on the control thread.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct Running {
-    pub uid: String,
-    pub name: String,
-    pub attempt: u32,
-    pub recording: String,
-    pub step: Option<String>,
-    pub trial: Option<usize>,
-    pub trials_done: usize,
-    pub trials_total: Option<usize>,
-    pub pause_pending: bool,
-    pub paused: bool,
-    pub abort_pending: bool,
-}
 
 /// Queue, history and live status.
 #[derive(Debug, Default)]
@@ -102,14 +89,26 @@ impl Shared {
             Request::Status => self.status(),
             Request::QueueGet => {
                 let s = self.state();
-                json!({"success": true, "msg": "", "items": s.queue,
-                    "running_item_uid": s.running.as_ref().map(|r| r.uid.clone()),
-                    "queue_counter": s.queue_counter})
+                Reply::ok(
+                    "",
+                    Queue {
+                        items: s.queue.clone(),
+                        running_item_uid: s.running.as_ref().map(|r| r.uid.clone()),
+                        queue_counter: s.queue_counter,
+                    },
+                )
+                .to_value()
             }
             Request::HistoryGet => {
                 let s = self.state();
-                json!({"success": true, "msg": "", "items": s.history,
-                    "history_counter": s.history_counter})
+                Reply::ok(
+                    "",
+                    History {
+                        items: s.history.clone(),
+                        history_counter: s.history_counter,
+                    },
+                )
+                .to_value()
             }
             Request::QueueItemAdd { item } => self.queue_add(item).await,
             Request::QueueItemRemove { uid } => self.queue_remove(&uid),
@@ -127,7 +126,7 @@ impl Shared {
                 s.status_counter += 1;
                 drop(s);
                 self.wake.notify_one();
-                json!({"success": true, "msg": "queue started"})
+                Reply::ok("queue started", Empty {}).to_value()
             }
             Request::QueueStop => {
                 let mut s = self.state();
@@ -138,7 +137,7 @@ impl Shared {
                 } else {
                     "queue stopped"
                 };
-                json!({"success": true, "msg": msg})
+                Reply::ok(msg, Empty {}).to_value()
             }
             Request::RePause => {
                 let mut s = self.state();
@@ -151,7 +150,7 @@ impl Shared {
                 r.pause_pending = true;
                 s.status_counter += 1;
                 self.flags.pause.store(true, Ordering::SeqCst);
-                json!({"success": true, "msg": "pausing at the next safe point between trials"})
+                Reply::ok("pausing at the next safe point between trials", Empty {}).to_value()
             }
             Request::ReResume => {
                 let mut s = self.state();
@@ -164,7 +163,7 @@ impl Shared {
                 r.pause_pending = false;
                 s.status_counter += 1;
                 self.flags.pause.store(false, Ordering::SeqCst);
-                json!({"success": true, "msg": "resuming"})
+                Reply::ok("resuming", Empty {}).to_value()
             }
             Request::ReAbort { reason } => {
                 let mut s = self.state();
@@ -175,7 +174,7 @@ impl Shared {
                 s.status_counter += 1;
                 let reason = reason.unwrap_or_else(|| "requested by a client".into());
                 self.flags.request_abort(reason.clone());
-                json!({"success": true, "msg": format!("aborting: {reason}")})
+                Reply::ok(format!("aborting: {reason}"), Empty {}).to_value()
             }
             Request::Estop => self.estop("a client on the socket"),
             Request::InjectFault { fault } => {
@@ -186,7 +185,7 @@ impl Shared {
                     return fail("no run to inject a fault into");
                 }
                 self.flags.inject(fault);
-                json!({"success": true, "msg": format!("injected {fault:?}")})
+                Reply::ok(format!("injected {fault:?}"), Empty {}).to_value()
             }
             Request::Subscribe => fail("subscribe is handled by the connection"),
         }
@@ -211,45 +210,45 @@ impl Shared {
             estop: None,
         };
         self.broadcast(&e);
-        json!({"success": true, "msg": if running.is_some() {
+        let msg = if running.is_some() {
             "e-stop: drive to 0 now; run aborted; queue stopped"
         } else {
             "e-stop: drive is off; queue stopped"
-        }})
+        };
+        Reply::ok(msg, Empty {}).to_value()
     }
 
     fn status(&self) -> Value {
         let s = self.state();
-        let state = match &s.running {
-            None => "idle",
-            Some(r) if r.abort_pending => "aborting",
-            Some(r) if r.paused => "paused",
-            Some(r) if r.pause_pending => "pausing",
-            Some(_) => "running",
+        let manager_state = match &s.running {
+            None => ManagerState::Idle,
+            Some(r) if r.abort_pending => ManagerState::Aborting,
+            Some(r) if r.paused => ManagerState::Paused,
+            Some(r) if r.pause_pending => ManagerState::Pausing,
+            Some(_) => ManagerState::Running,
         };
         let live = s.live;
-        json!({
-            "success": true, "msg": "",
-            "manager_state": state,
-            "queue_started": s.queue_started,
-            "items_in_queue": s.queue.len(),
-            "items_in_history": s.history.len(),
-            "running_item_uid": s.running.as_ref().map(|r| r.uid.clone()),
-            "run": s.running,
-            "gamma_target_g": live.map(|l| l.gamma_target_g),
-            "gamma_measured_g": live.map(|l| l.gamma_measured_g),
-            "drive_volts": live.map(|l| l.drive_volts).unwrap_or(0.0),
-            // The guard's record of the output switch (updated on every switch, not per update).
-            "output_on": self.heartbeat.drive_on(),
-            "t_s": live.map(|l| l.t_s),
-            "control_updates": self.control_updates.load(Ordering::Relaxed),
-            "watchdog_trips": self.heartbeat.trips(),
-            "last_safety": s.last_safety,
-            "queue_counter": s.queue_counter,
-            "history_counter": s.history_counter,
-            "status_counter": s.status_counter,
-            "version": env!("CARGO_PKG_VERSION"),
-        })
+        let status = Status {
+            manager_state,
+            queue_started: s.queue_started,
+            items_in_queue: s.queue.len(),
+            items_in_history: s.history.len(),
+            running_item_uid: s.running.as_ref().map(|r| r.uid.clone()),
+            run: s.running.clone(),
+            gamma_target_g: live.map(|l| l.gamma_target_g),
+            gamma_measured_g: live.map(|l| l.gamma_measured_g),
+            drive_volts: live.map(|l| l.drive_volts).unwrap_or(0.0),
+            output_on: self.heartbeat.drive_on(),
+            t_s: live.map(|l| l.t_s),
+            control_updates: self.control_updates.load(Ordering::Relaxed),
+            watchdog_trips: self.heartbeat.trips(),
+            last_safety: s.last_safety.clone(),
+            queue_counter: s.queue_counter,
+            history_counter: s.history_counter,
+            status_counter: s.status_counter,
+            version: env!("CARGO_PKG_VERSION").into(),
+        };
+        Reply::ok("", status).to_value()
     }
 }
 

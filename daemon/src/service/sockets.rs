@@ -6,7 +6,8 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
-use super::api::{self, fail};
+use super::api;
+use super::api_types::fail;
 use super::config::Config;
 use super::error::{ServiceError, io};
 use super::shared::Shared;

@@ -1,7 +1,7 @@
 //! Checks the tests and probes read (overlaps, plate penetration, wall excess, the energy sum)
 //! and the XYZ export.
 
-use super::engine::Layer;
+use super::Layer;
 use crate::G;
 
 impl Layer {

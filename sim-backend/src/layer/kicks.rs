@@ -3,8 +3,7 @@
 
 use rand::RngExt;
 
-use super::engine::Layer;
-use super::types::{Event, EventKind, Mode};
+use super::{Event, EventKind, Layer, Mode};
 use crate::G;
 
 impl Layer {

@@ -5,8 +5,7 @@
 use std::sync::OnceLock;
 
 use super::drive::Drive;
-use super::engine::Layer;
-use super::types::Mode;
+use super::{Layer, Mode};
 use crate::plate::HarmonicPlate;
 
 impl Layer {

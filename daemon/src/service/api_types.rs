@@ -1,0 +1,261 @@
+//! The control API's messages, one set of types for the server ([`super::api`]) and the client
+//! (`crate::cli::client`): each request a [`Request`], each reply a [`Reply`] of the method's
+//! body, each streamed event a [`super::types::Event`].
+//!
+//! On the wire (newline-delimited JSON, as bluesky-queueserver): a request is
+//! `{"method": ..., "params": {...}, "id": ...}` (params refused if unknown, `id` echoed back); a
+//! reply is `{"success": ..., "msg": ..., <the body's fields>}`. These key names are the API's
+//! contract.
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use super::guard::InjectedFault;
+use super::types::{HistoryEntry, QueueItem};
+
+/// Longest accepted request line, bytes (protocol files are sent inline; 1 MiB is plenty).
+pub const MAX_LINE: usize = 1 << 20;
+
+/// A new queue item as a client submits it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NewItem {
+    #[serde(default)]
+    pub name: Option<String>,
+    pub protocol_text: String,
+    #[serde(default)]
+    pub protocol_path: Option<String>,
+    #[serde(default)]
+    pub seed: Option<u64>,
+}
+
+/// One API request.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(
+    tag = "method",
+    content = "params",
+    rename_all = "snake_case",
+    deny_unknown_fields
+)]
+pub enum Request {
+    Status,
+    QueueGet,
+    QueueItemAdd {
+        item: NewItem,
+    },
+    QueueItemRemove {
+        uid: String,
+    },
+    QueueItemMove {
+        uid: String,
+        pos: usize,
+    },
+    QueueStart,
+    QueueStop,
+    RePause,
+    ReResume,
+    ReAbort {
+        #[serde(default)]
+        reason: Option<String>,
+    },
+    Estop,
+    HistoryGet,
+    Subscribe,
+    InjectFault {
+        fault: InjectedFault,
+    },
+}
+
+/// Every reply: whether the request succeeded, a message for people, and the method's fields.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Reply<T> {
+    pub success: bool,
+    pub msg: String,
+    #[serde(flatten)]
+    pub body: T,
+}
+
+impl<T: Serialize> Reply<T> {
+    /// A successful reply.
+    pub fn ok(msg: impl Into<String>, body: T) -> Self {
+        Self {
+            success: true,
+            msg: msg.into(),
+            body,
+        }
+    }
+
+    /// As JSON (a reply always serializes: its fields are plain data).
+    pub fn to_value(&self) -> Value {
+        serde_json::to_value(self).unwrap_or(Value::Null)
+    }
+}
+
+/// The body of a reply that carries only `success` and `msg`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct Empty {}
+
+/// An error reply.
+pub fn fail(msg: impl Into<String>) -> Value {
+    Reply {
+        success: false,
+        msg: msg.into(),
+        body: Empty {},
+    }
+    .to_value()
+}
+
+/// The run currently on the control thread.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Running {
+    pub uid: String,
+    pub name: String,
+    pub attempt: u32,
+    pub recording: String,
+    pub step: Option<String>,
+    pub trial: Option<usize>,
+    pub trials_done: usize,
+    pub trials_total: Option<usize>,
+    pub pause_pending: bool,
+    pub paused: bool,
+    pub abort_pending: bool,
+}
+
+/// What the queue manager is doing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ManagerState {
+    Idle,
+    Running,
+    Pausing,
+    Paused,
+    Aborting,
+}
+
+impl ManagerState {
+    pub fn name(self) -> &'static str {
+        match self {
+            ManagerState::Idle => "idle",
+            ManagerState::Running => "running",
+            ManagerState::Pausing => "pausing",
+            ManagerState::Paused => "paused",
+            ManagerState::Aborting => "aborting",
+        }
+    }
+}
+
+/// `status`: the queue, the run, and the live Γ and drive.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Status {
+    pub manager_state: ManagerState,
+    pub queue_started: bool,
+    pub items_in_queue: usize,
+    pub items_in_history: usize,
+    pub running_item_uid: Option<String>,
+    pub run: Option<Running>,
+    pub gamma_target_g: Option<f64>,
+    pub gamma_measured_g: Option<f64>,
+    pub drive_volts: f64,
+    /// The guard's record of the output switch (updated on every switch, not per update).
+    pub output_on: bool,
+    pub t_s: Option<f64>,
+    pub control_updates: u64,
+    pub watchdog_trips: u64,
+    /// The last safety event, as published.
+    pub last_safety: Option<Value>,
+    pub queue_counter: u64,
+    pub history_counter: u64,
+    pub status_counter: u64,
+    pub version: String,
+}
+
+/// `queue_get`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Queue {
+    pub items: Vec<QueueItem>,
+    pub running_item_uid: Option<String>,
+    pub queue_counter: u64,
+}
+
+/// `history_get`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct History {
+    pub items: Vec<HistoryEntry>,
+    pub history_counter: u64,
+}
+
+/// `queue_item_add`: the item as queued.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Queued {
+    pub item: QueueItem,
+    /// The queue counter after the addition.
+    pub qsize: u64,
+}
+
+/// `queue_item_remove`: the item removed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Removed {
+    pub item: QueueItem,
+}
+
+/// `queue_item_move`: where the item went.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Moved {
+    pub pos: usize,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The client's requests are what the server parses: every method round-trips, and a unit
+    /// method goes without `params`.
+    #[test]
+    fn requests_round_trip_through_json() {
+        let all = [
+            Request::Status,
+            Request::QueueGet,
+            Request::QueueItemAdd {
+                item: NewItem {
+                    name: Some("n".into()),
+                    protocol_text: "[hold]".into(),
+                    protocol_path: None,
+                    seed: Some(3),
+                },
+            },
+            Request::QueueItemRemove { uid: "a".into() },
+            Request::QueueItemMove {
+                uid: "a".into(),
+                pos: 2,
+            },
+            Request::QueueStart,
+            Request::ReAbort { reason: None },
+            Request::Subscribe,
+            Request::InjectFault {
+                fault: InjectedFault::AccelGain { factor: 1.5 },
+            },
+        ];
+        for r in all {
+            let text = serde_json::to_string(&r).unwrap();
+            let back: Request = serde_json::from_str(&text).unwrap();
+            assert_eq!(back, r, "{text}");
+        }
+        assert_eq!(
+            serde_json::to_value(Request::Status).unwrap(),
+            serde_json::json!({"method": "status"})
+        );
+    }
+
+    #[test]
+    fn replies_keep_their_keys_flat() {
+        let v = Reply::ok("moved to 1", Moved { pos: 1 }).to_value();
+        assert_eq!(
+            v,
+            serde_json::json!({"success": true, "msg": "moved to 1", "pos": 1})
+        );
+        let f = fail("no");
+        assert_eq!(f, serde_json::json!({"success": false, "msg": "no"}));
+        let back: Reply<Empty> = serde_json::from_value(f).unwrap();
+        assert!(!back.success);
+    }
+}
