@@ -130,8 +130,6 @@ fn start_with_file_size_limit(extra: &str, limit_bytes: u64) -> Daemon {
 }
 
 #[test]
-#[ignore = "intermittent: a write failure caught at the recorder's flush (zstd: 'I/O error from \
-            writing') aborts the run without the /safety recording_failed event this test waits for"]
 fn a_full_disk_mid_run_stops_the_drive_and_the_journal_keeps_the_trials() {
     // 600 kB per file: a few trials of raw blocks (~130 kB each) fit, all twelve do not.
     let mut d = start_with_file_size_limit(
@@ -149,9 +147,14 @@ fn a_full_disk_mid_run_stops_the_drive_and_the_journal_keeps_the_trials() {
         reason.contains("recording failed") && reason.contains(".mcap"),
         "{reason}"
     );
-    // The update that stopped the drive is published right after the safety event.
-    let at = stop["update"].as_u64().unwrap();
-    ev.until(LONG, |e| e["event"] == "control" && e["update"] == at);
+    // Caught during a hold, the guard names the update that stopped the drive and publishes it
+    // right after the safety event; caught at the safe point between two trials (the recorder
+    // flushes on its own clock), the drive is switched off there and no update follows.
+    let at = stop["update"].as_u64();
+    if let Some(at) = at {
+        ev.until(LONG, |e| e["event"] == "control" && e["update"] == at);
+    }
+    let safety_seen = ev.seen.len();
     let h = d.wait_history(&uid, LONG);
     assert_eq!(h["outcome"], "aborted", "{h}");
     assert!(h["reason"].as_str().unwrap().contains("recording"), "{h}");
@@ -159,17 +162,32 @@ fn a_full_disk_mid_run_stops_the_drive_and_the_journal_keeps_the_trials() {
     let cs: Vec<&Value> = controls(&ev);
     assert!(
         cs.iter()
-            .any(|c| c["update"].as_u64() < Some(at) && c["drive_volts"].as_f64() > Some(0.0)),
+            .any(|c| at.is_none_or(|at| c["update"].as_u64() < Some(at))
+                && c["drive_volts"].as_f64() > Some(0.0)),
         "the drive was on before"
     );
-    let after: Vec<&&Value> = cs
-        .iter()
-        .filter(|c| c["update"].as_u64() >= Some(at))
-        .collect();
-    assert!(!after.is_empty());
-    for c in after {
-        assert_eq!(c["drive_volts"], 0.0, "{c}");
-        assert_eq!(c["output_on"], false, "{c}");
+    match at {
+        Some(at) => {
+            let after: Vec<&&Value> = cs
+                .iter()
+                .filter(|c| c["update"].as_u64() >= Some(at))
+                .collect();
+            assert!(!after.is_empty());
+            for c in after {
+                assert_eq!(c["drive_volts"], 0.0, "{c}");
+                assert_eq!(c["output_on"], false, "{c}");
+            }
+        }
+        None => {
+            // No control update with the drive on after the failure was published.
+            ev.drain(Duration::from_millis(300));
+            for c in ev.seen[safety_seen..]
+                .iter()
+                .filter(|e| e["event"] == "control")
+            {
+                assert_eq!(c["drive_volts"], 0.0, "{c}");
+            }
+        }
     }
     // Every finished trial is in the journal, in order, and in the history.
     let trials: Vec<u64> = journal(&d)

@@ -30,6 +30,8 @@ pub struct RunFlags {
     abort: Mutex<Option<String>>,
     fault: Mutex<Option<InjectedFault>>,
     recording: Mutex<Option<String>>,
+    /// Set by whichever of the guard and the safe point publishes the recording failure first.
+    recording_reported: AtomicBool,
     estop_request: Mutex<Option<(String, f64, Instant)>>,
 }
 
@@ -68,6 +70,11 @@ impl RunFlags {
     pub fn recording_fault(&self) -> Option<String> {
         self.recording.lock().ok().and_then(|r| r.clone())
     }
+    /// True the first time it is called after a recording failure: the caller publishes the
+    /// `/safety recording_failed` event (exactly one per run).
+    pub fn take_recording_report(&self) -> bool {
+        !self.recording_reported.swap(true, Ordering::SeqCst)
+    }
     pub fn inject(&self, f: InjectedFault) {
         if let Ok(mut g) = self.fault.lock() {
             *g = Some(f);
@@ -89,6 +96,7 @@ impl RunFlags {
         if let Ok(mut r) = self.recording.lock() {
             *r = None;
         }
+        self.recording_reported.store(false, Ordering::SeqCst);
         if let Ok(mut r) = self.estop_request.lock() {
             *r = None;
         }
@@ -355,6 +363,11 @@ impl<S: DriveSource + Accelerometer> GuardedShaker<S> {
             ),
             None => stop.reason(),
         };
+        if matches!(stop, Stop::Recording(_)) && !self.flags.take_recording_report() {
+            // The safe point has already published it (and stopped the drive).
+            self.stopped = Some(stop);
+            return;
+        }
         self.sink.event(Event::Safety {
             uid: Some(self.sink.uid().to_owned()),
             kind: kind.into(),

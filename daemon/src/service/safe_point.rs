@@ -11,12 +11,15 @@ use super::sink::Sink;
 use super::types::Event;
 use super::watchdog::Heartbeat;
 
-/// The stop the service asks for now (shutdown before e-stop before abort), if any.
+/// The stop the service asks for now (shutdown before e-stop before a recording failure before
+/// abort), if any.
 pub fn requested_stop(flags: &RunFlags) -> Option<Stop> {
     if flags.shutdown.load(Ordering::SeqCst) {
         Some(Stop::Shutdown)
     } else if flags.estop.load(Ordering::SeqCst) {
         Some(Stop::Estop)
+    } else if let Some(r) = flags.recording_fault() {
+        Some(Stop::Recording(r))
     } else {
         flags.abort_reason().map(Stop::Abort)
     }
@@ -36,6 +39,7 @@ impl SafePoint {
     /// the pause (after `after_trials` finished trials) and waits.
     pub fn wait(&self, after_trials: usize) -> Result<(), Stop> {
         if let Some(s) = requested_stop(&self.flags) {
+            self.report_recording_failure(&s);
             return Err(s);
         }
         if self.flags.pause.load(Ordering::SeqCst) {
@@ -46,6 +50,7 @@ impl SafePoint {
             });
             while self.flags.pause.load(Ordering::SeqCst) {
                 if let Some(s) = requested_stop(&self.flags) {
+                    self.report_recording_failure(&s);
                     return Err(s);
                 }
                 std::thread::sleep(std::time::Duration::from_millis(5));
@@ -55,5 +60,23 @@ impl SafePoint {
             });
         }
         Ok(())
+    }
+
+    /// A recording that failed between two control updates (the recorder flushes on its own
+    /// clock) is caught here: the drive goes to 0 out of band and the failure is published on
+    /// `/safety`, as the guard does when it catches it during a hold (`update` is then absent).
+    fn report_recording_failure(&self, stop: &Stop) {
+        if let Stop::Recording(_) = stop
+            && self.flags.take_recording_report()
+        {
+            self.heartbeat.kill_now();
+            self.sink.event(Event::Safety {
+                uid: Some(self.uid.clone()),
+                kind: "recording_failed".into(),
+                reason: stop.reason(),
+                update: None,
+                estop: None,
+            });
+        }
     }
 }

@@ -8,7 +8,7 @@
 //! of predictions: on the paper scene the global binary heap it replaces spent 46 % of the run in
 //! `pop`.
 
-use super::{Event, EventKind};
+use super::types::{Event, EventKind};
 
 /// Events kept in the owner's own cache line; the rare further ones (≈1 % of the beads hold
 /// five or more in the paper-scene gas, where the mean is two) go to an overflow list.
@@ -150,8 +150,8 @@ impl Calendar {
     pub(super) fn prefetch_next(&self) -> Option<usize> {
         let k = self.tournament.winner();
         let head = self.heads.get(k)?;
-        super::prefetch(head);
-        super::prefetch(&self.lists[k]);
+        super::types::prefetch(head);
+        super::types::prefetch(&self.lists[k]);
         Some(k)
     }
 

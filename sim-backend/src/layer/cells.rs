@@ -54,7 +54,7 @@ impl CellGrid {
     pub(super) fn prefetch(&self, c: usize, row: usize) {
         for r in [c.wrapping_sub(row), c, c + row] {
             if let Some(cell) = self.cells.get(r) {
-                super::prefetch(cell);
+                super::types::prefetch(cell);
             }
         }
     }

@@ -2,7 +2,8 @@
 //! rule), with the plate backing a bead that rides it, and the rules for what hard spheres
 //! cannot represent — sustained contacts, jams and a bead resting in a wedge between two others.
 
-use super::{CHATTER_LOCK_PERIODS, Layer, MIN_HOP_PERIODS, Mode, SEPARATION_FLOOR_M_PER_S};
+use super::engine::Layer;
+use super::types::{CHATTER_LOCK_PERIODS, MIN_HOP_PERIODS, Mode, SEPARATION_FLOOR_M_PER_S};
 use crate::G;
 use crate::impact::rebound_relative;
 

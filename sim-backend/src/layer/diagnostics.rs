@@ -1,7 +1,7 @@
 //! Checks the tests and probes read (overlaps, plate penetration, wall excess, the energy sum)
 //! and the XYZ export.
 
-use super::Layer;
+use super::engine::Layer;
 use crate::G;
 
 impl Layer {

@@ -4,32 +4,8 @@
 
 use std::sync::OnceLock;
 
-use super::{Event, EventKind, Layer, Mode, prefetch};
-
-/// Default window of the stall guard (events); see [`Layer::try_advance`].
-pub const STALL_WINDOW_EVENTS: u64 = 1_000_000;
-/// Default limit of the stall guard: events per bead per simulated second over the window.
-pub const STALL_EVENTS_PER_BEAD_S: f64 = 1e6;
-
-/// The event engine stopped advancing the clock: `events` events took only `span_s` of
-/// simulated time (a collision sequence the engine does not resolve; a bug to report with the
-/// scene and seed).
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error(
-    "bead layer stalled at t = {t_s} s: {events} events in {span_s:e} s of simulated time \
-     (limit {limit_per_bead_s:e} events per bead per second)"
-)]
-pub struct StallError {
-    /// Simulated time where the layer stopped (s).
-    pub t_s: f64,
-    pub events: u64,
-    /// Simulated time those events covered (s).
-    pub span_s: f64,
-    pub limit_per_bead_s: f64,
-    /// The next few events after the stall was seen (kind, bead, other bead or cell, and the
-    /// beads' modes, by name) — what to put in a bug report.
-    pub sample: Vec<String>,
-}
+use super::engine::Layer;
+use super::types::{Event, EventKind, Mode, StallError, prefetch};
 
 impl Layer {
     /// Advances the simulation by `dt_s` seconds of simulated time. If the engine stalls (see

@@ -5,7 +5,8 @@
 
 use rand_distr::{Distribution, StandardNormal};
 
-use super::{CHATTER_LOCK_PERIODS, Layer, MIN_HOP_PERIODS, Mode, SEPARATION_FLOOR_M_PER_S};
+use super::engine::Layer;
+use super::types::{CHATTER_LOCK_PERIODS, MIN_HOP_PERIODS, Mode, SEPARATION_FLOOR_M_PER_S};
 use crate::G;
 use crate::bead::contact::first_root;
 use crate::impact::{chatter_window, rebound_relative, tilted_rebound};

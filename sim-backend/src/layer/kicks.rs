@@ -3,7 +3,8 @@
 
 use rand::RngExt;
 
-use super::{Event, EventKind, Layer, Mode};
+use super::engine::Layer;
+use super::types::{Event, EventKind, Mode};
 use crate::G;
 
 impl Layer {

@@ -2,7 +2,8 @@
 //! riding the plate, asleep), the plate surface's motion under it, rolling resistance (and the
 //! rolling-update event), and the cell grid's geometry (and the cell-crossing event).
 
-use super::{Layer, MIN_HOP_PERIODS, Mode};
+use super::engine::Layer;
+use super::types::{MIN_HOP_PERIODS, Mode};
 use crate::G;
 
 impl Layer {

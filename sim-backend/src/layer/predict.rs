@@ -2,8 +2,9 @@
 //! plate), take-off, rolling update, wall contact, cell crossing and pair contacts, each pushed
 //! onto the calendar under the bead's current counter.
 
+use super::engine::Layer;
 use super::roots::{first_root_leaving, first_root_leaving_local};
-use super::{CHATTER_LOCK_PERIODS, Event, EventKind, Layer, Mode, prefetch};
+use super::types::{CHATTER_LOCK_PERIODS, Event, EventKind, Mode, prefetch};
 use crate::G;
 use crate::bead::contact::first_root;
 

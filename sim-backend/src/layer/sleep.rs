@@ -5,7 +5,8 @@
 use std::sync::OnceLock;
 
 use super::drive::Drive;
-use super::{Layer, Mode};
+use super::engine::Layer;
+use super::types::Mode;
 use crate::plate::HarmonicPlate;
 
 impl Layer {
