@@ -65,6 +65,8 @@ impl Rig for NullRig {
             gas_area_cm2: None,
             all_asleep: true,
             settled: true,
+            gas_cover_fraction: None,
+            truth: None,
         })
     }
 }

@@ -1,5 +1,7 @@
 //! The image pipeline on one 512×512 frame pair of the paper's plate (18,400 beads at coverage
-//! 0.5), for gas regions of 0, ~200 and ~630 cm², and the simulated camera's render. Run with
+//! 0.5), for gas regions of 0, ~200 and ~630 cm², and the simulated camera's render; and one
+//! camera observation of a scan trial on the small scene (2,000 beads: two frames rendered, one
+//! pair detected), which a camera-decided trial pays once per second of observation. Run with
 //! `cargo bench -p shaker-protocols --bench phase_pipeline`.
 //!
 //! The machine is shared (load ≈ 6 per core while this was written), so wall time says little
@@ -10,7 +12,7 @@
 use criterion::measurement::{Measurement, ValueFormatter};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use shaker_drivers::Frame;
-use shaker_protocols::phase::{PhaseConfig, PhaseDetector};
+use shaker_protocols::gas_detector::{PhaseConfig, PhaseDetector};
 use shaker_sim::camera::synthetic::{amorphous_layer, displace_disk};
 use shaker_sim::camera::{CameraConfig, SimCamera};
 use std::hint::black_box;
@@ -123,6 +125,25 @@ fn cpu(c: &mut Criterion<ThreadCpuTime>) {
     let mut cam = SimCamera::new(CameraConfig::default(), RP).unwrap();
     group.bench_function("render_18400_beads", |bch| {
         bch.iter(|| cam.render(0.0, black_box(&f.positions), D))
+    });
+    // One observation of a camera-decided trial on the small scene (5.3 cm plate, 0.215 mm/px):
+    // what `SimRig::observe(PhaseDetector)` costs besides advancing the layer. A resting layer
+    // with a 1.5 cm gas disk, the typical a_l trial near threshold.
+    let small_r = 0.053;
+    let small = amorphous_layer(0.5, small_r, D, 3);
+    let (moved, _) = displace_disk(&small, [0.0, 0.0], 0.015, 3e-3, small_r, 4);
+    let small_det = PhaseDetector::new(PhaseConfig {
+        plate_radius_mm: Some(small_r * 1e3),
+        ..PhaseConfig::default()
+    })
+    .unwrap();
+    let mut small_cam = SimCamera::new(CameraConfig::default(), small_r).unwrap();
+    group.bench_function("observe_small_scene_2000_beads", |bch| {
+        bch.iter(|| {
+            let a = small_cam.render(0.0, black_box(&small), D);
+            let b = small_cam.render(0.5, black_box(&moved), D);
+            small_det.detect(&a, &b).unwrap()
+        })
     });
     group.finish();
 }

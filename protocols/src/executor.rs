@@ -81,7 +81,10 @@ pub fn execute_with<R: Rig + ?Sized>(
 
 /// Watches the layer until `rule` decides. Early stops: a layer at ≥ `gas_fraction` is gas,
 /// hence positive; after a perturbation a layer fully at rest is negative (the excitation
-/// died); without one, only a layer that nothing can wake is negative early.
+/// died); without one, only a layer that nothing can wake is negative early. When the
+/// observation carries the ground truth beside the camera's reading, the truth is decided by
+/// the same rule from the same samples and watching goes on (to the window's end at most)
+/// until both have decided; the trial's verdict is the camera's.
 fn observe<R: Rig + ?Sized>(
     rig: &mut R,
     what: Observable,
@@ -89,23 +92,12 @@ fn observe<R: Rig + ?Sized>(
     sample_every_s: f64,
 ) -> Result<Verdict, RigError> {
     let t0 = rig.time_s();
-    let (window_s, gas_fraction) = match *rule {
-        OutcomeRule::GasPersists {
-            persist_s,
-            gas_fraction,
-            ..
-        } => (persist_s, gas_fraction),
-        OutcomeRule::SpontaneousMelt {
-            window_s,
-            gas_fraction,
-        } => (window_s, gas_fraction),
+    let window_s = match *rule {
+        OutcomeRule::GasPersists { persist_s, .. } => persist_s,
+        OutcomeRule::SpontaneousMelt { window_s, .. } => window_s,
     };
-    let verdict = |obs: &Observation, positive: bool, early: bool| Verdict {
-        positive,
-        early,
-        decided_at_s: obs.t_s,
-        moving_fraction: obs.moving_fraction,
-    };
+    let mut decided: Option<Verdict> = None;
+    let mut truth: Option<bool> = None;
     loop {
         let elapsed = rig.time_s() - t0;
         let step = sample_every_s.min(window_s - elapsed);
@@ -113,28 +105,72 @@ fn observe<R: Rig + ?Sized>(
             rig.advance(step)?;
         }
         let obs = rig.observe(what)?;
-        if obs.moving_fraction >= gas_fraction {
-            return Ok(verdict(&obs, true, rig.time_s() - t0 < window_s - 1e-9));
+        let elapsed = rig.time_s() - t0;
+        if decided.is_none()
+            && let Some((positive, early)) = decide(rule, &obs, elapsed, window_s)
+        {
+            decided = Some(Verdict {
+                positive,
+                early,
+                decided_at_s: obs.t_s,
+                moving_fraction: obs.moving_fraction,
+                truth_positive: None,
+            });
         }
-        // After a kick, a layer fully at rest means its excitation died: negative. Without
-        // one, rest decides only if nothing can wake it (spontaneous kicks may come later).
-        let dead = match rule {
-            OutcomeRule::GasPersists { .. } => obs.all_asleep,
-            OutcomeRule::SpontaneousMelt { .. } => obs.settled,
-        };
-        if dead {
-            return Ok(verdict(&obs, false, rig.time_s() - t0 < window_s - 1e-9));
+        let true_obs = obs.truth_observation();
+        if truth.is_none()
+            && let Some(t) = &true_obs
+        {
+            truth = decide(rule, t, elapsed, window_s).map(|(p, _)| p);
         }
-        if rig.time_s() - t0 >= window_s - 1e-9 {
-            let positive = match *rule {
-                OutcomeRule::GasPersists {
-                    min_gas_fraction, ..
-                } => obs.moving_fraction >= min_gas_fraction,
-                OutcomeRule::SpontaneousMelt { .. } => false,
-            };
-            return Ok(verdict(&obs, positive, false));
+        if let Some(mut v) = decided
+            && (truth.is_some() || true_obs.is_none() || elapsed >= window_s - 1e-9)
+        {
+            v.truth_positive = truth;
+            return Ok(v);
         }
     }
+}
+
+/// The outcome `rule` gives for one observation `elapsed_s` into a `window_s` window, if it
+/// decides: (positive, early).
+fn decide(
+    rule: &OutcomeRule,
+    obs: &Observation,
+    elapsed_s: f64,
+    window_s: f64,
+) -> Option<(bool, bool)> {
+    let early = elapsed_s < window_s - 1e-9;
+    let gas_fraction = match *rule {
+        OutcomeRule::GasPersists { gas_fraction, .. }
+        | OutcomeRule::SpontaneousMelt { gas_fraction, .. } => gas_fraction,
+    };
+    // "Turned to gas" is read from the gas region's share of the plate where it is measured.
+    if obs.gas_cover() >= gas_fraction {
+        return Some((true, early));
+    }
+    // After a kick, a layer fully at rest means its excitation died: negative. Without
+    // one, rest decides only if nothing can wake it (spontaneous kicks may come later).
+    let dead = match rule {
+        OutcomeRule::GasPersists { .. } => obs.all_asleep,
+        OutcomeRule::SpontaneousMelt { .. } => obs.settled,
+    };
+    if dead {
+        return Some((false, early));
+    }
+    if !early {
+        // "A gaseous region still exists" is a fraction of the beads, as in the truth (a few
+        // bouncing beads amid resting ones are not a gas, however large the closed region
+        // drawn around them).
+        let positive = match *rule {
+            OutcomeRule::GasPersists {
+                min_gas_fraction, ..
+            } => obs.moving_fraction >= min_gas_fraction,
+            OutcomeRule::SpontaneousMelt { .. } => false,
+        };
+        return Some((positive, false));
+    }
+    None
 }
 
 #[cfg(test)]

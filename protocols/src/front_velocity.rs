@@ -3,9 +3,9 @@
 //! For each point of a [`FrontVelocityFile`] (`examples/front-velocity.toml`) the protocol
 //! quenches, brings Γ to the point from below through the loop, lets it settle, kicks the
 //! layer, then films it for `observe_s` with the rig's camera ([`CameraRig`]) and hands the
-//! frames to the phase detector ([`crate::front::FrontTracker`], which skips missing and
+//! frames to the phase detector ([`crate::beta_fit::FrontTracker`], which skips missing and
 //! refused frames and never differences across a gap). The area/perimeter series is fitted by
-//! [`crate::front::fit_beta`] (dA/dt = β P, 11-point running average) → β ± its error, or the
+//! [`crate::beta_fit::fit_beta`] (dA/dt = β P, 11-point running average) → β ± its error, or the
 //! reason there is no β (the gas died, or filled the plate before enough points fell in the fit
 //! range). Every step of every point is checked against the limits before anything moves.
 
@@ -14,9 +14,9 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use shaker_drivers::Frame;
 
+use crate::beta_fit::{BetaConfig, FrontSample, FrontTracker, fit_beta};
 use crate::file::{ApproachSettings, FileError, QuenchSettings, SimSettings, line_of, span_of};
-use crate::front::{BetaConfig, FrontSample, FrontTracker, fit_beta};
-use crate::phase::{PhaseConfig, PhaseDetector, PhaseError};
+use crate::gas_detector::{PhaseConfig, PhaseDetector, PhaseError};
 use crate::rig::{Rig, RigError};
 use crate::steps::{LimitError, Limits, PerturbKick, Quench, Step, check_steps};
 
@@ -387,6 +387,8 @@ pub fn run_front_velocity<R: CameraRig + ?Sized>(
     }
     Ok(out)
 }
+
+pub mod sim_film;
 
 #[cfg(test)]
 mod tests;

@@ -44,6 +44,45 @@ pub struct Observation {
     /// At rest and nothing can start it moving without a kick from outside (no spontaneous
     /// perturbations at this drive). A physical rig never knows this and says `false`.
     pub settled: bool,
+    /// Fraction of the plate the gaseous region covers (camera rigs): whether the layer "has
+    /// turned to gas" is read from this, whether "some beads still move" from
+    /// `moving_fraction`. `None`: the rig has one measure only ([`Self::gas_cover`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gas_cover_fraction: Option<f64>,
+    /// The simulator's ground truth at the same moment, when a simulated rig films the layer:
+    /// recorded beside the camera's decision, never used for it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub truth: Option<TrueState>,
+}
+
+impl Observation {
+    /// How much of the layer is gas: the gas region's share of the plate if measured, else the
+    /// moving fraction. The "turned to gas" (≥ 90 %) tests read this.
+    pub fn gas_cover(&self) -> f64 {
+        self.gas_cover_fraction.unwrap_or(self.moving_fraction)
+    }
+
+    /// The ground-truth reading as an observation of its own (`None` without one).
+    pub fn truth_observation(&self) -> Option<Observation> {
+        self.truth.map(|t| Observation {
+            t_s: self.t_s,
+            moving_fraction: t.moving_fraction,
+            gas_area_cm2: None,
+            all_asleep: t.all_asleep,
+            settled: t.settled,
+            gas_cover_fraction: None,
+            truth: None,
+        })
+    }
+}
+
+/// The simulator's own knowledge of the layer at one moment (its awake flags).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrueState {
+    /// Awake beads over all beads.
+    pub moving_fraction: f64,
+    pub all_asleep: bool,
+    pub settled: bool,
 }
 
 /// One look at the crystalline phase (`crate::crystal`), as protocols and scripts see it.
@@ -159,7 +198,7 @@ pub trait Rig {
             if let Some(w) = watch {
                 let obs = self.observe(what)?;
                 let crossed = match *w {
-                    RampWatch::Melt { fraction } => obs.moving_fraction >= fraction,
+                    RampWatch::Melt { fraction } => obs.gas_cover() >= fraction,
                     RampWatch::Freeze { fraction } => obs.moving_fraction <= fraction,
                 };
                 if crossed {
@@ -391,6 +430,8 @@ pub mod synthetic {
                 // A layer at rest that nothing will wake (no melt scheduled).
                 all_asleep: !self.gas && self.melt_at_s.is_none_or(|t| t.is_infinite()),
                 settled: !self.gas && self.melt_at_s.is_none_or(|t| t.is_infinite()),
+                gas_cover_fraction: None,
+                truth: None,
             })
         }
         fn ramp_step_s(&self) -> f64 {

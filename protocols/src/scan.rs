@@ -31,6 +31,7 @@ use crate::search::{
 use crate::steps::{
     LimitError, Limits, Observable, OutcomeRule, Quench, RampWatch, Step, check_steps,
 };
+use crate::truth_check::TruthComparison;
 
 /// What a trial is for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -64,6 +65,10 @@ pub struct TrialRecord {
     /// absent in journals written before it was recorded).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub wall_s: Option<f64>,
+    /// The simulator's ground truth's verdict beside a camera decision (see
+    /// [`crate::truth_check`]); absent when the truth decided or on a physical rig.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub truth_positive: Option<bool>,
 }
 
 /// A threshold search failed to start.
@@ -425,6 +430,12 @@ pub struct FrequencyResult {
     pub first_guess: Option<FirstGuess>,
     /// Rig time spent at this frequency, s.
     pub rig_time_s: f64,
+    /// The a_l trials' camera decisions against the ground truth (simulated camera only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub a_l_truth: Option<TruthComparison>,
+    /// The same for a_c.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub a_c_truth: Option<TruthComparison>,
 }
 
 /// The scan's result: one entry per frequency (ascending) and f_t.
@@ -516,18 +527,22 @@ impl<F: RigFactory, O: ScanObserver + ?Sized> Worker<'_, F, O> {
                 return Err(ScanError::Rig { freq_hz, source });
             }
         };
-        let (accel_g, positive, early) = match kind {
-            TrialKind::UpRamp | TrialKind::DownRamp => {
-                (ex.ramp_crossing_g, ex.ramp_crossing_g.is_some(), false)
-            }
+        let (accel_g, positive, early, truth_positive) = match kind {
+            TrialKind::UpRamp | TrialKind::DownRamp => (
+                ex.ramp_crossing_g,
+                ex.ramp_crossing_g.is_some(),
+                false,
+                None,
+            ),
             _ => {
                 let v = ex.verdict.unwrap_or(crate::steps::Verdict {
                     positive: false,
                     early: false,
                     decided_at_s: rig.time_s(),
                     moving_fraction: 0.0,
+                    truth_positive: None,
                 });
-                (accel_g, v.positive, v.early)
+                (accel_g, v.positive, v.early, v.truth_positive)
             }
         };
         let rec = TrialRecord {
@@ -539,6 +554,7 @@ impl<F: RigFactory, O: ScanObserver + ?Sized> Worker<'_, F, O> {
             early,
             rig_time_s: ex.duration_s,
             wall_s: Some(wall.elapsed().as_secs_f64()),
+            truth_positive,
         };
         self.observer.event(&ScanEvent::TrialOutcome(&rec));
         Ok(rec)
@@ -550,7 +566,13 @@ impl<F: RigFactory, O: ScanObserver + ?Sized> Worker<'_, F, O> {
         freq_hz: f64,
         kind: TrialKind,
         range_g: [f64; 2],
-    ) -> Result<ThresholdEstimate, ScanError> {
+    ) -> Result<(ThresholdEstimate, Option<TruthComparison>), ScanError> {
+        // (Γ, verdict, the truth's verdict beside it) of every trial, journaled ones first.
+        let mut decisions: Vec<(f64, bool, Option<bool>)> = self
+            .done_of(freq_hz, kind)
+            .iter()
+            .filter_map(|t| t.accel_g.map(|a| (a, t.positive, t.truth_positive)))
+            .collect();
         let done: Vec<Trial> = self
             .done_of(freq_hz, kind)
             .iter()
@@ -570,12 +592,14 @@ impl<F: RigFactory, O: ScanObserver + ?Sized> Worker<'_, F, O> {
             let index = search.trials().len();
             let r = self.rig(rig, freq_hz)?;
             let rec = self.run_trial(r, freq_hz, kind, index, Some(a), &steps)?;
+            decisions.push((a, rec.positive, rec.truth_positive));
             search.record(Trial {
                 accel_g: a,
                 positive: rec.positive,
             });
         }
-        Ok(search.estimate())
+        let truth = TruthComparison::from_trials(&decisions, self.plan.psi_config(range_g))?;
+        Ok((search.estimate(), truth))
     }
 
     /// The rig is made lazily, so a fully journaled frequency costs no rig at all.
@@ -633,7 +657,7 @@ impl<F: RigFactory, O: ScanObserver + ?Sized> Worker<'_, F, O> {
             range = narrowed(range, found, g.half_width_g, 2.0 * plan.search.ci95_width_g);
             guess = Some(found);
         }
-        let estimate = self.search(rig, freq_hz, kind, range)?;
+        let (estimate, truth) = self.search(rig, freq_hz, kind, range)?;
         let journaled_s = self
             .finished
             .iter()
@@ -642,6 +666,7 @@ impl<F: RigFactory, O: ScanObserver + ?Sized> Worker<'_, F, O> {
             .sum::<f64>();
         Ok(UnitResult {
             estimate,
+            truth,
             guess,
             rig_time_s: journaled_s + rig.as_ref().map_or(0.0, |r| r.time_s()) - rig_t0,
         })
@@ -651,6 +676,7 @@ impl<F: RigFactory, O: ScanObserver + ?Sized> Worker<'_, F, O> {
 /// What [`Worker::unit`] measured.
 struct UnitResult {
     estimate: ThresholdEstimate,
+    truth: Option<TruthComparison>,
     /// The ramp's first guess (None: no ramp in the plan; Some(None): it saw nothing).
     guess: Option<Option<f64>>,
     rig_time_s: f64,
@@ -671,6 +697,8 @@ fn frequency_result(freq_hz: f64, a_c: &UnitResult, a_l: &UnitResult) -> Frequen
         a_c: a_c.estimate.clone(),
         first_guess,
         rig_time_s: a_c.rig_time_s + a_l.rig_time_s,
+        a_l_truth: a_l.truth.clone(),
+        a_c_truth: a_c.truth.clone(),
     }
 }
 
@@ -1170,6 +1198,8 @@ range_g = [0.80, 1.05]
             a_c: est(c),
             first_guess: None,
             rig_time_s: 0.0,
+            a_l_truth: None,
+            a_c_truth: None,
         };
         let r = vec![
             fr(80.0, 0.88, 0.94),

@@ -55,9 +55,10 @@ impl Quench {
 #[serde(rename_all = "snake_case")]
 pub enum Observable {
     /// The simulator's own moving flags (ground truth).
-    #[default]
     GroundTruth,
-    /// The camera and the phase detector (frame differences), as in the lab.
+    /// The camera and the gas detector (frame differences), as in the lab: the default, so a
+    /// simulated scan decides its trials as the lab must (the truth is recorded beside).
+    #[default]
     PhaseDetector,
 }
 
@@ -429,6 +430,11 @@ pub struct Verdict {
     pub decided_at_s: f64,
     /// Moving fraction at that moment.
     pub moving_fraction: f64,
+    /// The simulator's ground truth's verdict on the same trial, when a simulated camera
+    /// decided it (the truth read by the same rule from the same samples; observation goes
+    /// on until both have decided). `None` when the observable was the truth itself.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub truth_positive: Option<bool>,
 }
 
 /// What executing a step list produced.

@@ -14,6 +14,8 @@ use shaker_protocols::front_velocity::{load_front_velocity, run_front_velocity, 
 use shaker_protocols::rig::Rig;
 use shaker_protocols::scan::RigFactory;
 
+use super::progress::PointProgress;
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Backend {
     /// The simulated rig: loop + simulated shaker + bead layer + simulated camera.
@@ -61,7 +63,27 @@ pub fn run(args: FrontProtocolArgs) -> anyhow::Result<()> {
     // Refuse before anything moves if the rig's limits are tighter than the file's.
     file.check(&rig.limits())
         .with_context(|| format!("{}", args.file.display()))?;
+    // The bar (stderr, terminal only) names the point being filmed and the last β.
+    let progress = PointProgress::new(file.points.len());
+    let label = |i: usize| {
+        file.points
+            .get(i)
+            .map(|p| format!("{} Hz, Γ = {:.3} g", p.freq_hz, p.accel_g))
+            .unwrap_or_default()
+    };
+    progress.now(&label(0), "-");
+    let mut done = 0;
     let points = run_front_velocity(&mut rig, &file, |r| {
+        done += 1;
+        let last = match (r.beta_cm_per_s, r.beta_err_cm_per_s) {
+            (Some(b), Some(e)) => format!(
+                "{} Hz {:.3} g: β = {b:.3} ± {e:.3} cm/s",
+                r.freq_hz, r.accel_g
+            ),
+            _ => format!("{} Hz {:.3} g: no β", r.freq_hz, r.accel_g),
+        };
+        progress.inc();
+        progress.now(&label(done), &last);
         tracing::info!(
             freq_hz = r.freq_hz,
             accel_g = r.accel_g,
@@ -70,6 +92,7 @@ pub fn run(args: FrontProtocolArgs) -> anyhow::Result<()> {
             "front-velocity point done"
         );
     })?;
+    progress.finish();
     if let Some(path) = &args.plot {
         plot::draw(path, &file.name, &points)
             .with_context(|| format!("drawing {}", path.display()))?;

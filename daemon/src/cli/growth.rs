@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use serde::Serialize;
-use shaker_protocols::front::{GrowthLaw, fit_growth_law};
+use shaker_protocols::beta_fit::{GrowthLaw, fit_growth_law};
 use shaker_protocols::front_velocity::FrontPointResult;
 
 #[derive(Debug, clap::Args)]
@@ -290,7 +290,7 @@ pub fn run(args: GrowthArgs) -> anyhow::Result<()> {
 mod plot {
     use super::{GrowthReport, Path};
     use plotters::prelude::*;
-    use shaker_protocols::front::{BetaConfig, fit_beta};
+    use shaker_protocols::beta_fit::{BetaConfig, fit_beta};
     use shaker_protocols::front_velocity::FrontPointResult;
 
     fn colour(i: usize) -> RGBColor {

@@ -10,6 +10,7 @@ pub mod daemon_cmd;
 pub mod front;
 pub mod growth;
 pub mod output;
+pub mod progress;
 pub mod scan;
 pub mod sim_bead;
 pub mod sim_control;

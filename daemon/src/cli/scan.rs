@@ -4,7 +4,11 @@
 //! shaker + bead layer, [`crate::rig::sim`]); `--backend synthetic` on a psychometric stand-in
 //! with known thresholds (no physics; for trying files and pipelines quickly). `--journal FILE`
 //! appends every finished trial as a JSON line and, when the file already holds trials, resumes
-//! the scan without redoing them.
+//! the scan without redoing them. On a terminal a progress bar on stderr shows the trial running,
+//! trials done of the expected total, the last outcome, elapsed time and ETA. Without `--json`
+//! the scan ends with the table (the ground truth's thresholds and disagreements beside the
+//! camera's when the camera decided on the simulator) and the paths of the files written to
+//! `--out` (default `results/<scan name>/`).
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -20,6 +24,8 @@ use shaker_protocols::scan::{
     run_scan, write_outputs,
 };
 use shaker_protocols::steps::Limits;
+
+use super::progress::ScanProgress;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Backend {
@@ -41,7 +47,8 @@ pub struct ScanArgs {
     /// Print the result as one JSON document on stdout.
     #[arg(long)]
     pub json: bool,
-    /// Write scan.json, scan.csv and fig4-phase-diagram.svg into this directory.
+    /// Write scan.json, scan.csv and fig4-phase-diagram.svg into this directory (without
+    /// `--json`, default `results/<scan name>/`).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Worker threads: the a_c and a_l searches of every frequency run in parallel, each on a
@@ -56,14 +63,16 @@ pub struct ScanArgs {
     pub journal: Option<PathBuf>,
 }
 
-/// Logs progress to stderr and appends trials to the journal.
+/// Logs progress to stderr, draws the bar and appends trials to the journal.
 struct CliObserver {
     journal: Option<Mutex<std::fs::File>>,
     error: Mutex<Option<String>>,
+    progress: ScanProgress,
 }
 
 impl ScanObserver for CliObserver {
     fn event(&self, e: &ScanEvent<'_>) {
+        self.progress.event(e);
         match e {
             ScanEvent::TrialOutcome(t) => {
                 tracing::info!(
@@ -72,6 +81,7 @@ impl ScanObserver for CliObserver {
                     index = t.index,
                     accel_g = ?t.accel_g,
                     positive = t.positive,
+                    truth_positive = ?t.truth_positive,
                     rig_time_s = t.rig_time_s,
                     "trial"
                 );
@@ -161,6 +171,7 @@ pub fn run(args: ScanArgs) -> anyhow::Result<()> {
     let observer = CliObserver {
         journal,
         error: Mutex::new(None),
+        progress: ScanProgress::new(&plan),
     };
     let workers = args.workers.unwrap_or_else(|| {
         std::thread::available_parallelism()
@@ -193,13 +204,20 @@ pub fn run(args: ScanArgs) -> anyhow::Result<()> {
             run_with(&plan, &factory, &observer, &opts)?
         }
     };
+    observer.progress.finish();
     if let Ok(Some(e)) = observer.error.lock().map(|e| e.clone()) {
         anyhow::bail!("journal write failed: {e}");
     }
-    if let Some(dir) = &args.out {
-        let paths = write_outputs(&result, dir)
+    let out = match (&args.out, args.json) {
+        (Some(dir), _) => Some(dir.clone()),
+        (None, false) => Some(Path::new("results").join(&result.name)),
+        (None, true) => None,
+    };
+    let mut written = Vec::new();
+    if let Some(dir) = &out {
+        written = write_outputs(&result, dir)
             .with_context(|| format!("writing results to {}", dir.display()))?;
-        for p in paths {
+        for p in &written {
             tracing::info!(path = %p.display(), "wrote");
         }
     }
@@ -211,27 +229,88 @@ pub fn run(args: ScanArgs) -> anyhow::Result<()> {
         }
         super::output::print_json(&v)?;
     } else {
-        println!("{}: {} frequencies", result.name, result.results.len());
-        println!("  f (Hz)   a_l (g) [95 %]            n    a_c (g) [95 %]            n");
-        for r in &result.results {
-            println!(
-                "  {:6.1}   {:.4} [{:.4}, {:.4}]  {:3}    {:.4} [{:.4}, {:.4}]  {:3}",
-                r.freq_hz,
-                r.a_l.estimate,
-                r.a_l.ci95[0],
-                r.a_l.ci95[1],
-                r.a_l.trials,
-                r.a_c.estimate,
-                r.a_c.ci95[0],
-                r.a_c.ci95[1],
-                r.a_c.trials
-            );
-        }
-        match result.f_t_hz {
-            Some(f) => println!("  f_t ≈ {f:.1} Hz"),
-            None => println!("  f_t: not bracketed"),
-        }
+        print!("{}", table(&result));
         println!("  wall time {:.1} s", wall.elapsed().as_secs_f64());
+        for p in &written {
+            println!("  wrote {}", p.display());
+        }
     }
     Ok(())
+}
+
+/// The result as a table: a_l and a_c with their 95 % intervals and trial counts per frequency,
+/// and, when a simulated camera decided, the ground truth's thresholds from the same trials and
+/// how many of its verdicts differed.
+fn table(result: &ScanResult) -> String {
+    use std::fmt::Write as _;
+    let mut t = String::new();
+    let _ = writeln!(t, "{}: {} frequencies", result.name, result.results.len());
+    let _ = writeln!(
+        t,
+        "  f (Hz)   a_l (g) [95 %]            n    a_c (g) [95 %]            n"
+    );
+    let conv = |c: bool| if c { ' ' } else { '*' };
+    for r in &result.results {
+        let _ = writeln!(
+            t,
+            "  {:6.1}   {:.4} [{:.4}, {:.4}]{} {:3}    {:.4} [{:.4}, {:.4}]{} {:3}",
+            r.freq_hz,
+            r.a_l.estimate,
+            r.a_l.ci95[0],
+            r.a_l.ci95[1],
+            conv(r.a_l.converged),
+            r.a_l.trials,
+            r.a_c.estimate,
+            r.a_c.ci95[0],
+            r.a_c.ci95[1],
+            conv(r.a_c.converged),
+            r.a_c.trials
+        );
+    }
+    if result
+        .results
+        .iter()
+        .any(|r| !(r.a_l.converged && r.a_c.converged))
+    {
+        let _ = writeln!(t, "  * not converged (the search stopped at its trial cap)");
+    }
+    if result
+        .results
+        .iter()
+        .any(|r| r.a_l_truth.is_some() || r.a_c_truth.is_some())
+    {
+        let _ = writeln!(
+            t,
+            "  decided by the camera; the ground truth on the same trials (disagreeing trials):"
+        );
+        for r in &result.results {
+            let cell = |c: &Option<shaker_protocols::truth_check::TruthComparison>| match c {
+                Some(c) => format!(
+                    "{:.4} [{:.4}, {:.4}]  {:2}/{:<3}",
+                    c.truth_estimate.estimate,
+                    c.truth_estimate.ci95[0],
+                    c.truth_estimate.ci95[1],
+                    c.disagreements,
+                    c.trials
+                ),
+                None => format!("{:<32}", "-"),
+            };
+            let _ = writeln!(
+                t,
+                "  {:6.1}   {}    {}",
+                r.freq_hz,
+                cell(&r.a_l_truth),
+                cell(&r.a_c_truth)
+            );
+        }
+    }
+    match result.f_t_hz {
+        Some(f) => {
+            let _ = writeln!(t, "  f_t ≈ {f:.1} Hz");
+        }
+        None => {
+            let _ = writeln!(t, "  f_t: not bracketed");
+        }
+    }
+    t
 }

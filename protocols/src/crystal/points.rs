@@ -335,6 +335,8 @@ mod tests {
                 gas_area_cm2: None,
                 all_asleep: false,
                 settled: false,
+                gas_cover_fraction: None,
+                truth: None,
             })
         }
         fn observe_crystal(&mut self, _w: Observable) -> Result<CrystalObservation, RigError> {

@@ -89,6 +89,8 @@ impl Rig for ScriptedRig {
             gas_area_cm2: None,
             all_asleep: self.disk.is_none(),
             settled: self.disk.is_none(),
+            gas_cover_fraction: None,
+            truth: None,
         })
     }
     fn quench(&mut self, _q: &Quench) -> Result<(), RigError> {

@@ -58,8 +58,8 @@ use std::sync::Arc;
 
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use shaker_control::{ControlConfig, ControlLoop, LoopState, driver};
-use shaker_protocols::phase::{PhaseConfig, PhaseDetector};
-use shaker_protocols::rig::{Observation, Rig, RigError};
+use shaker_protocols::gas_detector::{PhaseConfig, PhaseDetector};
+use shaker_protocols::rig::{Observation, Rig, RigError, TrueState};
 use shaker_protocols::steps::{Limits, Observable, PerturbKick, Quench};
 use shaker_sim::G;
 use shaker_sim::camera::SimCamera;
@@ -304,6 +304,20 @@ impl<L: SimLayer, P: SimPlant> Drop for SimRig<L, P> {
     }
 }
 
+impl<L: SimLayer, P: SimPlant> SimRig<L, P> {
+    /// The simulator's own reading of the layer now: its awake flags.
+    fn true_state(&self) -> TrueState {
+        let n = self.layer.len().max(1);
+        let m = self.layer.moving_count();
+        TrueState {
+            moving_fraction: m as f64 / n as f64,
+            all_asleep: m == 0,
+            // Without drive there are no spontaneous kicks: nothing can wake it.
+            settled: m == 0 && self.lp.is_none(),
+        }
+    }
+}
+
 impl<L: SimLayer, P: SimPlant> Rig for SimRig<L, P> {
     fn limits(&self) -> Limits {
         self.cfg.limits
@@ -447,15 +461,15 @@ impl<L: SimLayer, P: SimPlant> Rig for SimRig<L, P> {
     fn observe(&mut self, what: Observable) -> Result<Observation, RigError> {
         match what {
             Observable::GroundTruth => {
-                let n = self.layer.len().max(1);
-                let m = self.layer.moving_count();
+                let t = self.true_state();
                 Ok(Observation {
                     t_s: self.shaker.time_s(),
-                    moving_fraction: m as f64 / n as f64,
+                    moving_fraction: t.moving_fraction,
                     gas_area_cm2: None,
-                    all_asleep: m == 0,
-                    // Without drive there are no spontaneous kicks: nothing can wake it.
-                    settled: m == 0 && self.lp.is_none(),
+                    all_asleep: t.all_asleep,
+                    settled: t.settled,
+                    gas_cover_fraction: None,
+                    truth: None,
                 })
             }
             Observable::PhaseDetector => {
@@ -476,11 +490,16 @@ impl<L: SimLayer, P: SimPlant> Rig for SimRig<L, P> {
                 let plate_cm2 = std::f64::consts::PI * (r_mm / 10.0).powi(2);
                 Ok(Observation {
                     t_s: b.t_s,
-                    moving_fraction: (g.area_cm2 / plate_cm2).min(1.0),
+                    // The share of beads that moved (what the truth counts), and the gas
+                    // region's share of the plate (what "turned to gas" means).
+                    moving_fraction: g.moving_fraction,
                     gas_area_cm2: Some(g.area_cm2),
                     all_asleep: g.area_cm2 == 0.0,
                     // A camera cannot know that nothing will start by itself.
                     settled: false,
+                    gas_cover_fraction: Some((g.area_cm2 / plate_cm2).min(1.0)),
+                    // The simulator's knowledge at the later frame, recorded beside.
+                    truth: Some(self.true_state()),
                 })
             }
         }

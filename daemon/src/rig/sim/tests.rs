@@ -225,7 +225,14 @@ fn the_phase_detector_films_the_real_layer() {
     rig.advance(3.0).unwrap();
     let obs = rig.observe(Observable::PhaseDetector).unwrap();
     let a = obs.gas_area_cm2.unwrap();
-    assert!(a > 5.0 && obs.moving_fraction > 0.1, "{obs:?}");
+    assert!(a > 5.0 && obs.gas_cover() > 0.05, "{obs:?}");
+    // Some beads moved, fewer than the closed region's share of the plate suggests; the
+    // simulator's own reading rides along, and it too sees beads awake.
+    assert!(obs.moving_fraction > 0.0 && obs.moving_fraction < obs.gas_cover() + 0.05);
+    assert!(
+        obs.truth.is_some_and(|t| t.moving_fraction > 0.0),
+        "{obs:?}"
+    );
     assert!(!obs.settled);
     let f = rig.capture_frame().unwrap();
     assert_eq!((f.width, f.height), (512, 512));
@@ -273,8 +280,10 @@ fn a_l_trials_on_the_toy_layer_decide_early_both_ways() {
 
 #[test]
 fn scan_on_the_toy_layer_finds_its_thresholds_through_the_loop() {
+    // The toy layer has no bead positions to film: decided by its moving count.
     let text = r#"
 frequencies_hz = [60, 100]
+observable = "ground_truth"
 [a_l]
 range_g = [0.80, 1.00]
 perturb = { x_cm = 0.0, y_cm = 0.0, speed_m_per_s = 0.5 }

@@ -9,7 +9,7 @@
 
 use shaker_drivers::Frame;
 
-use crate::phase::{GasRegion, PhaseDetector};
+use crate::gas_detector::{GasRegion, PhaseDetector};
 
 /// One point of a front measurement.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -473,7 +473,7 @@ mod tests {
 
     #[test]
     fn the_tracker_never_differences_across_a_missing_or_bad_frame() {
-        use crate::phase::PhaseConfig;
+        use crate::gas_detector::PhaseConfig;
         use shaker_sim::camera::synthetic::{amorphous_layer, displace_disk};
         use shaker_sim::camera::{CameraConfig, SimCamera};
         let (d, rp) = (1.59e-3, 0.053);

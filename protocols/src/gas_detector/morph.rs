@@ -1,4 +1,4 @@
-//! Run-length binary morphology and region labelling for the phase detector.
+//! Run-length binary morphology and region labelling for the gas detector.
 //!
 //! `imageproc` has both (`morphology::close` with `Norm::L2`, `region_labelling`), and the tests
 //! below use them as the reference, but on a 512×512 frame its Euclidean closing takes ~33 ms

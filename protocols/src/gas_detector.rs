@@ -1,4 +1,5 @@
-//! The phase detector: gaseous region from the absolute difference of two camera frames.
+//! The gas detector (the phase detector of `observable = "phase_detector"`): the gaseous region
+//! from the absolute difference of two camera frames.
 //!
 //! As in the paper: the absolute difference of two frames (0.5 s apart at 2 frames/s) leaves a
 //! white spot at the old and the new position of every moving bead, while resting beads and the
@@ -74,8 +75,14 @@ pub struct GasRegion {
     pub dt_s: f64,
     pub area_cm2: f64,
     pub perimeter_cm: f64,
-    /// Indicator of the fraction of beads moving: difference-spot pixels over twice the
-    /// bead-highlight pixels of the later frame (each mover leaves two spots), at most 1.
+    /// Estimate of the fraction of beads that moved between the frames: of the bead-highlight
+    /// pixels of both frames (brighter than background + threshold), the share that is also a
+    /// difference spot. A resting bead's highlights cancel; a bead that moved by more than a
+    /// highlight's size turns all of its highlights of both frames into spots. Unlike the gas
+    /// area it is not inflated by the closing, so a few bouncing beads amid resting ones read
+    /// as the few per cent they are. It is biased low in a gas (~0.77 on the small scene:
+    /// there a highlight often lands where another bead's was), so "the layer is gas" is read
+    /// from the area, "some beads still move" from this.
     pub moving_fraction: f64,
     /// Connected gas regions kept.
     pub regions: usize,
@@ -259,7 +266,7 @@ impl PhaseDetector {
     }
 
     fn run(&self, a: &Frame, b: &Frame) -> Result<(GasRegion, Vec<u8>, GrayImage), PhaseError> {
-        let _sa = self.check_frame(a)?;
+        let sa = self.check_frame(a)?;
         let sb = self.check_frame(b)?;
         if (a.width, a.height) != (b.width, b.height) {
             return Err(PhaseError::SizeMismatch {
@@ -298,21 +305,24 @@ impl PhaseDetector {
         }
         let (w, h) = (a.width, a.height);
         let thr = self.cfg.diff_threshold_dn;
-        let diff: Vec<u8> = a
-            .pixels
-            .iter()
-            .zip(&b.pixels)
-            .map(|(&p, &q)| p.abs_diff(q))
-            .collect();
-        let mut spots = 0u64;
-        let mut mask_px: Vec<u8> = diff
-            .iter()
-            .map(|&d| {
-                let on = d > thr;
-                spots += on as u64;
-                if on { 255 } else { 0 }
-            })
-            .collect();
+        // Highlight levels of each frame: its background plus the threshold.
+        let (hl_a, hl_b) = (
+            sa.median_dn as u16 + thr as u16,
+            sb.median_dn as u16 + thr as u16,
+        );
+        let n = a.pixels.len();
+        let mut diff = Vec::with_capacity(n);
+        let mut mask_px = Vec::with_capacity(n);
+        let (mut highlights, mut moved_highlights) = (0u64, 0u64);
+        for (&p, &q) in a.pixels.iter().zip(&b.pixels) {
+            let d = p.abs_diff(q);
+            let on = d > thr;
+            let lit = (p as u16 > hl_a) as u64 + (q as u16 > hl_b) as u64;
+            highlights += lit;
+            moved_highlights += lit * on as u64;
+            diff.push(d);
+            mask_px.push(if on { 255 } else { 0 });
+        }
         let (wu, hu) = (w as usize, h as usize);
         let k = self.closing_radius_px(a.mm_per_px);
         morph::close_disk(&mut mask_px, wu, hu, k as u32);
@@ -324,8 +334,8 @@ impl PhaseDetector {
             value: w as f64,
         })?;
         let perimeter_px = self.perimeter_px(&mask, a.mm_per_px);
-        let moving_fraction = if sb.bright_px > 0 {
-            (spots as f64 / (2.0 * sb.bright_px as f64)).min(1.0)
+        let moving_fraction = if highlights > 0 {
+            moved_highlights as f64 / highlights as f64
         } else {
             0.0
         };
