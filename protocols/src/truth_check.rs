@@ -72,10 +72,9 @@ mod tests {
     #[test]
     fn counts_disagreements_and_fits_the_truths_threshold() {
         // Truth: positive at ≥ 0.85 g; the camera also calls 0.80 and 0.82 positive.
-        let grid: Vec<f64> = (0..40).map(|i| 0.70 + 0.005 * i as f64).collect();
-        let trials: Vec<(f64, bool, Option<bool>)> = grid
-            .iter()
-            .map(|&a| (a, a >= 0.80, Some(a >= 0.85)))
+        // Γ = 0.700, 0.705, ... 0.895 g; verdicts by grid index (no rounding at the edges).
+        let trials: Vec<(f64, bool, Option<bool>)> = (0..40)
+            .map(|i| (0.70 + 0.005 * i as f64, i >= 20, Some(i >= 30)))
             .collect();
         let cfg = PsiConfig::over([0.6, 1.05]);
         let c = TruthComparison::from_trials(&trials, cfg.clone())
