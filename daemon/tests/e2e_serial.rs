@@ -113,6 +113,15 @@ struct Daemon {
 
 impl Daemon {
     fn start(dir: &Path, emu: &Emulators) -> Self {
+        let fgen = format!(
+            "path = \"{}\"\ntimeout_ms = 100\nretries = 2\nreconnect_ms = 1000\n",
+            emu.path("fgen")
+        );
+        Self::start_with_fgen_link(dir, emu, &fgen)
+    }
+
+    /// As `start`, with the generator's `[backend.fgen.link]` table given.
+    fn start_with_fgen_link(dir: &Path, emu: &Emulators, fgen_link: &str) -> Self {
         let link = |p: String| {
             format!("path = \"{p}\"\ntimeout_ms = 100\nretries = 2\nreconnect_ms = 1000\n")
         };
@@ -126,7 +135,7 @@ impl Daemon {
              [backend.perturber.link]\n{pert}",
             data = dir.join("data").display(),
             sr830 = link(emu.path("sr830")),
-            fgen = link(emu.path("fgen")),
+            fgen = fgen_link,
             pert = link(emu.path("perturber")),
         );
         let cfg = dir.join("shaker.toml");
@@ -317,6 +326,66 @@ fn daemon_holds_gamma_on_emulated_instruments_and_runs_quench_perturb() {
     // Recorded: an MCAP file per run.
     let rec = entry["recording"].as_str().unwrap();
     assert!(std::fs::metadata(rec).unwrap().len() > 0);
+}
+
+/// The same hold with the generator on its LAN socket (`kind = "tcp"`, the 33220A's way in)
+/// instead of the pty: Γ held as well, checked on the emulated plate, and the drive off after.
+#[test]
+fn daemon_holds_gamma_with_the_generator_on_its_tcp_link() {
+    let dir = temp_dir("tcp");
+    let mut emu = Emulators::start(&dir);
+    let addr = emu.path("fgen_tcp");
+    assert!(addr.starts_with("127.0.0.1:"), "{addr}");
+    let fgen = format!(
+        "kind = \"tcp\"\naddress = \"{addr}\"\ntimeout_ms = 100\nretries = 2\nreconnect_ms = 1000\n"
+    );
+    let daemon = Daemon::start_with_fgen_link(&dir, &emu, &fgen);
+    assert_eq!(emu.status()["fgen"]["output_on"], false);
+    let uid = daemon.submit("hold-tcp", HOLD);
+    let mut truth: Vec<(f64, f64, bool)> = Vec::new();
+    let t0 = Instant::now();
+    let entry = loop {
+        let s = emu.status();
+        truth.push((
+            t0.elapsed().as_secs_f64(),
+            s["fundamental_g"].as_f64().unwrap(),
+            s["fgen"]["output_on"] == true,
+        ));
+        let h = daemon.client(&["history"]);
+        if let Some(e) = h["items"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|e| e["uid"] == uid)
+        {
+            break e.clone();
+        }
+        assert!(t0.elapsed() < Duration::from_secs(30), "{}", log(&dir));
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert_eq!(entry["outcome"], "completed", "{entry}\n{}", log(&dir));
+    let trial = &entry["results"]["trials"][0];
+    eprintln!("hold trial (fgen on tcp): {trial}");
+    assert!(
+        trial["gamma_rms_error_pct"].as_f64().unwrap() < 0.2,
+        "{trial}"
+    );
+    // The plate itself, over the last second of the hold: within 0.2 % of 0.9 g.
+    let last_on = truth.iter().rposition(|s| s.2).unwrap();
+    let t_end = truth[last_on].0;
+    let hold: Vec<f64> = truth
+        .iter()
+        .filter(|s| s.2 && s.0 > t_end - 1.0 && s.0 < t_end - 0.15)
+        .map(|s| s.1)
+        .collect();
+    assert!(hold.len() >= 5, "{truth:?}");
+    for a in &hold {
+        assert!(
+            (a / 0.9 - 1.0).abs() < 2e-3,
+            "true Γ {a} g vs 0.9 g: {hold:?}"
+        );
+    }
+    assert_drive_off(&mut emu, "after the hold on tcp");
 }
 
 /// Waits until the emulated perturber has made `n` kicks.

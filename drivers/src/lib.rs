@@ -4,8 +4,9 @@
 //! type; every such error maps to one shared [`ErrorKind`], so generic code (the control loop,
 //! the protocol runner) can react to a timeout differently from a disconnect without knowing which
 //! instrument it talks to. The traits are blocking: the daemon runs instrument I/O on its own
-//! threads. Implementations over serial ports live in [`serial`], the GenICam camera in [`genicam`]
-//! (feature `genicam`); simulated ones live in the `shaker-sim` crate.
+//! threads. Implementations over instrument links (RS-232, TCP, USBTMC, GPIB through a Prologix
+//! adapter: [`transport`]) live in [`serial`], the GenICam camera in [`genicam`] (feature
+//! `genicam`); simulated ones live in the `shaker-sim` crate.
 
 pub mod accel;
 pub mod camera;
@@ -14,6 +15,7 @@ pub mod error;
 pub mod genicam;
 pub mod perturber;
 pub mod serial;
+pub mod transport;
 
 pub use accel::{AccelBlock, Accelerometer};
 pub use camera::{Camera, Frame, FrameLayoutError};

@@ -1,6 +1,10 @@
-//! `shaker sim instruments`: emulated SR830, function generator and perturber on pseudo-terminals.
+//! `shaker sim instruments`: emulated SR830, function generator and perturber on
+//! pseudo-terminals, the generator's LAN socket on 127.0.0.1, and a Prologix-style GPIB adapter
+//! with the SR830 behind it.
 //!
-//! Prints the device paths (one JSON line with `--json`), then serves until `quit` on stdin,
+//! Prints the endpoints (one JSON line with `--json`: `sr830`, `fgen`, `perturber` and
+//! `sr830_gpib` are pty paths, `sr830_gpib_address` the SR830's GPIB address behind that adapter,
+//! `fgen_tcp` is `127.0.0.1:PORT`), then serves until `quit` on stdin,
 //! `--duration` or a signal. Other stdin lines inject faults or ask for `status` (see
 //! `shaker_sim::emulator::EmulatorSet::command`); each gets one reply line on stdout.
 
@@ -56,6 +60,9 @@ pub struct InstrumentsArgs {
     /// Print the device paths as one JSON line.
     #[arg(long)]
     pub json: bool,
+    /// Port of the generator's LAN socket on 127.0.0.1 (default: any free port).
+    #[arg(long, default_value_t = 0)]
+    pub fgen_tcp_port: u16,
 }
 
 #[derive(Serialize)]
@@ -63,6 +70,11 @@ struct Paths {
     sr830: String,
     fgen: String,
     perturber: String,
+    /// The generator's LAN socket (a 33220A), `127.0.0.1:PORT`.
+    fgen_tcp: String,
+    /// The Prologix-style GPIB adapter's pty, and the SR830's address behind it.
+    sr830_gpib: String,
+    sr830_gpib_address: u8,
     dir: String,
     plant: String,
     wiring: DriveWiring,
@@ -101,8 +113,10 @@ pub fn run(args: InstrumentsArgs) -> anyhow::Result<()> {
         accel_v_per_g: args.accel_v_per_g,
         accel_noise_g: args.noise_g,
         seed: args.seed,
+        fgen_tcp_port: args.fgen_tcp_port,
         ..Default::default()
     };
+    let gpib_address = cfg.sr830_gpib_address;
     let set = match args.plant {
         PlantChoice::Linear => EmulatorSet::start(&dir, cfg),
         PlantChoice::SimShaker => {
@@ -118,13 +132,16 @@ pub fn run(args: InstrumentsArgs) -> anyhow::Result<()> {
     .with_context(|| format!("cannot start the emulators in {}", dir.display()))?;
     let path = |n: &str| {
         set.instrument(n)
-            .map(|i| i.path().display().to_string())
+            .map(|i| i.endpoint().to_string())
             .unwrap_or_default()
     };
     let paths = Paths {
         sr830: path("sr830"),
         fgen: path("fgen"),
         perturber: path("perturber"),
+        fgen_tcp: path("fgen_tcp"),
+        sr830_gpib: path("sr830_gpib"),
+        sr830_gpib_address: gpib_address,
         dir: dir.display().to_string(),
         plant: match args.plant {
             PlantChoice::SimShaker => "sim-shaker",
@@ -137,9 +154,14 @@ pub fn run(args: InstrumentsArgs) -> anyhow::Result<()> {
     if args.json {
         println!("{}", serde_json::to_string(&paths)?);
     } else {
-        println!("SR830 lock-in:      {}", paths.sr830);
-        println!("function generator: {}", paths.fgen);
-        println!("perturber:          {}", paths.perturber);
+        println!("SR830 lock-in (RS-232):        {}", paths.sr830);
+        println!(
+            "SR830 lock-in (GPIB {:>2}):       {} (Prologix-style adapter)",
+            paths.sr830_gpib_address, paths.sr830_gpib
+        );
+        println!("function generator (RS-232):   {} (33250A)", paths.fgen);
+        println!("function generator (LAN):      {} (33220A)", paths.fgen_tcp);
+        println!("perturber:                     {}", paths.perturber);
         println!("(type `status`, a fault such as `fgen stuck 2000`, or `quit`)");
     }
 

@@ -568,7 +568,7 @@ mod tests {
         let BackendConfig::Serial(s) = c.backend else {
             panic!("not serial")
         };
-        assert_eq!(s.fgen.link.timeout_ms, 300);
+        assert_eq!(s.fgen.link.timeout_ms, Some(300));
         assert_eq!(s.perturber.as_ref().unwrap().link.path, "/dev/ttyUSB2");
         assert!(s.validate().is_ok());
         let bad = toml::from_str::<Config>("[backend]\nkind = \"serial\"\nupdate_intervl_s = 1\n");

@@ -12,16 +12,20 @@
 //! [backend.sr830]
 //! accel_v_per_g = 0.1
 //! time_constant_s = 0.01
-//! [backend.sr830.link]
+//! [backend.sr830.link]        # RS-232; or kind = "prologix" with path/address + gpib_address
 //! path = "/dev/ttyUSB0"       # timeout_ms, retries, reconnect_ms, baud_rate optional
-//! [backend.fgen.link]
-//! path = "/dev/ttyUSB1"
+//! [backend.fgen.link]         # the 33220A has LAN, USB and GPIB, no RS-232
+//! kind = "tcp"
+//! address = "192.168.1.20:5025"
 //! [backend.perturber.link]    # omit the table for no perturber
-//! path = "/dev/ttyUSB2"
+//! path = "/dev/ttyUSB1"
 //! [backend.control]           # the loop's limits on this rig (shaker_control::ControlConfig)
 //! plausible_gain_g_per_volt = [0.2, 10.0]
 //! max_drive_volts = 4.0
 //! ```
+//!
+//! Link kinds and their keys: `shaker_drivers::serial::link`; wiring and front-panel checks:
+//! docs/instruments.md.
 
 use serde::{Deserialize, Serialize};
 use shaker_control::ControlConfig;
@@ -97,14 +101,12 @@ impl SerialBackendConfig {
                 self.off_retry_s
             ));
         }
-        for (field, link) in [
-            ("backend.sr830.link.path", &self.sr830.link),
-            ("backend.fgen.link.path", &self.fgen.link),
-        ] {
-            if link.path.is_empty() && (field.contains("sr830") || self.drive == DriveChoice::Fgen)
-            {
-                return Err(format!("{field} is empty"));
-            }
+        self.sr830.link.validate("backend.sr830.link")?;
+        if self.drive == DriveChoice::Fgen {
+            self.fgen.link.validate("backend.fgen.link")?;
+        }
+        if let Some(p) = &self.perturber {
+            p.link.validate("backend.perturber.link")?;
         }
         Ok(())
     }

@@ -16,7 +16,7 @@ pub mod perturber;
 pub mod sr830;
 
 pub use fgen::{FunctionGenerator, FunctionGeneratorConfig};
-pub use link::{LinkConfig, LinkStats, SerialLink};
+pub use link::{FlowControl, Link, LinkConfig, LinkKind, LinkStats, SerialLink};
 pub use lockin::{LockIn, LockInReading};
 pub use perturber::{SerialPerturber, SerialPerturberConfig};
 pub use sr830::{Sr830, Sr830Config};

@@ -169,8 +169,8 @@ impl Perturber for SerialPerturber {
         }
         Err(SerialError::Timeout {
             device: DEVICE.into(),
+            timeout_ms: self.link.timeout_for(&cmd, 32).as_millis() as u64,
             command: cmd,
-            timeout_ms: self.link.config().timeout_ms,
             attempts: self.link.config().retries + 1,
         })
     }

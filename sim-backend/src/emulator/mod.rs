@@ -1,26 +1,33 @@
-//! Emulated instruments on pseudo-terminals: an SR830 lock-in, a 33220A-class SCPI function
-//! generator and the serial bead perturber, speaking the same command sets as the real ones
-//! (see `shaker_drivers::serial`), backed by a simulated plant.
+//! Emulated instruments: an SR830 lock-in, a 33220A/33250A function generator and the serial
+//! bead perturber, speaking the command sets of the instruments' manuals (not of this project's
+//! drivers; see docs/instruments.md), backed by a simulated plant, over the transports a lab
+//! uses: pseudo-terminals for RS-232, a TCP socket for the generator's LAN interface, and a
+//! Prologix-style GPIB adapter (its own pty) in front of the SR830.
 //!
-//! Each instrument owns the master side of a pty pair and serves it on its own thread; the
-//! driver opens a stable symlink (`<dir>/sr830`, `<dir>/fgen`, `<dir>/perturber`) that points at
-//! the slave (`/dev/pts/N`), as a udev by-id link would for a USB-serial adapter. A simulated
-//! disconnect closes the master (the driver sees a hang-up) and, after the "replug" delay, opens a
-//! new pair and repoints the link, so a driver that reopens its path reconnects.
+//! Each pty endpoint owns the master side of a pty pair and serves it on its own thread; the
+//! client opens a stable symlink (`<dir>/sr830`, `<dir>/fgen`, `<dir>/perturber`,
+//! `<dir>/sr830_gpib`) that points at the slave (`/dev/pts/N`), as a udev by-id link would for a
+//! USB-serial adapter. The generator's LAN socket listens on 127.0.0.1 (`fgen_tcp`). A simulated
+//! disconnect closes the master (the client sees a hang-up) or the TCP connection and, after the
+//! "replug" delay, opens a new pty pair and repoints the link (or accepts connections again), so a
+//! client that reopens reconnects.
 //!
-//! All instruments share one [`Bench`]: the plant (advanced in step with the wall clock), the
-//! wiring (function generator or SR830 sine out → amplifier; accelerometer → SR830 input) and
-//! the instruments' physical state. Faults are injected per instrument ([`Faults`]): delayed,
-//! garbled or truncated replies, a stuck instrument, a disconnect. [`EmulatorSet::command`]
-//! takes the text commands `shaker sim instruments` reads on stdin.
+//! All endpoints share one [`Bench`]: the plant (advanced in step with the wall clock), the
+//! wiring (function generator or SR830 sine out → amplifier; accelerometer → SR830 input;
+//! generator SYNC → SR830 REF IN) and the instruments' physical state. Faults are injected per
+//! endpoint ([`Faults`]): delayed, garbled or truncated replies, a stuck instrument, a disconnect.
+//! [`EmulatorSet::command`] takes the text commands `shaker sim instruments` reads on stdin.
 
 pub mod fgen;
 pub mod perturber;
 pub mod plant;
+pub mod prologix;
+pub mod scpi;
 pub mod sr830;
 
 use std::f64::consts::SQRT_2;
 use std::io::{ErrorKind as IoKind, Read, Write};
+use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -30,6 +37,7 @@ use std::time::{Duration, Instant};
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use serialport::{SerialPort, TTYPort};
 
+pub use fgen::{FgenModel, FgenState};
 pub use plant::{LinearPlant, LinearPlantConfig, Plant};
 
 /// Which source drives the power amplifier.
@@ -55,6 +63,12 @@ pub struct BenchConfig {
     pub accel_sample_rate_hz: f64,
     /// Seed of the emulators' own randomness (measurement noise, fault bytes).
     pub seed: u64,
+    /// Mains frequency the SR830's line notches are tuned to, Hz.
+    pub line_hz: f64,
+    /// The SR830's GPIB address behind the emulated Prologix adapter (the SR830's default: 8).
+    pub sr830_gpib_address: u8,
+    /// Port of the generator's LAN socket on 127.0.0.1 (0: any free port).
+    pub fgen_tcp_port: u16,
 }
 
 impl Default for BenchConfig {
@@ -66,34 +80,24 @@ impl Default for BenchConfig {
             accel_noise_g: 0.01,
             accel_sample_rate_hz: 10_000.0,
             seed: 1,
+            line_hz: 50.0,
+            sr830_gpib_address: 8,
+            fgen_tcp_port: 0,
         }
     }
 }
 
-/// The function generator's front panel.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct FgenState {
-    pub freq_hz: f64,
-    pub vpp: f64,
-    pub offset_v: f64,
-    pub output_on: bool,
-    pub errors: Vec<(i32, String)>,
-}
+pub use sr830::Sr830State;
 
-/// The SR830's settings and output filter.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct Sr830State {
-    pub internal_ref: bool,
-    pub freq_hz: f64,
-    pub slvl_vrms: f64,
-    pub sens: u8,
-    pub oflt: u8,
-    /// Latched LIA status bits (cleared by `LIAS?`).
-    pub lias: u8,
-    /// Command error since the last `*CLS` (`*STB?` bit 2).
-    pub command_error: bool,
-    /// Four cascaded RC stages (24 dB/oct) on X and on Y, V rms.
-    filter: [[f64; 2]; 4],
+/// The SR830's sine-out amplitude the emulated bench starts with (its minimum), V rms.
+const SLVL_PARKED_VRMS: f64 = 0.004;
+
+/// The interface a command arrived on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Interface {
+    Rs232,
+    Gpib,
+    Lan,
 }
 
 /// One kick the perturber made.
@@ -114,6 +118,8 @@ pub struct Bench {
     pub sr830: Sr830State,
     pub kicks: Vec<KickRecord>,
     pub perturber_interlock: bool,
+    /// The cable from the generator's SYNC to the SR830's REF IN is plugged in.
+    pub reference_cable: bool,
     rng: StdRng,
 }
 
@@ -140,26 +146,16 @@ impl Bench {
             cfg,
             plant,
             started: Instant::now(),
-            // Power-on defaults of the 33220A (1 kHz, 100 mVpp, output off) and the SR830.
-            fgen: FgenState {
-                freq_hz: 1000.0,
-                vpp: 0.1,
-                offset_v: 0.0,
-                output_on: false,
-                errors: Vec::new(),
-            },
-            sr830: Sr830State {
-                internal_ref: true,
-                freq_hz: 1000.0,
-                slvl_vrms: 0.004,
-                sens: 26,
-                oflt: 8,
-                lias: 0,
-                command_error: false,
-                filter: [[0.0; 2]; 4],
+            fgen: FgenState::power_on(),
+            sr830: {
+                // As the last user left it: sine out at its minimum.
+                let mut st = Sr830State::defaults();
+                st.slvl_vrms = SLVL_PARKED_VRMS;
+                st
             },
             kicks: Vec::new(),
             perturber_interlock: false,
+            reference_cable: true,
         }
     }
 
@@ -170,24 +166,8 @@ impl Bench {
     /// Peak volts and frequency at the amplifier input, from the wiring.
     pub fn drive(&self) -> (f64, f64) {
         match self.cfg.wiring {
-            DriveWiring::Fgen => {
-                let v = if self.fgen.output_on {
-                    self.fgen.vpp / 2.0
-                } else {
-                    0.0
-                };
-                (v, self.fgen.freq_hz)
-            }
+            DriveWiring::Fgen => (self.fgen.open_circuit_peak_volts(), self.fgen.freq_hz),
             DriveWiring::Sr830Sine => (self.sr830.slvl_vrms * SQRT_2, self.sr830.freq_hz),
-        }
-    }
-
-    /// The SR830's reference frequency: its own oscillator, or the function generator's sync.
-    pub fn reference_hz(&self) -> f64 {
-        if self.sr830.internal_ref {
-            self.sr830.freq_hz
-        } else {
-            self.fgen.freq_hz
         }
     }
 
@@ -196,13 +176,13 @@ impl Bench {
         self.plant.set_drive(f, v);
     }
 
-    /// Brings the plant (and the lock-in's output filter) up to the wall clock.
+    /// Brings the plant (and the lock-in's reference tracking and output filter) up to the wall
+    /// clock.
     pub fn sync(&mut self) {
         self.apply_drive();
+        self.track_reference();
         let target = self.started.elapsed().as_secs_f64();
-        let tc = crate::emulator::sr830::time_constant_s(self.sr830.oflt);
-        let (_, drive_f) = self.drive();
-        let locked = (self.reference_hz() - drive_f).abs() < 1e-3;
+        let tc = sr830::time_constant_s(self.sr830.oflt);
         // Steps of at most 1 ms (and a tenth of the time constant) keep the RC cascade accurate.
         let max_dt = 1e-3f64.min(tc / 10.0).max(1e-5);
         let mut budget = 5_000_000usize;
@@ -216,51 +196,13 @@ impl Bench {
                 // The plant steps in whole samples: the remainder waits for the next sync.
                 break;
             }
-            let (a_g, phase) = self.plant.fundamental();
-            let vrms = if locked {
-                a_g * self.cfg.accel_v_per_g / SQRT_2
-            } else {
-                0.0
-            };
-            let mut input = [vrms * phase.cos(), vrms * phase.sin()];
-            let k = 1.0 - (-dt / tc).exp();
-            for stage in self.sr830.filter.iter_mut() {
-                for c in 0..2 {
-                    stage[c] += (input[c] - stage[c]) * k;
-                }
-                input = *stage;
-            }
+            let t = self.plant.time_s();
+            self.step_lockin(t, dt);
         }
+        self.track_reference();
     }
 
-    /// X and Y at the SR830's output, V rms: the filtered fundamental plus the accelerometer's
-    /// noise in the filter's bandwidth, saturated at 110 % of full scale. Sets the overload bits.
-    pub fn lockin_xy(&mut self) -> (f64, f64) {
-        self.sync();
-        let tc = crate::emulator::sr830::time_constant_s(self.sr830.oflt);
-        let fs = crate::emulator::sr830::sensitivity_v(self.sr830.sens);
-        // White noise σ per sample at rate fs_s has density σ²/(fs_s/2); the 24 dB/oct filter's
-        // equivalent noise bandwidth is 5/(64 τ). Drawn fresh per reading (readings taken more
-        // than a few τ apart are nearly independent).
-        let enbw = 5.0 / (64.0 * tc);
-        let sigma_g =
-            self.cfg.accel_noise_g * (enbw / (self.cfg.accel_sample_rate_hz / 2.0)).sqrt();
-        let sigma_v = sigma_g * self.cfg.accel_v_per_g / SQRT_2;
-        let [x, y] = self.sr830.filter[3];
-        let (mut x, mut y) = (x + sigma_v * self.normal(), y + sigma_v * self.normal());
-        let (a_g, _) = self.plant.fundamental();
-        if a_g * self.cfg.accel_v_per_g > 1.0 {
-            self.sr830.lias |= 1; // input overload: the SR830's input range is 1 V peak
-        }
-        if x.abs() > fs || y.abs() > fs || x.hypot(y) > fs {
-            self.sr830.lias |= 4; // output overload
-        }
-        x = x.clamp(-1.1 * fs, 1.1 * fs);
-        y = y.clamp(-1.1 * fs, 1.1 * fs);
-        (x, y)
-    }
-
-    fn normal(&mut self) -> f64 {
+    pub(crate) fn normal(&mut self) -> f64 {
         let u1: f64 = self.rng.random_range(f64::EPSILON..1.0);
         let u2: f64 = self.rng.random::<f64>();
         (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
@@ -305,26 +247,57 @@ pub struct Faults {
 
 /// An instrument's command set.
 pub trait Instrument: Send {
-    /// Name used in paths and fault commands (`sr830`, `fgen`, `perturber`).
+    /// Endpoint name used in paths and fault commands (`sr830`, `fgen`, `fgen_tcp`, ...).
     fn name(&self) -> &'static str;
     /// Reply terminator.
     fn terminator(&self) -> &'static [u8];
-    /// Handles one command line; returns the reply lines (without terminators).
-    fn handle(&mut self, line: &str, bench: &mut Bench) -> Vec<String>;
+    /// Takes one command line (without its terminator) off the front of `rx`, if complete.
+    fn take_line(&self, rx: &mut Vec<u8>) -> Option<Vec<u8>> {
+        let i = rx.iter().position(|&b| b == b'\n' || b == b'\r')?;
+        Some(rx.drain(..=i).take(i).collect())
+    }
+    /// Handles one command line that arrived on `iface`; returns the reply lines (without
+    /// terminators).
+    fn handle(&mut self, line: &str, bench: &mut Bench, iface: Interface) -> Vec<String>;
 }
 
-/// One running emulated instrument.
+/// Where an endpoint is reached.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Endpoint {
+    /// A stable symlink to a pty slave.
+    Pty(PathBuf),
+    /// A TCP listener.
+    Tcp(SocketAddr),
+}
+
+impl std::fmt::Display for Endpoint {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Endpoint::Pty(p) => write!(f, "{}", p.display()),
+            Endpoint::Tcp(a) => write!(f, "{a}"),
+        }
+    }
+}
+
+/// One running emulated endpoint.
 pub struct EmulatorHandle {
     name: &'static str,
-    link: PathBuf,
+    endpoint: Endpoint,
     faults: Arc<Mutex<Faults>>,
     thread: Option<JoinHandle<()>>,
 }
 
 impl EmulatorHandle {
-    /// The stable path a driver opens.
+    /// The stable path a driver opens (empty for a TCP endpoint).
     pub fn path(&self) -> &Path {
-        &self.link
+        match &self.endpoint {
+            Endpoint::Pty(p) => p,
+            Endpoint::Tcp(_) => Path::new(""),
+        }
+    }
+    /// The pty path or the TCP address, as a client names it.
+    pub fn endpoint(&self) -> &Endpoint {
+        &self.endpoint
     }
     pub fn name(&self) -> &'static str {
         self.name
@@ -373,10 +346,124 @@ fn corrupt(reply: &mut Vec<u8>, faults: &mut Faults, rng: &mut StdRng) {
     }
 }
 
+/// The byte pipe of one endpoint, and how to get it back after a simulated unplug.
+enum Pipe {
+    Pty {
+        link: PathBuf,
+        master: Option<TTYPort>,
+    },
+    Tcp {
+        listener: TcpListener,
+        conn: Option<TcpStream>,
+        refuse_until: Option<Instant>,
+    },
+}
+
+impl Pipe {
+    /// Simulates an unplug for `off`.
+    fn unplug(&mut self, name: &str, off: Duration) -> std::io::Result<()> {
+        match self {
+            Pipe::Pty { link, master } => {
+                *master = None;
+                let _ = std::fs::remove_file(&*link);
+                thread::sleep(off);
+                let (m, _) = open_pty(link)?;
+                *master = Some(m);
+            }
+            Pipe::Tcp {
+                conn, refuse_until, ..
+            } => {
+                tracing::info!(endpoint = name, "emulated LAN disconnect");
+                *conn = None;
+                *refuse_until = Some(Instant::now() + off);
+            }
+        }
+        Ok(())
+    }
+
+    /// Reads what arrived (up to ~10 ms); 0 when nothing did.
+    fn read(&mut self, buf: &mut [u8]) -> usize {
+        match self {
+            Pipe::Pty { master, .. } => match master.as_mut().map(|m| m.read(buf)) {
+                Some(Ok(n)) => {
+                    if n == 0 {
+                        thread::sleep(Duration::from_millis(10));
+                    }
+                    n
+                }
+                Some(Err(e)) if e.kind() == IoKind::TimedOut || e.kind() == IoKind::Interrupted => 0,
+                // No one has the slave open (hang-up): wait for a driver.
+                _ => {
+                    thread::sleep(Duration::from_millis(10));
+                    0
+                }
+            },
+            Pipe::Tcp {
+                listener,
+                conn,
+                refuse_until,
+            } => {
+                if conn.is_none() {
+                    match listener.accept() {
+                        Ok((c, _)) => {
+                            if refuse_until.is_some_and(|t| Instant::now() < t) {
+                                drop(c);
+                            } else {
+                                let _ = c.set_nodelay(true);
+                                let _ = c.set_read_timeout(Some(Duration::from_millis(10)));
+                                *conn = Some(c);
+                            }
+                        }
+                        Err(_) => thread::sleep(Duration::from_millis(10)),
+                    }
+                    return 0;
+                }
+                match conn.as_mut().map(|c| c.read(buf)) {
+                    Some(Ok(0)) | None => {
+                        *conn = None;
+                        0
+                    }
+                    Some(Ok(n)) => n,
+                    Some(Err(e))
+                        if matches!(
+                            e.kind(),
+                            IoKind::TimedOut | IoKind::WouldBlock | IoKind::Interrupted
+                        ) =>
+                    {
+                        0
+                    }
+                    Some(Err(_)) => {
+                        *conn = None;
+                        0
+                    }
+                }
+            }
+        }
+    }
+
+    fn write_all(&mut self, bytes: &[u8]) {
+        match self {
+            Pipe::Pty { master, .. } => {
+                if let Some(m) = master.as_mut() {
+                    let _ = m.write_all(bytes);
+                }
+            }
+            Pipe::Tcp { conn, .. } => {
+                if let Some(c) = conn.as_mut()
+                    && c.write_all(bytes).is_err()
+                {
+                    *conn = None;
+                }
+            }
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
 fn serve(
     mut model: Box<dyn Instrument>,
-    link: PathBuf,
-    mut master: TTYPort,
+    iface: Interface,
+    mut pipe: Pipe,
     bench: Arc<Mutex<Bench>>,
     faults: Arc<Mutex<Faults>>,
     stop: Arc<AtomicBool>,
@@ -389,27 +476,18 @@ fn serve(
         let unplug = lock(&faults).disconnect_for.take();
         if let Some(off) = unplug {
             tracing::info!(instrument = model.name(), ?off, "emulated disconnect");
-            drop(master);
-            let _ = std::fs::remove_file(&link);
-            thread::sleep(off);
-            match open_pty(&link) {
-                Ok((m, _)) => master = m,
-                Err(e) => {
-                    tracing::error!(instrument = model.name(), error = %e, "cannot reopen pty");
-                    return;
-                }
+            if let Err(e) = pipe.unplug(model.name(), off) {
+                tracing::error!(instrument = model.name(), error = %e, "cannot replug");
+                return;
             }
             rx.clear();
         }
-        match master.read(&mut buf) {
-            Ok(0) => thread::sleep(Duration::from_millis(10)),
-            Ok(n) => rx.extend_from_slice(&buf[..n]),
-            Err(e) if e.kind() == IoKind::TimedOut || e.kind() == IoKind::Interrupted => {}
-            // No one has the slave open (hang-up): wait for a driver.
-            Err(_) => thread::sleep(Duration::from_millis(10)),
+        let n = pipe.read(&mut buf);
+        rx.extend_from_slice(&buf[..n]);
+        if rx.len() > 65_536 {
+            rx.clear();
         }
-        while let Some(i) = rx.iter().position(|&b| b == b'\n' || b == b'\r') {
-            let line: Vec<u8> = rx.drain(..=i).take(i).collect();
+        while let Some(line) = model.take_line(&mut rx) {
             let text = String::from_utf8_lossy(&line).trim().to_string();
             if text.is_empty() {
                 continue;
@@ -421,7 +499,7 @@ fn serve(
             if stuck {
                 continue;
             }
-            let replies = model.handle(&text, &mut lock(&bench));
+            let replies = model.handle(&text, &mut lock(&bench), iface);
             for reply in replies {
                 let mut bytes = reply.into_bytes();
                 let delay = {
@@ -438,13 +516,13 @@ fn serve(
                     thread::sleep(delay);
                 }
                 bytes.extend_from_slice(model.terminator());
-                let _ = master.write_all(&bytes);
+                pipe.write_all(&bytes);
             }
         }
     }
 }
 
-/// The three emulated instruments on one bench.
+/// The emulated instruments on one bench.
 pub struct EmulatorSet {
     bench: Arc<Mutex<Bench>>,
     instruments: Vec<EmulatorHandle>,
@@ -453,8 +531,9 @@ pub struct EmulatorSet {
 }
 
 impl EmulatorSet {
-    /// Starts the SR830, function generator and perturber emulators with their links in `dir`
-    /// (created if missing), on a [`LinearPlant`].
+    /// Starts the endpoints — `sr830` (RS-232), `sr830_gpib` (the SR830 behind a Prologix
+    /// adapter), `fgen` (RS-232, answering as a 33250A), `fgen_tcp` (LAN, answering as a 33220A)
+    /// and `perturber` — with their links in `dir` (created if missing), on a [`LinearPlant`].
     pub fn start(dir: &Path, cfg: BenchConfig) -> std::io::Result<Self> {
         let plant = Box::new(LinearPlant::new(cfg.plant.clone()));
         Self::start_with_plant(dir, cfg, plant)
@@ -468,27 +547,69 @@ impl EmulatorSet {
     ) -> std::io::Result<Self> {
         std::fs::create_dir_all(dir)?;
         let seed = cfg.seed;
+        let gpib = cfg.sr830_gpib_address;
+        let port = cfg.fgen_tcp_port;
         let bench = Arc::new(Mutex::new(Bench::new(cfg, plant)));
         let stop = Arc::new(AtomicBool::new(false));
-        let models: Vec<Box<dyn Instrument>> = vec![
-            Box::new(sr830::Sr830Emulator),
-            Box::new(fgen::FgenEmulator),
-            Box::new(perturber::PerturberEmulator::default()),
+        let models: Vec<(Box<dyn Instrument>, Interface, bool)> = vec![
+            (Box::new(sr830::Sr830Emulator::new("sr830")), Interface::Rs232, false),
+            (
+                Box::new(fgen::FgenEmulator::new(FgenModel::A33250, "fgen")),
+                Interface::Rs232,
+                false,
+            ),
+            (
+                Box::new(perturber::PerturberEmulator::default()),
+                Interface::Rs232,
+                false,
+            ),
+            (
+                Box::new(prologix::PrologixAdapter::new(gpib)),
+                Interface::Rs232,
+                false,
+            ),
+            (
+                Box::new(fgen::FgenEmulator::new(FgenModel::A33220, "fgen_tcp")),
+                Interface::Lan,
+                true,
+            ),
         ];
         let mut instruments = Vec::new();
-        for (k, model) in models.into_iter().enumerate() {
+        for (k, (model, iface, tcp)) in models.into_iter().enumerate() {
             let name = model.name();
-            let link = dir.join(name);
-            let (master, _) = open_pty(&link)?;
+            let (pipe, endpoint) = if tcp {
+                let listener = TcpListener::bind(("127.0.0.1", port))?;
+                listener.set_nonblocking(true)?;
+                let addr = listener.local_addr()?;
+                (
+                    Pipe::Tcp {
+                        listener,
+                        conn: None,
+                        refuse_until: None,
+                    },
+                    Endpoint::Tcp(addr),
+                )
+            } else {
+                let link = dir.join(name);
+                let (master, _) = open_pty(&link)?;
+                (
+                    Pipe::Pty {
+                        link: link.clone(),
+                        master: Some(master),
+                    },
+                    Endpoint::Pty(link),
+                )
+            };
             let faults = Arc::new(Mutex::new(Faults::default()));
             let (b, f, s) = (bench.clone(), faults.clone(), stop.clone());
-            let l = link.clone();
             let thread = thread::Builder::new()
                 .name(format!("emulator-{name}"))
-                .spawn(move || serve(model, l, master, b, f, s, seed.wrapping_add(k as u64 + 1)))?;
+                .spawn(move || {
+                    serve(model, iface, pipe, b, f, s, seed.wrapping_add(k as u64 + 1))
+                })?;
             instruments.push(EmulatorHandle {
                 name,
-                link,
+                endpoint,
                 faults,
                 thread: Some(thread),
             });
@@ -507,6 +628,13 @@ impl EmulatorSet {
     pub fn instruments(&self) -> &[EmulatorHandle] {
         &self.instruments
     }
+    /// The generator's LAN socket.
+    pub fn fgen_tcp_address(&self) -> Option<SocketAddr> {
+        match self.instrument("fgen_tcp").map(|h| h.endpoint()) {
+            Some(Endpoint::Tcp(a)) => Some(*a),
+            _ => None,
+        }
+    }
     pub fn dir(&self) -> &Path {
         &self.dir
     }
@@ -524,12 +652,15 @@ impl EmulatorSet {
     /// - `<inst> garbage [n]` — replace the next n replies by random bytes
     /// - `<inst> drop [n]` — drop one byte from each of the next n replies
     /// - `<inst> stuck <ms>` — swallow every command for ms
-    /// - `<inst> disconnect <ms>` — unplug now, replug after ms (a new pty behind the same link)
+    /// - `<inst> disconnect <ms>` — unplug now, replug after ms (a new pty behind the same link,
+    ///   or the LAN socket refusing connections)
     /// - `perturber interlock on|off`
+    /// - `reference cable on|off` — plug or pull the SYNC → REF IN cable
     /// - `plant gain <factor>` — step the plant's gain (e.g. to overload the lock-in)
     /// - `status` — handled by the caller (prints [`BenchStatus`])
     ///
-    /// `<inst>` is `sr830`, `fgen` or `perturber`. Returns a one-line acknowledgement.
+    /// `<inst>` is an endpoint: `sr830`, `sr830_gpib`, `fgen`, `fgen_tcp` or `perturber`.
+    /// Returns a one-line acknowledgement.
     pub fn command(&self, line: &str) -> Result<String, String> {
         let words: Vec<&str> = line.split_whitespace().collect();
         let num = |i: usize, default: Option<u64>| -> Result<u64, String> {
@@ -558,10 +689,16 @@ impl EmulatorSet {
                 self.bench().perturber_interlock = *state == "on";
                 Ok(format!("perturber interlock {state}"))
             }
+            ["reference", "cable", state @ ("on" | "off")] => {
+                let mut b = self.bench();
+                b.sync();
+                b.reference_cable = *state == "on";
+                Ok(format!("reference cable {state}"))
+            }
             [inst, fault, ..] => {
-                let h = self
-                    .instrument(inst)
-                    .ok_or_else(|| format!("no instrument `{inst}` (sr830, fgen, perturber)"))?;
+                let h = self.instrument(inst).ok_or_else(|| {
+                    format!("no instrument `{inst}` (sr830, sr830_gpib, fgen, fgen_tcp, perturber)")
+                })?;
                 let mut f = h.faults();
                 match *fault {
                     "delay" => {
@@ -590,10 +727,15 @@ impl Drop for EmulatorSet {
             if let Some(t) = i.thread.take() {
                 let _ = t.join();
             }
-            let _ = std::fs::remove_file(&i.link);
+            if let Endpoint::Pty(p) = &i.endpoint {
+                let _ = std::fs::remove_file(p);
+            }
         }
     }
 }
 
 #[cfg(test)]
 mod tests;
+
+#[cfg(test)]
+mod conformance;

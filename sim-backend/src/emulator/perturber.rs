@@ -1,6 +1,6 @@
 //! The emulated serial perturber (protocol in `shaker_drivers::serial::perturber`).
 
-use super::{Bench, Instrument, KickRecord};
+use super::{Bench, Instrument, Interface, KickRecord};
 
 /// The perturber's command interpreter.
 #[derive(Debug, Default)]
@@ -18,7 +18,7 @@ impl Instrument for PerturberEmulator {
     fn terminator(&self) -> &'static [u8] {
         b"\n"
     }
-    fn handle(&mut self, line: &str, b: &mut Bench) -> Vec<String> {
+    fn handle(&mut self, line: &str, b: &mut Bench, _iface: Interface) -> Vec<String> {
         let (name, arg) = match line.split_once(' ') {
             Some((n, a)) => (n.to_ascii_uppercase(), a.trim()),
             None => (line.to_ascii_uppercase(), ""),
