@@ -188,7 +188,9 @@ fn map_scpi(command: &str, e: ScpiError) -> SerialError {
 }
 
 fn parse_word(bytes: &[u8]) -> Result<String, parse::ParseError> {
-    Ok(parse::ascii_line(bytes)?.trim_matches('"').to_ascii_uppercase())
+    Ok(parse::ascii_line(bytes)?
+        .trim_matches('"')
+        .to_ascii_uppercase())
 }
 
 impl FunctionGenerator {

@@ -263,12 +263,10 @@ impl LinkConfig {
                 self.baud(),
                 self.flow_control.unwrap_or_default(),
             ),
-            LinkKind::Tcp => {
-                TcpTransport::open(&self.address, timeout).map(|t| Box::new(t) as Box<dyn Transport>)
-            }
-            LinkKind::Usbtmc => {
-                UsbtmcTransport::open(&self.path, timeout).map(|t| Box::new(t) as Box<dyn Transport>)
-            }
+            LinkKind::Tcp => TcpTransport::open(&self.address, timeout)
+                .map(|t| Box::new(t) as Box<dyn Transport>),
+            LinkKind::Usbtmc => UsbtmcTransport::open(&self.path, timeout)
+                .map(|t| Box::new(t) as Box<dyn Transport>),
             LinkKind::Prologix => {
                 let inner = if self.path.is_empty() {
                     TcpTransport::open(&self.address, timeout)
@@ -355,7 +353,9 @@ impl Link {
         }
         match self.transport.as_ref() {
             Some(t) => {
-                let wire = t.byte_time().mul_f64(1.5 * (command.len() + reply_bytes + 2) as f64);
+                let wire = t
+                    .byte_time()
+                    .mul_f64(1.5 * (command.len() + reply_bytes + 2) as f64);
                 t.turnaround() + wire
             }
             None => derived_timeout(&self.cfg, command.len(), reply_bytes),
@@ -495,11 +495,7 @@ impl Link {
                 self.stats.retries += 1;
             }
         }
-        Err(self.timeout_error(
-            command,
-            self.timeout_for(command, 0),
-            self.cfg.retries + 1,
-        ))
+        Err(self.timeout_error(command, self.timeout_for(command, 0), self.cfg.retries + 1))
     }
 
     /// Sends `command` once, reads one reply line and parses it with `parse`: no retry. For
@@ -631,7 +627,8 @@ mod tests {
 
     #[test]
     fn link_kinds_parse_and_validate() {
-        let tcp: LinkConfig = toml::from_str("kind = \"tcp\"\naddress = \"192.168.1.20:5025\"").unwrap();
+        let tcp: LinkConfig =
+            toml::from_str("kind = \"tcp\"\naddress = \"192.168.1.20:5025\"").unwrap();
         assert_eq!(tcp.kind, LinkKind::Tcp);
         assert!(tcp.validate("backend.fgen.link").is_ok());
         let old: LinkConfig = toml::from_str("path = \"/dev/ttyUSB0\"\ntimeout_ms = 300").unwrap();
@@ -645,14 +642,19 @@ mod tests {
         assert_eq!(s.flow_control, Some(FlowControl::DtrDsr));
         assert!(s.validate("x").is_ok());
         let p: LinkConfig =
-            toml::from_str("kind = \"prologix\"\naddress = \"10.0.0.5:1234\"\ngpib_address = 8").unwrap();
+            toml::from_str("kind = \"prologix\"\naddress = \"10.0.0.5:1234\"\ngpib_address = 8")
+                .unwrap();
         assert!(p.validate("x").is_ok());
         let u: LinkConfig = toml::from_str("kind = \"usbtmc\"\npath = \"/dev/usbtmc0\"").unwrap();
         assert!(u.validate("x").is_ok());
         // What does not fit the kind is refused, naming the key.
         let bad: LinkConfig =
             toml::from_str("kind = \"tcp\"\naddress = \"h:1\"\nbaud_rate = 9600").unwrap();
-        assert!(bad.validate("backend.fgen.link").unwrap_err().contains("backend.fgen.link.baud_rate"));
+        assert!(
+            bad.validate("backend.fgen.link")
+                .unwrap_err()
+                .contains("backend.fgen.link.baud_rate")
+        );
         let bad: LinkConfig = toml::from_str("kind = \"tcp\"").unwrap();
         assert!(bad.validate("f").unwrap_err().contains("address"));
         let bad: LinkConfig = toml::from_str("kind = \"prologix\"\npath = \"/dev/x\"").unwrap();

@@ -759,9 +759,9 @@ impl LockIn for Sr830 {
                 time_constant_s: time_constant_s(self.oflt),
                 ranged,
             };
-            // Finer for the next reading if R fills under 30 % of the next finer range: it then
+            // Finer for the next reading if R fills under 60 % of the next finer range: it then
             // stays well below the 95 % that would step it back.
-            if self.sens > 0 && r < 0.3 * sensitivity_v(self.sens - 1) {
+            if self.sens > 0 && r < 0.6 * sensitivity_v(self.sens - 1) {
                 self.set_sensitivity_index(self.sens - 1)?;
             }
             return Ok(reading);

@@ -49,7 +49,9 @@ impl SerialTransport {
         let _ = port.clear(ClearBuffer::All);
         if flow == FlowControl::DtrDsr {
             port.write_data_terminal_ready(true).map_err(|e| {
-                format!("{path}: cannot assert DTR for the DTR/DSR handshake (no modem lines?): {e}")
+                format!(
+                    "{path}: cannot assert DTR for the DTR/DSR handshake (no modem lines?): {e}"
+                )
             })?;
             port.read_data_set_ready().map_err(|e| {
                 format!("{path}: cannot read DSR for the DTR/DSR handshake (no modem lines?): {e}")

@@ -66,7 +66,12 @@ const SR830_TABLE: &[(&[&str], &[&str], &str, &str)] = &[
     (&["LOCL 2", "LOCL2"], &["LOCL?"], "2", "LOCL 3"),
     (&["KCLK 0", "KCLK0"], &["KCLK?"], "0", "KCLK 2"),
     (&["ALRM 0", "ALRM0"], &["ALRM?"], "0", "ALRM 2"),
-    (&["SRAT 13", "SRAT13", "SRAT13.000000"], &["SRAT?"], "13", "SRAT 15"),
+    (
+        &["SRAT 13", "SRAT13", "SRAT13.000000"],
+        &["SRAT?"],
+        "13",
+        "SRAT 15",
+    ),
     (&["SEND 0", "SEND0"], &["SEND?"], "0", "SEND 2"),
     (&["TSTR 1", "TSTR1"], &["TSTR?"], "1", "TSTR 2"),
     (&["*PSC 0", "*PSC0", "*psc 0"], &["*PSC?"], "0", "*PSC 2"),
@@ -80,7 +85,12 @@ const SR830_TABLE: &[(&[&str], &[&str], &str, &str)] = &[
         "1,0",
         "DDEF 1,5,0",
     ),
-    (&["FPOP 2,1", "FPOP2,1"], &["FPOP? 2", "FPOP?2"], "1", "FPOP 2,2"),
+    (
+        &["FPOP 2,1", "FPOP2,1"],
+        &["FPOP? 2", "FPOP?2"],
+        "1",
+        "FPOP 2,2",
+    ),
     (
         &["OEXP 2,10.5,1", "OEXP2,10.5,1", "oexp 2, 10.50, 1"],
         &["OEXP? 2", "OEXP?2"],
@@ -148,7 +158,14 @@ fn sr830_syntax_errors_status_registers_and_outputs() {
     let rs = Interface::Rs232;
     // Power-on: PON (bit 7) until read.
     assert_eq!(event_status(&mut m, &mut b), 0x80);
-    for bad in ["FOO?", "SENSX", "SENS", "OUTP? 5,1", "SNAP? 1", "SNAP? 1,2,3,4,5,6,7"] {
+    for bad in [
+        "FOO?",
+        "SENSX",
+        "SENS",
+        "OUTP? 5,1",
+        "SNAP? 1",
+        "SNAP? 1,2,3,4,5,6,7",
+    ] {
         m.handle(bad, &mut b, rs);
         let e = event_status(&mut m, &mut b);
         assert!(e & (sr830_esr::CMD | sr830_esr::EXE) != 0, "`{bad}`: {e}");
@@ -173,7 +190,9 @@ fn sr830_syntax_errors_status_registers_and_outputs() {
     let r = ask(&mut m, &mut b, "SNAP? 9,10,11", rs);
     let f: f64 = r.split(',').next().unwrap().parse().unwrap();
     assert_eq!(f, 1000.0);
-    for q in ["OUTP?1", "OUTP? 2", "outp?3", "OUTP ? 4", "OUTR?1", "OAUX?1"] {
+    for q in [
+        "OUTP?1", "OUTP? 2", "outp?3", "OUTP ? 4", "OUTR?1", "OAUX?1",
+    ] {
         ask(&mut m, &mut b, q, rs).parse::<f64>().unwrap();
     }
     // FREQ is refused with an external reference (EXE).
@@ -212,8 +231,16 @@ fn sr830_a_frequency_step_latches_unlock_until_read() {
     b.fgen.freq_hz = 90.0;
     b.sync();
     std::thread::sleep(Duration::from_millis(100));
-    assert_eq!(ask(&mut m, &mut b, "LIAS? 3", rs), "1", "stale unlock is latched");
-    assert_eq!(ask(&mut m, &mut b, "LIAS? 3", rs), "0", "read once, cleared");
+    assert_eq!(
+        ask(&mut m, &mut b, "LIAS? 3", rs),
+        "1",
+        "stale unlock is latched"
+    );
+    assert_eq!(
+        ask(&mut m, &mut b, "LIAS? 3", rs),
+        "0",
+        "read once, cleared"
+    );
     // No reference at all (generator SYNC off): unlocked on every read.
     b.fgen.sync_on = false;
     for _ in 0..2 {
@@ -253,11 +280,19 @@ fn fgen_table() -> Vec<(Vec<&'static str>, Vec<&'static str>, String)> {
                 "VOLT 1.5 VPP",
                 "VOLT 1500MVPP",
             ],
-            vec!["VOLT?", "VOLTAGE?", "SOURCE:VOLTAGE:LEVEL:IMMEDIATE:AMPLITUDE?"],
+            vec![
+                "VOLT?",
+                "VOLTAGE?",
+                "SOURCE:VOLTAGE:LEVEL:IMMEDIATE:AMPLITUDE?",
+            ],
             nr3(1.5),
         ),
         (
-            vec!["VOLT:OFFS 0.25", "VOLTage:OFFSet 250 MV", "SOUR:VOLT:OFFS 0.25"],
+            vec![
+                "VOLT:OFFS 0.25",
+                "VOLTage:OFFSet 250 MV",
+                "SOUR:VOLT:OFFS 0.25",
+            ],
             vec!["VOLT:OFFS?", "VOLTAGE:OFFSET?"],
             nr3(0.25),
         ),
@@ -301,8 +336,16 @@ fn fgen_table() -> Vec<(Vec<&'static str>, Vec<&'static str>, String)> {
             vec!["AM:STAT?", "SOURCE:AM:STATE?"],
             "1".into(),
         ),
-        (vec!["FM:STAT ON", "FM:STATe 1"], vec!["FM:STAT?"], "1".into()),
-        (vec!["PM:STAT ON", "PM:STATe 1"], vec!["PM:STAT?"], "1".into()),
+        (
+            vec!["FM:STAT ON", "FM:STATe 1"],
+            vec!["FM:STAT?"],
+            "1".into(),
+        ),
+        (
+            vec!["PM:STAT ON", "PM:STATe 1"],
+            vec!["PM:STAT?"],
+            "1".into(),
+        ),
         (
             vec!["FSK:STAT ON", "FSKey:STATe 1"],
             vec!["FSK:STAT?", "FSKEY:STATE?"],
@@ -385,7 +428,11 @@ fn fgen_settings_round_trip_in_short_and_long_forms() {
             m.handle("*RST", &mut b, Interface::Lan);
             tell(&mut m, &mut b, set, Interface::Lan);
             for q in &queries {
-                assert_eq!(ask(&mut m, &mut b, q, Interface::Lan), want, "`{set}` then `{q}`");
+                assert_eq!(
+                    ask(&mut m, &mut b, q, Interface::Lan),
+                    want,
+                    "`{set}` then `{q}`"
+                );
             }
             assert_eq!(scpi_error(&mut m, &mut b), 0, "`{set}` queued an error");
         }
@@ -418,7 +465,10 @@ fn fgen_out_of_range_values_are_clipped_with_error_222() {
         assert!(r.starts_with("-222,\"Data out of range"), "`{cmd}` → {r}");
         assert_eq!(scpi_error(&mut m, &mut b), 0, "one error only");
         let v: f64 = ask(&mut m, &mut b, query, Interface::Lan).parse().unwrap();
-        assert!((v - clipped).abs() <= 1e-9 * clipped, "`{cmd}`: {v} vs {clipped}");
+        assert!(
+            (v - clipped).abs() <= 1e-9 * clipped,
+            "`{cmd}`: {v} vs {clipped}"
+        );
         // EXE in the standard event status.
         m.handle("VOLT 0.015", &mut b, Interface::Lan);
         assert_eq!(ask(&mut m, &mut b, "*ESR?", Interface::Lan), "+16");
@@ -449,12 +499,20 @@ fn fgen_syntax_errors_limits_compound_commands_and_apply() {
         assert_eq!(scpi_error(&mut m, &mut b), code, "`{cmd}`");
         assert_eq!(scpi_error(&mut m, &mut b), 0);
     }
-    assert_eq!(ask(&mut m, &mut b, "*ESR?", lan), "+48", "CME (bit 5) and EXE (bit 4)");
+    assert_eq!(
+        ask(&mut m, &mut b, "*ESR?", lan),
+        "+48",
+        "CME (bit 5) and EXE (bit 4)"
+    );
     // MIN/MAX/DEF in sets and queries.
     m.handle("*RST", &mut b, lan);
     assert_eq!(ask(&mut m, &mut b, "FREQ? MIN", lan), scpi::nr3(1e-6));
     assert_eq!(ask(&mut m, &mut b, "FREQ? MAX", lan), scpi::nr3(20e6));
-    assert_eq!(ask(&mut m, &mut b, "VOLT? MIN", lan), scpi::nr3(0.01), "into 50 Ω");
+    assert_eq!(
+        ask(&mut m, &mut b, "VOLT? MIN", lan),
+        scpi::nr3(0.01),
+        "into 50 Ω"
+    );
     m.handle("FREQ MAX", &mut b, lan);
     assert_eq!(ask(&mut m, &mut b, "FREQ?", lan), scpi::nr3(20e6));
     m.handle("FREQ DEF", &mut b, lan);
@@ -468,7 +526,11 @@ fn fgen_syntax_errors_limits_compound_commands_and_apply() {
     m.handle("*RST;VOLT 1", &mut b, lan);
     m.handle("OUTP:LOAD INF", &mut b, lan);
     assert_eq!(ask(&mut m, &mut b, "VOLT?", lan), scpi::nr3(2.0));
-    assert_eq!(ask(&mut m, &mut b, "VOLT? MIN", lan), scpi::nr3(0.02), "20 mVpp into high-Z");
+    assert_eq!(
+        ask(&mut m, &mut b, "VOLT? MIN", lan),
+        scpi::nr3(0.02),
+        "20 mVpp into high-Z"
+    );
     // VRMS: a sine of 1 V rms is 2.828 Vpp (4 digits).
     m.handle("VOLT 1 VRMS", &mut b, lan);
     assert_eq!(ask(&mut m, &mut b, "VOLT?", lan), scpi::nr3(2.828));
@@ -549,8 +611,14 @@ fn the_prologix_adapter_speaks_its_plus_plus_commands() {
     a.handle("++auto 0", &mut b, rs);
     a.handle("PHAS \u{1b}+12.5", &mut b, rs);
     a.handle("PHAS?", &mut b, rs);
-    assert_eq!(a.handle("++read eoi", &mut b, rs), vec!["12.50\n#".to_string()]);
-    assert_eq!(a.handle("++frob", &mut b, rs), vec!["Unrecognized command\r\n"]);
+    assert_eq!(
+        a.handle("++read eoi", &mut b, rs),
+        vec!["12.50\n#".to_string()]
+    );
+    assert_eq!(
+        a.handle("++frob", &mut b, rs),
+        vec!["Unrecognized command\r\n"]
+    );
     // A line ends at an unescaped terminator only.
     let mut rx = b"PHAS 1\x1b\r2\nX".to_vec();
     assert_eq!(a.take_line(&mut rx).unwrap(), b"PHAS 1\x1b\r2".to_vec());

@@ -516,9 +516,7 @@ impl FgenEmulator {
             Cmd::SquDcyc => self.plain_num(u, st, 20.0, 80.0, 50.0, |s| &mut s.square_dcyc_pct),
             Cmd::RampSymm => self.plain_num(u, st, 0.0, 100.0, 100.0, |s| &mut s.ramp_symm_pct),
             Cmd::PulsDcyc => self.plain_num(u, st, 0.0, 100.0, 10.0, |s| &mut s.pulse_dcyc_pct),
-            Cmd::PulsWidth => {
-                self.time_num(u, st, 20e-9, 2000.0, 100e-6, |s| &mut s.pulse_width_s)
-            }
+            Cmd::PulsWidth => self.time_num(u, st, 20e-9, 2000.0, 100e-6, |s| &mut s.pulse_width_s),
             Cmd::PulsTran => {
                 self.time_num(u, st, 5e-9, 100e-9, 5e-9, |s| &mut s.pulse_transition_s)
             }
@@ -630,7 +628,9 @@ impl FgenEmulator {
             Cmd::OutpPol => {
                 if q {
                     no_params(u)?;
-                    return Ok(Some(if st.polarity_inverted { "INV" } else { "NORM" }.into()));
+                    return Ok(Some(
+                        if st.polarity_inverted { "INV" } else { "NORM" }.into(),
+                    ));
                 }
                 st.polarity_inverted = scpi::choice(one_param(u)?, &["NORMal", "INVerted"])? == 1;
                 Ok(None)
@@ -665,17 +665,18 @@ impl FgenEmulator {
                     return num_query(u, st.burst_ncycles, 1.0, 50_000.0, Quantity::Plain);
                 }
                 let p = one_param(u)?;
-                st.burst_ncycles = if p.eq_ignore_ascii_case("INF") || p.eq_ignore_ascii_case("INFINITY") {
-                    HIGH_Z
-                } else {
-                    let n = scpi::numeric(p, Quantity::Plain)?;
-                    resolve(n, 1.0, 50_000.0, 1.0, st).round()
-                };
+                st.burst_ncycles =
+                    if p.eq_ignore_ascii_case("INF") || p.eq_ignore_ascii_case("INFINITY") {
+                        HIGH_Z
+                    } else {
+                        let n = scpi::numeric(p, Quantity::Plain)?;
+                        resolve(n, 1.0, 50_000.0, 1.0, st).round()
+                    };
                 Ok(None)
             }
-            Cmd::TrigSour => {
-                self.word(u, st, &["IMMediate", "EXTernal", "BUS"], |s| &mut s.trigger_source)
-            }
+            Cmd::TrigSour => self.word(u, st, &["IMMediate", "EXTernal", "BUS"], |s| {
+                &mut s.trigger_source
+            }),
             Cmd::SystErr => {
                 if !q {
                     return Err(scpi::UNDEFINED_HEADER);
@@ -794,9 +795,7 @@ impl FgenEmulator {
         let q = u.query;
         let st = &mut b.fgen;
         let int_param = |u: &Unit| -> Result<u8, ScpiErr> {
-            let v: f64 = one_param(u)?
-                .parse()
-                .map_err(|_| scpi::DATA_TYPE_ERROR)?;
+            let v: f64 = one_param(u)?.parse().map_err(|_| scpi::DATA_TYPE_ERROR)?;
             if (0.0..=255.0).contains(&v) {
                 Ok(v.round() as u8)
             } else {

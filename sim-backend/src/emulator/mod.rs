@@ -391,7 +391,9 @@ impl Pipe {
                     }
                     n
                 }
-                Some(Err(e)) if e.kind() == IoKind::TimedOut || e.kind() == IoKind::Interrupted => 0,
+                Some(Err(e)) if e.kind() == IoKind::TimedOut || e.kind() == IoKind::Interrupted => {
+                    0
+                }
                 // No one has the slave open (hang-up): wait for a driver.
                 _ => {
                     thread::sleep(Duration::from_millis(10));
@@ -552,7 +554,11 @@ impl EmulatorSet {
         let bench = Arc::new(Mutex::new(Bench::new(cfg, plant)));
         let stop = Arc::new(AtomicBool::new(false));
         let models: Vec<(Box<dyn Instrument>, Interface, bool)> = vec![
-            (Box::new(sr830::Sr830Emulator::new("sr830")), Interface::Rs232, false),
+            (
+                Box::new(sr830::Sr830Emulator::new("sr830")),
+                Interface::Rs232,
+                false,
+            ),
             (
                 Box::new(fgen::FgenEmulator::new(FgenModel::A33250, "fgen")),
                 Interface::Rs232,

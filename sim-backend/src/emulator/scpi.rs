@@ -258,7 +258,13 @@ pub fn numeric(p: &str, q: Quantity) -> Result<Num, ScpiErr> {
         return Ok(Num::Value(v));
     }
     // Division by the exact power of ten for the small prefixes: 10 US is then exactly 1E-5.
-    let scaled = |k: f64| Ok(Num::Value(if k < 1.0 { v / (1.0 / k).round() } else { v * k }));
+    let scaled = |k: f64| {
+        Ok(Num::Value(if k < 1.0 {
+            v / (1.0 / k).round()
+        } else {
+            v * k
+        }))
+    };
     match (q, suffix) {
         (Quantity::Frequency, "HZ") => scaled(1.0),
         (Quantity::Frequency, "KHZ") => scaled(1e3),
@@ -360,12 +366,21 @@ mod tests {
         let u = parse_unit("OFFS 0", &mut path).unwrap().unwrap();
         assert_eq!(u.nodes, ["VOLT", "OFFS"]);
         let u = parse_unit(":FREQ? MAX", &mut path).unwrap().unwrap();
-        assert_eq!((u.nodes.clone(), u.query, u.params.clone()), (vec!["FREQ".to_string()], true, vec!["MAX".to_string()]));
+        assert_eq!(
+            (u.nodes.clone(), u.query, u.params.clone()),
+            (vec!["FREQ".to_string()], true, vec!["MAX".to_string()])
+        );
         let u = parse_unit("*idn?", &mut path).unwrap().unwrap();
         assert_eq!(u.nodes, ["*IDN"]);
-        assert_eq!(numeric("1.5 KHZ", Quantity::Frequency), Ok(Num::Value(1500.0)));
+        assert_eq!(
+            numeric("1.5 KHZ", Quantity::Frequency),
+            Ok(Num::Value(1500.0))
+        );
         assert_eq!(numeric("2mhz", Quantity::Frequency), Ok(Num::Value(2e6)));
-        assert_eq!(numeric("+1.0E+03", Quantity::Frequency), Ok(Num::Value(1000.0)));
+        assert_eq!(
+            numeric("+1.0E+03", Quantity::Frequency),
+            Ok(Num::Value(1000.0))
+        );
         assert_eq!(numeric("100 mV", Quantity::Amplitude), Ok(Num::Value(0.1)));
         assert_eq!(
             numeric("0.5VRMS", Quantity::Amplitude),

@@ -27,10 +27,10 @@ use std::f64::consts::SQRT_2;
 
 use super::{Bench, Instrument, Interface};
 
-pub use shaker_drivers::serial::sr830::{round_frequency_hz, sensitivity_v, time_constant_s};
 use shaker_drivers::serial::sr830::{
     FREQ_MAX_HZ, FREQ_MIN_HZ, MAX_OFLT, MAX_SENS, SLVL_MAX_VRMS, SLVL_MIN_VRMS, lias, lock_time_s,
 };
+pub use shaker_drivers::serial::sr830::{round_frequency_hz, sensitivity_v, time_constant_s};
 
 /// The SR830's settings, status registers and output filter.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -478,9 +478,9 @@ impl Sr830Emulator {
         let (name, q, p) = parse_command(cmd)?;
         let p = p.as_slice();
         match name.as_str() {
-            "*IDN" if q && p.is_empty() => {
-                Ok(Some("Stanford_Research_Systems,SR830,s/n48291,ver1.07".into()))
-            }
+            "*IDN" if q && p.is_empty() => Ok(Some(
+                "Stanford_Research_Systems,SR830,s/n48291,ver1.07".into(),
+            )),
             "*RST" if !q && p.is_empty() => {
                 b.sync();
                 let keep = (b.sr830.esr, b.sr830.saved.clone(), b.sr830.reference_hz);
@@ -656,7 +656,8 @@ impl Sr830Emulator {
                     let fs = b.sr830.full_scale_v();
                     b.sr830.oexp[ch].0 = 0.0;
                     let v = b.lockin_outputs()[ch];
-                    b.sr830.oexp[ch].0 = ((v / fs * 100.0).clamp(-105.0, 105.0) * 100.0).round() / 100.0;
+                    b.sr830.oexp[ch].0 =
+                        ((v / fs * 100.0).clamp(-105.0, 105.0) * 100.0).round() / 100.0;
                     Ok(None)
                 }
                 _ => Err(Fault::Illegal),
@@ -788,8 +789,12 @@ impl Sr830Emulator {
                     );
                     b.sr830 = s;
                     b.sr830.saved = saved;
-                    (b.sr830.lias, b.sr830.esr, b.sr830.errs, b.sr830.reference_hz) =
-                        (lias, esr, errs, reference);
+                    (
+                        b.sr830.lias,
+                        b.sr830.esr,
+                        b.sr830.errs,
+                        b.sr830.reference_hz,
+                    ) = (lias, esr, errs, reference);
                 } else {
                     return Err(Fault::OutOfRange);
                 }
@@ -836,7 +841,11 @@ impl Instrument for Sr830Emulator {
             _ => 0,
         };
         if bench.sr830.outx != wanted && !replies.is_empty() {
-            tracing::debug!(?iface, outx = bench.sr830.outx, "SR830 emulator: replies go to the other interface");
+            tracing::debug!(
+                ?iface,
+                outx = bench.sr830.outx,
+                "SR830 emulator: replies go to the other interface"
+            );
             return Vec::new();
         }
         replies

@@ -228,8 +228,16 @@ fn generator_over_tcp_and_lock_in_through_the_gpib_adapter() {
     let set = EmulatorSet::start(&bench_dir(), bench.clone()).unwrap();
     let mut fg = tcp_fgen(&set);
     assert_eq!(fg.identity().model, "33220A");
-    assert_eq!(fg.link().describe(), format!("tcp {}", set.fgen_tcp_address().unwrap()));
-    let gpib = set.instrument("sr830_gpib").unwrap().path().display().to_string();
+    assert_eq!(
+        fg.link().describe(),
+        format!("tcp {}", set.fgen_tcp_address().unwrap())
+    );
+    let gpib = set
+        .instrument("sr830_gpib")
+        .unwrap()
+        .path()
+        .display()
+        .to_string();
     let mut li = Sr830::open(Sr830Config {
         link: LinkConfig::prologix_serial(gpib, 8).with_timeout_ms(200),
         time_constant_s: 0.003,
@@ -245,10 +253,20 @@ fn generator_over_tcp_and_lock_in_through_the_gpib_adapter() {
     sleep(Duration::from_millis(150));
     let r = li.read_fundamental().unwrap();
     let expect = expect_gain(&bench.plant, 80.0);
-    assert!((r.amplitude_g - expect).abs() < 3.5e-3, "{} vs {expect}", r.amplitude_g);
+    assert!(
+        (r.amplitude_g - expect).abs() < 3.5e-3,
+        "{} vs {expect}",
+        r.amplitude_g
+    );
     assert!((r.ref_freq_hz - 80.0).abs() < 1e-6);
     // A wrong GPIB address: the adapter's ++addr reads back, but nothing answers *IDN?.
-    let gpib = set.instrument("sr830_gpib").unwrap().path().display().to_string();
+    drop(li);
+    let gpib = set
+        .instrument("sr830_gpib")
+        .unwrap()
+        .path()
+        .display()
+        .to_string();
     let e = Sr830::open(Sr830Config {
         link: LinkConfig {
             retries: 0,
@@ -268,7 +286,12 @@ fn the_lock_in_over_a_usbtmc_style_character_device() {
     // The usbtmc transport on a file that is not a usbtmc device reads after poll(): a pty
     // stands in for /dev/usbtmc0 here (the kernel driver's own timeout path needs the device).
     let set = EmulatorSet::start(&bench_dir(), quiet_bench()).unwrap();
-    let path = set.instrument("sr830").unwrap().path().display().to_string();
+    let path = set
+        .instrument("sr830")
+        .unwrap()
+        .path()
+        .display()
+        .to_string();
     let mut li = Sr830::open(Sr830Config {
         link: LinkConfig::usbtmc(path).with_timeout_ms(200),
         time_constant_s: 0.003,
@@ -309,11 +332,25 @@ fn connecting_clears_what_the_front_panel_left() {
     let mut li = Sr830::open(sr830_cfg(&set)).unwrap();
     let st = set.status();
     let g = &st.fgen;
-    assert!(!(g.am || g.fm || g.pm || g.fsk || g.burst || g.sweep), "{g:?}");
+    assert!(
+        !(g.am || g.fm || g.pm || g.fsk || g.burst || g.sweep),
+        "{g:?}"
+    );
     assert!(g.sync_on && !g.polarity_inverted && !g.output_on);
-    assert_eq!((g.offset_v, g.load_ohms, g.unit.as_str(), g.function.as_str()), (0.0, fgen::HIGH_Z, "VPP", "SIN"));
+    assert_eq!(
+        (
+            g.offset_v,
+            g.load_ohms,
+            g.unit.as_str(),
+            g.function.as_str()
+        ),
+        (0.0, fgen::HIGH_Z, "VPP", "SIN")
+    );
     let l = &st.sr830;
-    assert_eq!((l.harmonic, l.isrc, l.icpl, l.ilin, l.rmod, l.ofsl), (1, 0, 0, 0, 1, 3));
+    assert_eq!(
+        (l.harmonic, l.isrc, l.icpl, l.ilin, l.rmod, l.ofsl),
+        (1, 0, 0, 0, 1, 3)
+    );
     assert_eq!((l.phase_deg, l.oexp), (0.0, [(0.0, 0); 3]));
     assert!(!l.internal_ref);
     // And the reading is the plate's true fundamental.
@@ -324,7 +361,11 @@ fn connecting_clears_what_the_front_panel_left() {
     sleep(Duration::from_millis(150));
     let r = li.read_fundamental().unwrap();
     let expect = expect_gain(&bench.plant, 80.0);
-    assert!((r.amplitude_g - expect).abs() < 3.5e-3, "{} vs {expect}", r.amplitude_g);
+    assert!(
+        (r.amplitude_g - expect).abs() < 3.5e-3,
+        "{} vs {expect}",
+        r.amplitude_g
+    );
 }
 
 #[test]
@@ -341,7 +382,10 @@ fn a_stale_unlock_after_a_frequency_step_is_not_a_fault_and_a_lost_reference_is(
         // The step latches UNLK in the instrument (and RANGE across 200 Hz) before we read.
         fg.set_frequency_hz(f).unwrap();
         sleep(Duration::from_millis(60));
-        assert!(set.status().sr830.lias & 8 != 0, "the emulator latched the unlock");
+        assert!(
+            set.status().sr830.lias & 8 != 0,
+            "the emulator latched the unlock"
+        );
         li.expect_reference_hz(Some(f));
         let r = li.read_fundamental().unwrap();
         assert!((r.ref_freq_hz - f).abs() < 1e-6, "{r:?}");
@@ -418,12 +462,16 @@ fn a_filter_overload_is_ranged_out_and_an_input_overload_at_full_scale_stops() {
     fg.set_amplitude_volts(1.0).unwrap();
     fg.set_output(true).unwrap();
     sleep(Duration::from_millis(60));
-    assert!(set.status().sr830.lias & 2 != 0, "the emulator latched FILTR");
+    assert!(
+        set.status().sr830.lias & 2 != 0,
+        "the emulator latched FILTR"
+    );
     let r = li.read_fundamental().unwrap();
     assert!(r.ranged && r.sensitivity_v == 0.1, "{r:?}");
     assert!((r.amplitude_g - 0.814).abs() < 0.01, "{r:?}");
-    // An input overload no range cures (1.4 V peak at the input): stops, naming it.
-    set.command("plant gain 1.8").unwrap();
+    // An input overload no range cures (15 × 81 mV = 1.2 V peak at the input, above its 1 V):
+    // stops, naming it.
+    set.command("plant gain 15").unwrap();
     sleep(Duration::from_millis(60));
     let e = li.read_fundamental().unwrap_err();
     assert_eq!(e.kind(), ErrorKind::OutOfRange, "{e}");
@@ -447,7 +495,11 @@ fn below_the_20_mvpp_floor_the_output_goes_off_and_a_refused_amplitude_stops() {
     // At the floor (20 mVpp) it makes it.
     fg.set_amplitude_volts(0.010).unwrap();
     let st = set.status();
-    assert!(st.fgen.output_on && (st.fgen.vpp - 0.02).abs() < 1e-12, "{:?}", st.fgen);
+    assert!(
+        st.fgen.output_on && (st.fgen.vpp - 0.02).abs() < 1e-12,
+        "{:?}",
+        st.fgen
+    );
     // Someone dials 9 V of offset in on the front panel: 3 Vpp no longer fits; the instrument
     // clips and reports -222, and the driver stops rather than believe its setting.
     set.bench().fgen.offset_v = 9.0;
