@@ -32,6 +32,7 @@ use std::time::{Duration, Instant};
 
 use super::SerialError;
 use super::parse::ParseError;
+pub use crate::transport::FlowControl;
 use crate::transport::{
     PrologixTransport, SerialTransport, TcpTransport, Transport, TransportError, UsbtmcTransport,
 };
@@ -50,20 +51,6 @@ pub enum LinkKind {
     /// A Prologix-style GPIB controller on a serial port (`path`) or TCP (`address`), with the
     /// instrument's `gpib_address`.
     Prologix,
-}
-
-/// RS-232 handshake.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum FlowControl {
-    #[default]
-    None,
-    /// Software handshake (XON/XOFF characters).
-    XonXoff,
-    /// Hardware handshake on RTS/CTS.
-    RtsCts,
-    /// Hardware handshake on DTR/DSR (the 33250A's factory setting).
-    DtrDsr,
 }
 
 /// How to reach an instrument and how patient to be with it.

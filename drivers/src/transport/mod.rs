@@ -19,6 +19,20 @@ pub use serial_port::SerialTransport;
 pub use tcp::TcpTransport;
 pub use usbtmc::UsbtmcTransport;
 
+/// RS-232 handshake.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FlowControl {
+    #[default]
+    None,
+    /// Software handshake (XON/XOFF characters).
+    XonXoff,
+    /// Hardware handshake on RTS/CTS.
+    RtsCts,
+    /// Hardware handshake on DTR/DSR (the 33250A's factory setting).
+    DtrDsr,
+}
+
 /// Why a transport operation did not complete.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum TransportError {

@@ -13,8 +13,7 @@ use std::time::{Duration, Instant};
 
 use serialport::{ClearBuffer, SerialPort, TTYPort};
 
-use super::{Transport, TransportError, io_disconnected};
-use crate::serial::link::FlowControl;
+use super::{FlowControl, Transport, TransportError, io_disconnected};
 
 /// Bits per character on the wire: start + 8 data + stop.
 const BITS_PER_CHAR: f64 = 10.0;
