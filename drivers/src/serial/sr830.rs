@@ -395,7 +395,7 @@ impl Sr830 {
 
     fn apply_measurement_state(&mut self) -> Result<(), SerialError> {
         let c = &self.cfg;
-        let slope = (c.filter_slope_db_per_oct / 6 - 1) as u8;
+        let slope = c.filter_slope_db_per_oct / 6 - 1;
         let settings: [(&str, u8); 10] = [
             ("FMOD", u8::from(c.internal_reference)),
             ("HARM", 1),

@@ -83,7 +83,7 @@ impl PrologixAdapter {
         let num = |i: usize| args.get(i).and_then(|a| a.parse::<u32>().ok());
         let reply = |s: String| vec![format!("{s}\r\n")];
         let flag = |cur: &mut bool| -> Vec<String> {
-            match args.first().map(|a| *a) {
+            match args.first().copied() {
                 None => vec![format!("{}\r\n", u8::from(*cur))],
                 Some("0") => {
                     *cur = false;

@@ -340,7 +340,8 @@ enum Fault {
 /// One parsed command: mnemonic (upper case), query flag, numeric parameters.
 fn parse_command(cmd: &str) -> Result<(String, bool, Vec<f64>), Fault> {
     let s: String = cmd.chars().filter(|c| !c.is_ascii_whitespace()).collect();
-    let n = if s.starts_with('*') { 4 } else { 4 };
+    // Four letters, or `*` and three.
+    let n = 4;
     let head: String = s.chars().take(n).collect();
     let letters = head.trim_start_matches('*');
     if head.len() < n || !letters.chars().all(|c| c.is_ascii_alphabetic()) {
@@ -763,12 +764,8 @@ impl Sr830Emulator {
                     let n = Self::points(b) as i64;
                     let start = int_in(*j, 0, (n - 1).max(0))?;
                     let count = int_in(*k, 1, n - start)?;
-                    let v = Self::display_value(b, ch);
-                    Ok(Some(
-                        (0..count)
-                            .map(|_| format!("{},", fmt_value(v)))
-                            .collect::<String>(),
-                    ))
+                    let item = format!("{},", fmt_value(Self::display_value(b, ch)));
+                    Ok(Some(item.repeat(count as usize)))
                 }
                 _ => Err(Fault::Illegal),
             },
