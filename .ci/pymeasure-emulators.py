@@ -3,7 +3,8 @@
 
 Runs PyMeasure's own SR830 and Agilent33220A instrument classes, unchanged, over PyVISA with the
 pure-Python pyvisa-py backend, against `shaker sim instruments`: the 33220A on its LAN socket
-(TCPIP::127.0.0.1::PORT::SOCKET) and the SR830 on its RS-232 pty (ASRL<path>::INSTR). Every
+(TCPIP::127.0.0.1::PORT::SOCKET), the SR830 on its RS-232 pty (ASRL<path>::INSTR) and on GPIB
+behind the emulated Prologix adapter (PRLGX-ASRL0::<path>::INTFC, GPIB0::<addr>::INSTR). Every
 property is set and read back; the instruments' own error reporting (the SR830's *ESR?, the
 33220A's SYST:ERR?) must stay clean for what the library sends, and show the documented error
 for a value out of range.
@@ -115,6 +116,7 @@ def run_fgen(address):
 def run_sr830(path):
     li = SR830(f"ASRL{path}::INSTR", visa_library="@py", read_termination="\r",
                write_termination="\n", timeout=3000)
+    li.write("OUTX0")
     check("SR830 id", "SR830" in li.id, li.id)
     li.clear()
     li.ask("*ESR?")
@@ -161,10 +163,14 @@ def run_sr830(path):
         li.reserve = r
         check(f"SR830 reserve {r}", li.reserve == r, li.reserve)
     li.reserve = "Normal"
+    # DDEF? i answers "j,k" (display, ratio: manual p. 5-8), so PyMeasure 0.16's getter hands back
+    # the pair unmapped, as it does on a real SR830: R is display 1 of CH1, Theta display 1 of CH2.
     li.channel1 = "R"
-    check("SR830 channel 1 display", li.channel1 == "R", li.channel1)
+    check("SR830 channel 1 display (DDEF? 1 -> 1,0)", li.channel1 == [1.0, 0.0], li.channel1)
     li.channel2 = "Theta"
-    check("SR830 channel 2 display", li.channel2 == "Theta", li.channel2)
+    check("SR830 channel 2 display (DDEF? 2 -> 1,0)", li.channel2 == [1.0, 0.0], li.channel2)
+    li.channel1 = "X"
+    check("SR830 channel 1 display X (DDEF? 1 -> 0,0)", li.channel1 == [0.0, 0.0], li.channel1)
     li.aux_out_1 = 1.25
     check("SR830 aux out 1", close(li.aux_out_1, 1.25), li.aux_out_1)
     check("SR830 aux in 1", close(li.aux_in_1, 0.0), li.aux_in_1)
@@ -179,8 +185,12 @@ def run_sr830(path):
     check("SR830 LIA status", int(li.lia_status) >= 0, li.lia_status)
     check("SR830 error status", int(li.err_status) == 0, li.err_status)
     check("SR830 status byte", int(li.status) & 0b11 == 0b11, li.status)
-    li.set_scaling("X", 10.0, 10)
-    check("SR830 scaling", li.get_scaling("X") == (10.0, 10), li.get_scaling("X"))
+    # OEXP i,x,k takes the expand *index* k = 0, 1, 2 (x1, x10, x100; manual p. 5-9) and OEXP? i
+    # answers "x,k"; PyMeasure's set_scaling passes its `expand` argument through as k, so
+    # expand=1 selects x10, which get_scaling reports as 10.
+    li.set_scaling("X", 10.0, 1)
+    check("SR830 scaling (OEXP 1,10.00,1 -> x10)", li.get_scaling("X") == (10.0, 10),
+          li.get_scaling("X"))
     li.set_scaling("X", 0.0, 1)
     li.auto_offset("R")
     li.set_scaling("R", 0.0, 1)
@@ -204,6 +214,11 @@ def run_sr830(path):
     li.load_setup(1)
     esr = int(li.ask("*ESR?"))
     check("SR830 no command or execution error from what PyMeasure sent", esr & 0x30 == 0, esr)
+    # set_scaling(..., 10) sends k = 10, outside 0-2: an execution error, and nothing changes.
+    li.set_scaling("X", 50.0, 10)
+    esr = int(li.ask("*ESR?"))
+    check("SR830 OEXP 1,50.00,10 -> EXE (bit 4), offset kept", esr == 16
+          and li.get_scaling("X") == (0.0, 10), f"{esr} {li.get_scaling('X')}")
     li.write("SENS 27")
     esr = int(li.ask("*ESR?"))
     check("SR830 SENS 27 -> EXE (bit 4)", esr == 16, esr)
@@ -216,6 +231,40 @@ def run_sr830(path):
     li.shutdown()
 
 
+def run_sr830_gpib(path, address):
+    """The SR830 on GPIB behind the emulated Prologix GPIB-USB, through pyvisa-py's own Prologix
+    support (PRLGX-ASRL interface + GPIB INSTR: ++mode/++auto/++eos/++eoi/++addr/++read eoi)."""
+    import pyvisa
+
+    rm = pyvisa.ResourceManager("@py")
+    intfc = rm.open_resource(f"PRLGX-ASRL0::{path}::INTFC", timeout=3000)
+    # The interface session ends reads at LF (EOI); pyvisa-py's Prologix INSTR session takes no
+    # termination attributes of its own.
+    li = SR830(f"GPIB0::{address}::INSTR", visa_library="@py", timeout=3000)
+    # Replies go to the interface Setup selects, whichever received the query; the manual asks
+    # every program to start with OUTX (PyMeasure's class does not send it).
+    li.write("OUTX1")
+    check("SR830 over GPIB id", "SR830" in li.id, li.id)
+    li.clear()
+    li.ask("*ESR?")
+    li.frequency = 123.456
+    check("SR830 over GPIB frequency (5 digits)", close(li.frequency, 123.46), li.frequency)
+    li.sensitivity = 0.01
+    check("SR830 over GPIB sensitivity", close(li.sensitivity, 0.01), li.sensitivity)
+    li.harmonic = 3
+    check("SR830 over GPIB harmonic", int(li.harmonic) == 3, li.harmonic)
+    li.harmonic = 1
+    snap = li.snap("R", "THETA", "FREQUENCY")
+    check("SR830 over GPIB SNAP? 3 items", len(snap) == 3 and close(snap[2], 123.46), snap)
+    esr = int(li.ask("*ESR?"))
+    check("SR830 over GPIB no errors from what PyMeasure sent", esr & 0x30 == 0, esr)
+    li.write("OFLT 20")
+    esr = int(li.ask("*ESR?"))
+    check("SR830 over GPIB OFLT 20 -> EXE (bit 4)", esr == 16, esr)
+    li.shutdown()
+    intfc.close()
+
+
 def main():
     shaker = sys.argv[1]
     emu = subprocess.Popen(
@@ -225,10 +274,13 @@ def main():
     try:
         paths = json.loads(emu.stdout.readline())
         print(f"emulators: {paths}", flush=True)
-        for name, run, arg in [("33220A", run_fgen, paths["fgen_tcp"]),
-                               ("SR830", run_sr830, paths["sr830"])]:
+        for name, run, args in [
+            ("33220A", run_fgen, (paths["fgen_tcp"],)),
+            ("SR830", run_sr830, (paths["sr830"],)),
+            ("SR830 over GPIB", run_sr830_gpib, (paths["sr830_gpib"], paths["sr830_gpib_address"])),
+        ]:
             try:
-                run(arg)
+                run(*args)
             except Exception:
                 traceback.print_exc()
                 check(f"{name} session ran to the end", False)
