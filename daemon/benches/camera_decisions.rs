@@ -20,8 +20,7 @@ use std::time::Instant;
 
 use shaker_daemon::rig::sim::factory::layer_factory;
 use shaker_protocols::executor::execute;
-use shaker_protocols::file::load_scan;
-use shaker_protocols::scan::{RigFactory, ScanPlan};
+use shaker_protocols::scan::{RigFactory, ScanPlan, load_scan};
 use shaker_protocols::steps::{Limits, Observable};
 
 fn thread_cpu_s() -> f64 {

@@ -31,8 +31,8 @@ use rand::{RngExt, SeedableRng, rngs::StdRng, seq::SliceRandom};
 use serde::{Deserialize, Serialize};
 use shaker_daemon::rig::sim::factory::layer_factory;
 use shaker_protocols::executor::execute;
-use shaker_protocols::file::load_scan;
 use shaker_protocols::rig::Rig;
+use shaker_protocols::scan::load_scan;
 use shaker_protocols::scan::{RigFactory, ScanPlan};
 use shaker_protocols::search::oracle::Oracle;
 use shaker_protocols::search::{

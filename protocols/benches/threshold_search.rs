@@ -8,11 +8,20 @@
 //! markdown table: mean trials, coverage of the reported 95 % interval (fraction of runs whose
 //! interval holds the truth), mean and 95th-percentile |error|, and the fraction of runs with
 //! |error| ≤ 0.01 g.
+//!
+//! Second table: the Psi search in rounds of k trials from one posterior (k = 1 is the
+//! sequential search) on the replay oracle, i.e. the psychometric curves measured on the
+//! simulator by `cargo bench -p shaker-daemon --bench threshold_reference` (a_l: θ = 0.870 g,
+//! w = 9.85 mg, λ = 0.02; a_c: θ = 0.9618 g, w = 3.02 mg, λ = 0), θ jittered by ±0.01 g per run,
+//! prior [0.60, 1.05] g, stop at a 0.01 g interval or at the cap: mean trials and rounds, the
+//! fraction of runs that reached 0.01 g, and the coverage. `THRESHOLD_SEARCH_PART=rounds` runs
+//! only this table.
 
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use shaker_protocols::search::oracle::Oracle;
 use shaker_protocols::search::{
-    Bisection, BisectionConfig, EntropyOf, PsiConfig, PsiSearch, ThresholdSearch, run_to_end,
+    Bisection, BisectionConfig, EntropyOf, PsiConfig, PsiSearch, ThresholdSearch,
+    run_rounds_to_end, run_to_end,
 };
 
 const RUNS: u64 = 200;
@@ -59,7 +68,58 @@ fn evaluate(method: &str, width_g: f64, make: &dyn Fn() -> Box<dyn ThresholdSear
     }
 }
 
+/// Psi in rounds of `k` on a replay oracle (θ0 ± 0.01 g, width, lapse), `runs` seeded runs.
+fn rounds_row(name: &str, theta0: f64, width_g: f64, lapse: f64, k: usize, cap: usize, runs: u64) {
+    let (mut trials, mut rounds, mut reached, mut covered, mut err) = (0, 0, 0, 0, 0.0);
+    for seed in 0..runs {
+        let mut r = StdRng::seed_from_u64(5000 + seed);
+        let theta = theta0 + r.random_range(-0.01..0.01);
+        let mut o = Oracle::new(theta, width_g, lapse, 7000 + seed);
+        let mut s = PsiSearch::new(PsiConfig {
+            max_trials: cap,
+            ..PsiConfig::over([0.60, 1.05])
+        })
+        .unwrap();
+        let (e, n_rounds) = run_rounds_to_end(&mut s, k, |a| o.trial(a));
+        trials += e.trials;
+        rounds += n_rounds;
+        reached += usize::from(e.converged);
+        covered += usize::from(e.ci95[0] <= theta && theta <= e.ci95[1]);
+        err += (e.estimate - theta).abs();
+    }
+    let n = runs as f64;
+    println!(
+        "| {name} | {k} | {cap} | {:.1} | {:.1} | {:.3} | {:.3} | {:.4} |",
+        trials as f64 / n,
+        rounds as f64 / n,
+        reached as f64 / n,
+        covered as f64 / n,
+        err / n
+    );
+}
+
+fn rounds_table() {
+    println!(
+        "| replay oracle | trials per round k | trial cap | mean trials | mean rounds | reached 0.01 g | 95 % interval coverage | mean abs error (g) |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
+    for (name, theta, w, lapse) in [
+        ("a_l (w = 9.85 mg)", 0.8700, 0.00985, 0.02),
+        ("a_c (w = 3.02 mg)", 0.9618, 0.00302, 0.0),
+    ] {
+        for k in [1usize, 2, 8, 32] {
+            for cap in [100usize, 400] {
+                rounds_row(name, theta, w, lapse, k, cap, RUNS);
+            }
+        }
+    }
+}
+
 fn main() {
+    if std::env::var("THRESHOLD_SEARCH_PART").as_deref() == Ok("rounds") {
+        rounds_table();
+        return;
+    }
     let range = [0.80, 1.00];
     println!(
         "| oracle width w (g) | method | mean trials | 95 % interval coverage | mean abs error (g) | p95 abs error (g) | runs with abs error ≤ 0.01 g |"
@@ -103,4 +163,6 @@ fn main() {
             );
         }
     }
+    println!();
+    rounds_table();
 }

@@ -158,6 +158,14 @@ fn decide(
     if dead {
         return Some((false, early));
     }
+    // The calibrated early decision: a front this large has won (see `FrontWon`).
+    let front_won = match *rule {
+        OutcomeRule::GasPersists { front_won, .. }
+        | OutcomeRule::SpontaneousMelt { front_won, .. } => front_won,
+    };
+    if early && front_won.is_some_and(|w| w.decides(obs.moving_fraction, elapsed_s, window_s)) {
+        return Some((true, true));
+    }
     if !early {
         // "A gaseous region still exists" is a fraction of the beads, as in the truth (a few
         // bouncing beads amid resting ones are not a gas, however large the closed region
@@ -177,7 +185,7 @@ fn decide(
 mod tests {
     use super::*;
     use crate::rig::synthetic::PsychometricRig;
-    use crate::steps::Quench;
+    use crate::steps::{FrontWon, Limits, Quench};
 
     fn a_l_trial(accel_g: f64) -> Vec<Step> {
         vec![
@@ -213,5 +221,118 @@ mod tests {
         let v = high.verdict.unwrap();
         assert!(v.positive && v.early, "{v:?}");
         assert_eq!(rig.commanded_accel_g(), 0.0, "drive off at the end");
+    }
+
+    /// A layer whose kicked front grows as 1 % · e^(t/5 s) (capped at 1).
+    struct GrowingFront {
+        t_s: f64,
+        kicked_at: Option<f64>,
+    }
+    impl Rig for GrowingFront {
+        fn limits(&self) -> Limits {
+            Limits::lab()
+        }
+        fn time_s(&self) -> f64 {
+            self.t_s
+        }
+        fn commanded_accel_g(&self) -> f64 {
+            0.9
+        }
+        fn commanded_freq_hz(&self) -> f64 {
+            80.0
+        }
+        fn set_drive(&mut self, _f: f64, _a: f64) -> Result<(), RigError> {
+            Ok(())
+        }
+        fn advance(&mut self, dt_s: f64) -> Result<(), RigError> {
+            self.t_s += dt_s;
+            Ok(())
+        }
+        fn perturb(&mut self, _k: &PerturbKick) -> Result<(), RigError> {
+            self.kicked_at = Some(self.t_s);
+            Ok(())
+        }
+        fn observe(&mut self, _w: Observable) -> Result<Observation, RigError> {
+            let f = self
+                .kicked_at
+                .map_or(0.0, |k| (0.01 * ((self.t_s - k) / 5.0).exp()).min(1.0));
+            Ok(Observation {
+                t_s: self.t_s,
+                moving_fraction: f,
+                gas_area_cm2: None,
+                all_asleep: f == 0.0,
+                settled: false,
+                gas_cover_fraction: None,
+                truth: None,
+            })
+        }
+        fn ramp_step_s(&self) -> f64 {
+            0.5
+        }
+        fn quench(&mut self, _q: &Quench) -> Result<(), RigError> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_front_past_the_calibrated_size_decides_the_trial_early() {
+        let observe = |front_won| {
+            let mut rig = GrowingFront {
+                t_s: 0.0,
+                kicked_at: None,
+            };
+            let steps = [
+                Step::Perturb {
+                    x_cm: 0.0,
+                    y_cm: 0.0,
+                    speed_m_per_s: 0.5,
+                },
+                Step::Observe {
+                    observable: Observable::GroundTruth,
+                    rule: OutcomeRule::GasPersists {
+                        persist_s: 60.0,
+                        gas_fraction: 0.9,
+                        min_gas_fraction: 0.05,
+                        front_won,
+                    },
+                    sample_every_s: 0.5,
+                },
+            ];
+            execute(&mut rig, &steps).unwrap().verdict.unwrap()
+        };
+        // Without the rule: decided at ≥ 90 % moving, t = 5 s · ln 90 = 22.5 s.
+        let off = observe(None);
+        assert!(
+            off.positive && off.early && (off.decided_at_s - 22.5).abs() < 1e-9,
+            "{off:?}"
+        );
+        // With it at 5 %: t = 5 s · ln 5 = 8.05 s, the next sample is 8.5 s.
+        let won = FrontWon {
+            moving_fraction: 0.05,
+            growth_s: 0.0,
+        };
+        let on = observe(Some(won));
+        assert!(
+            on.positive && on.early && (on.decided_at_s - 8.5).abs() < 1e-9,
+            "{on:?}"
+        );
+        // A front that passes the size too late (less than `growth_s` before the end) is
+        // left to the standing rules.
+        let late = observe(Some(FrontWon {
+            growth_s: 55.0,
+            ..won
+        }));
+        assert_eq!(late.decided_at_s, off.decided_at_s, "{late:?}");
+        // The rule round-trips through the step's JSON.
+        let text = serde_json::to_string(&OutcomeRule::GasPersists {
+            persist_s: 60.0,
+            gas_fraction: 0.9,
+            min_gas_fraction: 0.05,
+            front_won: Some(won),
+        })
+        .unwrap();
+        assert!(text.contains("front_won"), "{text}");
+        let back: OutcomeRule = serde_json::from_str(&text).unwrap();
+        assert!(matches!(back, OutcomeRule::GasPersists { front_won: Some(w), .. } if w == won));
     }
 }

@@ -3,16 +3,16 @@
 //! A scan file ([`ScanFile`], see `examples/hysteresis.toml`) lists the frequencies and says
 //! how each trial is run: the quench, the approach to Γ, the a_l trial (perturb, gas persists
 //! ≥ 60 s), the a_c trial (melts by itself within 120 s), the search settings and the optional
-//! ramp first guesses. [`load_scan`] parses it (serde + `serde_path_to_error`, so an error says
-//! which field), then checks every step every trial could run against the limits before
-//! anything moves; both kinds of error carry the file, the 1-based line and the field
-//! ([`FileError`]), located through the TOML parser's spans.
+//! ramp first guesses. [`parse_scan`] parses it (serde + `serde_path_to_error`, so an error says
+//! which field); `scan::load_scan` also checks every step every trial could run against
+//! the limits before anything moves. Both kinds of error carry the file, the 1-based line and
+//! the field ([`FileError`]), located through the TOML parser's spans ([`span_of`]).
 
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::steps::{Limits, Observable, PerturbKick};
+use crate::steps::{FrontWon, Limits, Observable, PerturbKick};
 
 /// How trials are placed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -74,6 +74,9 @@ pub struct ALSettings {
     pub gas_fraction: f64,
     #[serde(default = "default_min_gas_fraction")]
     pub min_gas_fraction: f64,
+    /// Calibrated early decision (positive once a front this large is seen); none: off.
+    #[serde(default)]
+    pub front_won: Option<FrontWon>,
 }
 
 /// The a_c trial: does the layer melt by itself?
@@ -86,6 +89,9 @@ pub struct ACSettings {
     pub window_s: f64,
     #[serde(default = "default_gas_fraction")]
     pub gas_fraction: f64,
+    /// Calibrated early decision (positive once a front this large is seen in time); none: off.
+    #[serde(default)]
+    pub front_won: Option<FrontWon>,
 }
 
 fn default_persist_s() -> f64 {
@@ -113,6 +119,9 @@ pub struct SearchSettings {
     pub repeats: usize,
     /// Psi: θ grid resolution, g.
     pub grid_step_g: f64,
+    /// Trials a round, placed from one posterior and run at once (one rig or cluster job
+    /// each); 1 = the sequential search. Bisection runs one trial a round whatever this is.
+    pub trials_per_round: usize,
 }
 
 impl Default for SearchSettings {
@@ -123,6 +132,7 @@ impl Default for SearchSettings {
             max_trials: 40,
             repeats: 5,
             grid_step_g: 0.001,
+            trials_per_round: 1,
         }
     }
 }
@@ -164,6 +174,46 @@ pub struct SimSettings {
 
 fn default_snapshots() -> usize {
     2
+}
+
+/// Running the trials as Slurm jobs (`shaker scan FILE --executor slurm`): one job, with one
+/// job step, per trial.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SlurmSettings {
+    /// `sbatch --partition`; none: the cluster's default partition.
+    pub partition: Option<String>,
+    /// `sbatch --time` of one trial's job (Slurm's time format, e.g. "00:30:00").
+    pub time_per_trial: String,
+    /// `sbatch --mem` of one trial's job (e.g. "2G").
+    pub mem_per_trial: String,
+    /// How often a trial whose job failed or was pre-empted is submitted again.
+    pub retries: usize,
+    /// Directory (visible to the compute nodes) for job scripts, logs and results; relative to
+    /// the scan file. Default: `slurm-<name>` beside the scan file.
+    pub workdir: Option<PathBuf>,
+    /// The program a job runs, with leading arguments (e.g. a wrapper that loads modules);
+    /// `shaker scan-trial …` arguments follow. Default: this `shaker` binary.
+    pub command: Option<Vec<String>>,
+    /// More `sbatch` arguments (account, QOS, constraints).
+    pub sbatch_args: Vec<String>,
+    /// How often the queue is polled, s.
+    pub poll_s: f64,
+}
+
+impl Default for SlurmSettings {
+    fn default() -> Self {
+        Self {
+            partition: None,
+            time_per_trial: "00:30:00".into(),
+            mem_per_trial: "2G".into(),
+            retries: 3,
+            workdir: None,
+            command: None,
+            sbatch_args: Vec::new(),
+            poll_s: 1.0,
+        }
+    }
 }
 
 /// Front-velocity points: at each (f, Γ), perturb and fit dA/dt = β P(A).
@@ -220,6 +270,8 @@ pub struct ScanFile {
     pub sim: Option<SimSettings>,
     #[serde(default)]
     pub front: Option<FrontSettings>,
+    #[serde(default)]
+    pub slurm: Option<SlurmSettings>,
 }
 
 fn default_name() -> String {
@@ -299,42 +351,6 @@ pub fn parse_scan(text: &str, file: &Path) -> Result<ScanFile, FileError> {
     Ok(scan)
 }
 
-/// Reads, parses and checks a scan file against `rig_limits` (the tighter of them and the
-/// file's own limits applies). Nothing has moved when this returns an error.
-pub fn load_scan(path: &Path, rig_limits: &Limits) -> Result<ScanFile, FileError> {
-    let text = std::fs::read_to_string(path).map_err(|e| FileError {
-        file: path.to_path_buf(),
-        line: None,
-        field: None,
-        message: format!("cannot read: {e}"),
-    })?;
-    let scan = parse_scan(&text, path)?;
-    check_scan(&scan, &text, path, rig_limits)?;
-    Ok(scan)
-}
-
-/// Checks every step of every trial the scan could run against the limits; errors point at
-/// the field in the file responsible for the offending step.
-pub fn check_scan(
-    scan: &ScanFile,
-    text: &str,
-    path: &Path,
-    rig_limits: &Limits,
-) -> Result<(), FileError> {
-    crate::scan::ScanPlan::from_file(scan)
-        .and_then(|plan| plan.check(rig_limits))
-        .map_err(|e| FileError {
-            file: path.to_path_buf(),
-            line: e
-                .field
-                .as_deref()
-                .and_then(|f| span_of(text, f))
-                .map(|s| line_of(text, s.start)),
-            field: e.field.clone(),
-            message: e.message,
-        })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -358,7 +374,6 @@ range_g = [0.80, 1.05]
         assert_eq!(s.a_l.persist_s, 60.0);
         assert_eq!(s.a_c.window_s, 120.0);
         assert_eq!(s.quench.accel_g, 2.0);
-        check_scan(&s, GOOD, Path::new("t.toml"), &Limits::lab()).unwrap();
     }
 
     #[test]
@@ -385,56 +400,5 @@ range_g = [0.80, 1.05]
         assert!(e.message.contains("window_sec"), "{e}");
         let e = parse_scan("frequencies_hz = [40,", Path::new("s.toml")).unwrap_err();
         assert_eq!(e.line, Some(1), "{e}");
-    }
-
-    #[test]
-    fn over_limit_range_is_refused_at_its_line_with_the_step_named() {
-        let bad = GOOD.replace("range_g = [0.80, 1.05]", "range_g = [0.80, 3.50]");
-        let s = parse_scan(&bad, Path::new("s.toml")).unwrap();
-        let e = check_scan(&s, &bad, Path::new("s.toml"), &Limits::lab()).unwrap_err();
-        assert_eq!(e.field.as_deref(), Some("a_c.range_g"), "{e}");
-        assert_eq!(e.line, Some(10), "{e}");
-        assert!(e.message.contains("step 2 (set_accel)"), "{e}");
-        assert!(e.message.contains("3.5 g exceeds"), "{e}");
-    }
-
-    #[test]
-    fn frequency_outside_the_rig_range_is_refused() {
-        let s = parse_scan(GOOD, Path::new("s.toml")).unwrap();
-        let rig = Limits {
-            min_freq_hz: 50.0,
-            ..Limits::lab()
-        };
-        let e = check_scan(&s, GOOD, Path::new("s.toml"), &rig).unwrap_err();
-        assert_eq!(e.field.as_deref(), Some("frequencies_hz[0]"), "{e}");
-        assert_eq!(e.line, Some(3), "{e}");
-        assert!(e.message.contains("step 1 (quench)"), "{e}");
-    }
-
-    #[test]
-    fn the_shipped_example_loads() {
-        let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/hysteresis.toml");
-        let s = load_scan(&p, &Limits::lab()).unwrap();
-        assert_eq!(
-            s.frequencies_hz,
-            vec![40.0, 60.0, 80.0, 100.0, 120.0, 140.0]
-        );
-    }
-
-    #[test]
-    fn the_80hz_comparison_examples_load_and_compile() {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
-        for (name, method) in [
-            ("threshold-80hz.toml", crate::file::Method::Psi),
-            (
-                "threshold-80hz-bisection.toml",
-                crate::file::Method::Bisection,
-            ),
-        ] {
-            let s = load_scan(&dir.join(name), &Limits::lab()).unwrap();
-            assert_eq!(s.frequencies_hz, vec![80.0], "{name}");
-            assert_eq!(s.search.method, method, "{name}");
-            crate::scan::ScanPlan::from_file(&s).unwrap();
-        }
     }
 }

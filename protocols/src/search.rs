@@ -9,6 +9,10 @@
 //! Psi-marginal; [`EntropyOf::Joint`] gives the QUEST+ criterion over all parameters). It stops
 //! when the equal-tailed 95 % credible interval of θ is ≤ `ci95_width_g`, or at the trial cap.
 //!
+//! A search can also run in rounds of k trials placed from one posterior, so that k rigs (or
+//! cluster jobs) run them at once ([`ThresholdSearch::next_round_g`]; the Psi search puts them
+//! at the posterior's j/(k + 1) quantiles; [`run_rounds_to_end`]).
+//!
 //! A search is a pure function of its configuration and its finished trials, in order:
 //! [`PsiSearch::resume`] replays them and reproduces the state bit for bit, so a restarted
 //! daemon redoes none. [`Bisection`] (majority of `repeats` trials at each midpoint) is the
@@ -45,6 +49,13 @@ pub struct ThresholdEstimate {
 pub trait ThresholdSearch {
     /// Γ for the next trial, or `None` once the search has stopped.
     fn next_accel_g(&self) -> Option<f64>;
+    /// Γ of the next round's trials, at most `k` (≥ 1), all placed from the current state so
+    /// that they can run at once; empty once the search has stopped. A round's trials are
+    /// recorded in the order given. The default is the sequential search: one trial a round.
+    fn next_round_g(&self, k: usize) -> Vec<f64> {
+        let _ = k;
+        self.next_accel_g().into_iter().collect()
+    }
     /// Adds a finished trial.
     fn record(&mut self, trial: Trial);
     /// The current estimate.
@@ -56,6 +67,9 @@ pub trait ThresholdSearch {
 impl<T: ThresholdSearch + ?Sized> ThresholdSearch for Box<T> {
     fn next_accel_g(&self) -> Option<f64> {
         (**self).next_accel_g()
+    }
+    fn next_round_g(&self, k: usize) -> Vec<f64> {
+        (**self).next_round_g(k)
     }
     fn record(&mut self, trial: Trial) {
         (**self).record(trial)
@@ -389,6 +403,34 @@ impl ThresholdSearch for PsiSearch {
         }
     }
 
+    /// k = 1: the entropy-minimising stimulus (the sequential search). k > 1: the stimuli
+    /// nearest the j/(k + 1) quantiles of the θ posterior, j = 1…k. On a sharp threshold the k
+    /// outcomes of a round cut the θ range into k + 1 cells; equal-mass cells make the round's
+    /// answer as informative as k outcomes can be (the k-ary analogue of bisection, which is
+    /// also where the entropy criterion puts a single trial on a step). The round never runs
+    /// past the trial cap.
+    fn next_round_g(&self, k: usize) -> Vec<f64> {
+        if self.done() {
+            return Vec::new();
+        }
+        let k = k.clamp(1, self.config.max_trials - self.trials.len());
+        if k == 1 {
+            return vec![self.best_stimulus()];
+        }
+        let m = self.threshold_marginal();
+        let stride = self.config.stimulus_stride;
+        let step = self.config.grid_step_g * stride as f64;
+        let lo = self.config.range_g[0];
+        let last = (self.n_theta() - 1) / stride * stride;
+        (1..=k)
+            .map(|j| {
+                let q = self.quantile(&m, j as f64 / (k + 1) as f64);
+                let i = (((q - lo) / step).round() as usize * stride).min(last);
+                self.thetas[i]
+            })
+            .collect()
+    }
+
     fn record(&mut self, trial: Trial) {
         let n = self.n_theta();
         let nl = self.config.lapses.len();
@@ -530,6 +572,28 @@ impl ThresholdSearch for Bisection {
     }
 }
 
+/// Runs `search` to its end in rounds of `k` trials (`trial`: Γ → outcome); returns the
+/// estimate and the number of rounds.
+pub fn run_rounds_to_end<S: ThresholdSearch>(
+    search: &mut S,
+    k: usize,
+    mut trial: impl FnMut(f64) -> bool,
+) -> (ThresholdEstimate, usize) {
+    let mut rounds = 0;
+    loop {
+        let round = search.next_round_g(k);
+        if round.is_empty() {
+            return (search.estimate(), rounds);
+        }
+        rounds += 1;
+        // The trials of a round run at once: all outcomes come in before any is recorded.
+        let outcomes: Vec<bool> = round.iter().map(|&a| trial(a)).collect();
+        for (&accel_g, positive) in round.iter().zip(outcomes) {
+            search.record(Trial { accel_g, positive });
+        }
+    }
+}
+
 /// Runs `search` to its end against `trial` (Γ → outcome); returns the estimate.
 pub fn run_to_end<S: ThresholdSearch>(
     search: &mut S,
@@ -658,21 +722,120 @@ mod tests {
         assert!(e.converged && (e.estimate - 0.87).abs() < 0.01, "{e:?}");
     }
 
+    /// The trials as the journal keeps them: one JSON line each, read back.
+    fn through_json(trials: &[Trial]) -> Vec<Trial> {
+        let text: String = trials
+            .iter()
+            .map(|t| serde_json::to_string(t).unwrap() + "\n")
+            .collect();
+        text.lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect()
+    }
+
+    /// Bits of a search's state that a resumed search must reproduce.
+    fn posterior_bits(s: &PsiSearch) -> Vec<u64> {
+        s.posterior().iter().map(|p| p.to_bits()).collect()
+    }
+
     #[test]
-    fn resumed_search_equals_the_running_one_bit_for_bit() {
+    fn search_resumed_from_journaled_trials_continues_bit_for_bit() {
+        // A search runs 7 trials; a restarted daemon has only their JSON lines. Resumed from
+        // those, it must place the remaining trials where the uninterrupted search does and end
+        // with the same estimate, bit for bit.
         let mut o = Oracle::new(0.9, 0.003, 0.02, 4);
-        let mut s = PsiSearch::new(small_config()).unwrap();
+        let mut running = PsiSearch::new(small_config()).unwrap();
         for _ in 0..7 {
-            let a = s.next_accel_g().unwrap();
-            s.record(Trial {
+            let a = running.next_accel_g().unwrap();
+            running.record(Trial {
                 accel_g: a,
                 positive: o.trial(a),
             });
         }
-        let r = PsiSearch::resume(small_config(), s.trials()).unwrap();
-        assert_eq!(r, s);
-        assert_eq!(r.next_accel_g(), s.next_accel_g());
-        assert_eq!(r.estimate(), s.estimate());
+        let journaled = through_json(running.trials());
+        let mut resumed = PsiSearch::resume(small_config(), &journaled).unwrap();
+        assert_eq!(posterior_bits(&resumed), posterior_bits(&running));
+        // Both go on against the same oracle draws.
+        let mut o2 = Oracle::new(0.9, 0.003, 0.02, 5);
+        let mut o3 = Oracle::new(0.9, 0.003, 0.02, 5);
+        let e_running = run_to_end(&mut running, |a| o2.trial(a));
+        let e_resumed = run_to_end(&mut resumed, |a| o3.trial(a));
+        assert_eq!(e_resumed, e_running);
+        assert!(e_running.trials > 7, "{e_running:?}");
+        // The comparison has power: one outcome flipped in the journal moves the posterior.
+        let mut flipped = journaled.clone();
+        flipped[3].positive = !flipped[3].positive;
+        let wrong = PsiSearch::resume(small_config(), &flipped).unwrap();
+        assert_ne!(
+            posterior_bits(&wrong),
+            posterior_bits(&PsiSearch::resume(small_config(), &journaled).unwrap())
+        );
+    }
+
+    #[test]
+    fn a_round_of_one_is_the_sequential_search() {
+        let mut o = Oracle::new(0.9, 0.003, 0.02, 2);
+        let mut s = PsiSearch::new(small_config()).unwrap();
+        for _ in 0..6 {
+            let round = s.next_round_g(1);
+            assert_eq!(round, vec![s.next_accel_g().unwrap()]);
+            s.record(Trial {
+                accel_g: round[0],
+                positive: o.trial(round[0]),
+            });
+        }
+    }
+
+    #[test]
+    fn a_round_spreads_over_the_posterior_and_respects_the_cap() {
+        let s = PsiSearch::new(small_config()).unwrap();
+        // Uniform prior over [0.80, 1.00]: the 1/4, 2/4, 3/4 quantiles, on the 2 mg stimulus grid.
+        let r = s.next_round_g(3);
+        assert_eq!(r.len(), 3);
+        for (a, want) in r.iter().zip([0.85, 0.90, 0.95]) {
+            assert!((a - want).abs() <= 0.001 + 1e-12, "{r:?}");
+        }
+        let cfg = PsiConfig {
+            max_trials: 10,
+            ..small_config()
+        };
+        let mut s = PsiSearch::new(cfg).unwrap();
+        let mut o = Oracle::new(0.9, 0.003, 0.02, 3);
+        let (e, rounds) = run_rounds_to_end(&mut s, 8, |a| o.trial(a));
+        // 8 + 2 trials: the second round is cut to the two the cap leaves.
+        assert_eq!((e.trials, rounds), (10, 2));
+    }
+
+    #[test]
+    fn batched_psi_finds_a_known_threshold_in_few_rounds() {
+        // θ = 0.9134 g, w = 2 mg, lapse 1 %: rounds of 8 against the sequential search.
+        let theta = 0.9134;
+        let (mut seq_trials, mut rounds8, mut covered) = (0, 0, 0);
+        for seed in 0..10 {
+            let cfg = PsiConfig {
+                max_trials: 200,
+                ..small_config()
+            };
+            let mut o = Oracle::new(theta, 0.002, 0.01, seed);
+            let mut s = PsiSearch::new(cfg.clone()).unwrap();
+            let (e, r) = run_rounds_to_end(&mut s, 8, |a| o.trial(a));
+            assert!(e.converged, "seed {seed}: {e:?}");
+            assert!((e.estimate - theta).abs() < 0.01, "seed {seed}: {e:?}");
+            if e.ci95[0] <= theta && theta <= e.ci95[1] {
+                covered += 1;
+            }
+            rounds8 += r;
+            let mut o = Oracle::new(theta, 0.002, 0.01, seed);
+            let mut s = PsiSearch::new(cfg).unwrap();
+            seq_trials += run_to_end(&mut s, |a| o.trial(a)).trials;
+        }
+        // P(≤ 7 of 10 covered) = 1.2 % for a calibrated 95 % interval.
+        assert!(covered >= 8, "covered {covered}/10");
+        // Rounds of 8 need far fewer rounds than the sequential search needs trials.
+        assert!(
+            2 * rounds8 < seq_trials,
+            "{rounds8} rounds vs {seq_trials} trials"
+        );
     }
 
     #[test]
@@ -703,18 +866,24 @@ mod tests {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(12))]
+        #![proptest_config(ProptestConfig::with_cases(64))]
         #[test]
-        fn resume_reproduces_any_trial_list(
+        fn resume_from_json_lines_reproduces_any_trial_list(
             trials in proptest::collection::vec((0.7f64..1.1, any::<bool>()), 0..12)
         ) {
+            // Any Γ (not only grid points: a ramp's crossing, a hand-edited journal) must come
+            // back from its JSON line as the same f64, or the resumed posterior drifts.
             let cfg = PsiConfig { grid_step_g: 0.004, ..PsiConfig::over([0.8, 1.0]) };
             let trials: Vec<Trial> =
                 trials.into_iter().map(|(a, p)| Trial { accel_g: a, positive: p }).collect();
             let mut s = PsiSearch::new(cfg.clone()).unwrap();
             for t in &trials { s.record(*t); }
-            let r = PsiSearch::resume(cfg, &trials).unwrap();
-            prop_assert_eq!(r.posterior(), s.posterior());
+            let journaled = through_json(&trials);
+            for (j, t) in journaled.iter().zip(&trials) {
+                prop_assert_eq!(j.accel_g.to_bits(), t.accel_g.to_bits());
+            }
+            let r = PsiSearch::resume(cfg, &journaled).unwrap();
+            prop_assert_eq!(posterior_bits(&r), posterior_bits(&s));
             prop_assert_eq!(r.next_accel_g(), s.next_accel_g());
             let sum: f64 = r.posterior().iter().sum();
             prop_assert!((sum - 1.0).abs() < 1e-9);

@@ -74,6 +74,9 @@ pub enum OutcomeRule {
         gas_fraction: f64,
         /// At the end of `persist_s`, a gaseous region "exists" if at least this fraction moves.
         min_gas_fraction: f64,
+        /// Calibrated early decision: a front this large has won (see [`FrontWon`]).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        front_won: Option<FrontWon>,
     },
     /// a_c trial (no perturbation): positive if the layer melts by itself within `window_s`.
     SpontaneousMelt {
@@ -81,7 +84,33 @@ pub enum OutcomeRule {
         window_s: f64,
         /// Moving fraction that counts as melted.
         gas_fraction: f64,
+        /// Calibrated early decision: a front this large has won (see [`FrontWon`]).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        front_won: Option<FrontWon>,
     },
+}
+
+/// A calibrated early decision, not a definition: a trial whose moving fraction reaches
+/// `moving_fraction` while at least `growth_s` of its window remain is decided positive there.
+/// Calibrated on full-length trials (`cargo bench -p shaker-daemon --bench early_decisions`):
+/// no front past `moving_fraction` has been seen to die, and none took longer than `growth_s`
+/// to grow from there to what the definition asks (a_l: `min_gas_fraction` at the end of
+/// `persist_s`; a_c: `gas_fraction` within `window_s`). Its measured error rate is in
+/// docs/benchmarks.md; the definitions stay the lab's.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrontWon {
+    pub moving_fraction: f64,
+    #[serde(default)]
+    pub growth_s: f64,
+}
+
+impl FrontWon {
+    /// Whether a trial `elapsed_s` into a window of `window_s` with `moving_fraction` moving
+    /// is decided positive by this rule.
+    pub fn decides(&self, moving_fraction: f64, elapsed_s: f64, window_s: f64) -> bool {
+        moving_fraction >= self.moving_fraction && elapsed_s <= window_s - self.growth_s
+    }
 }
 
 impl OutcomeRule {
@@ -91,6 +120,7 @@ impl OutcomeRule {
             persist_s: 60.0,
             gas_fraction: 0.9,
             min_gas_fraction: 0.05,
+            front_won: None,
         }
     }
     /// The paper's a_c rule: spontaneous melt within 120 s.
@@ -98,6 +128,7 @@ impl OutcomeRule {
         Self::SpontaneousMelt {
             window_s: 120.0,
             gas_fraction: 0.9,
+            front_won: None,
         }
     }
 }
@@ -385,22 +416,40 @@ fn check_one(step: &Step, lim: &Limits, freq_set: &mut bool) -> Result<(), Fault
                     persist_s,
                     gas_fraction,
                     min_gas_fraction,
+                    front_won,
                 } => {
                     duration_ok("persistence time", *persist_s, lim).map_err(at("persist_s"))?;
                     fraction("gas fraction", *gas_fraction).map_err(at("gas_fraction"))?;
                     fraction("minimum gas fraction", *min_gas_fraction)
                         .map_err(at("min_gas_fraction"))?;
+                    front_won_ok(front_won.as_ref())?;
                 }
                 OutcomeRule::SpontaneousMelt {
                     window_s,
                     gas_fraction,
+                    front_won,
                 } => {
                     duration_ok("melt window", *window_s, lim).map_err(at("window_s"))?;
                     fraction("gas fraction", *gas_fraction).map_err(at("gas_fraction"))?;
+                    front_won_ok(front_won.as_ref())?;
                 }
             }
         }
         Step::DriveOff => {}
+    }
+    Ok(())
+}
+
+fn front_won_ok(w: Option<&FrontWon>) -> Result<(), Fault> {
+    if let Some(w) = w {
+        fraction("decided-front fraction", w.moving_fraction)
+            .map_err(at("front_won.moving_fraction"))?;
+        if !(w.growth_s.is_finite() && w.growth_s >= 0.0) {
+            return Err(at("front_won.growth_s")(format!(
+                "growth time {} s must be finite and ≥ 0",
+                w.growth_s
+            )));
+        }
     }
     Ok(())
 }
@@ -528,6 +577,7 @@ mod tests {
                 rule: OutcomeRule::SpontaneousMelt {
                     window_s: 0.0,
                     gas_fraction: 0.9,
+                    front_won: None,
                 },
                 sample_every_s: 0.5,
             },

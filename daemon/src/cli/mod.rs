@@ -34,6 +34,10 @@ pub enum Command {
     Sim(SimCommand),
     /// Run a hysteresis scan (a protocol file) and report a_l(f), a_c(f).
     Scan(scan::ScanArgs),
+    /// Run one trial of a scan and write its record (what a Slurm job step of `scan --executor
+    /// slurm` runs).
+    #[command(hide = true)]
+    ScanTrial(scan::ScanTrialArgs),
     /// Measure the front velocity β at (f, Γ) points from a protocol file, through the camera.
     Front(front::FrontProtocolArgs),
     /// Growth laws of the gas region (A(t) power law, dA/dt vs P, β(Γ) fits) from `shaker front --json` outputs.
@@ -93,6 +97,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             SimCommand::Instruments(a) => sim_instruments::run(a),
         },
         Command::Scan(a) => scan::run(a),
+        Command::ScanTrial(a) => scan::run_trial(a),
         Command::Front(a) => front::run(a),
         Command::Growth(a) => growth::run(a),
         Command::Daemon(a) => daemon_cmd::run(a),

@@ -16,13 +16,15 @@ use std::sync::Mutex;
 use std::time::Instant;
 
 use anyhow::Context;
-use shaker_protocols::file::load_scan;
+use shaker_protocols::file::ScanFile;
 use shaker_protocols::rig::RigError;
 use shaker_protocols::rig::synthetic::PsychometricRig;
 use shaker_protocols::scan::{
     RigFactory, ScanEvent, ScanJson, ScanObserver, ScanOptions, ScanPlan, ScanResult, TrialRecord,
-    run_scan, write_outputs,
+    TrialSpec, load_scan, run_scan, run_scan_on, run_trial_steps, write_outputs,
 };
+
+use crate::jobs::slurm::SlurmExecutor;
 use shaker_protocols::steps::Limits;
 
 use super::progress::ScanProgress;
@@ -61,6 +63,42 @@ pub struct ScanArgs {
     /// Append finished trials here (JSON lines); resume from the trials it already holds.
     #[arg(long)]
     pub journal: Option<PathBuf>,
+    /// Where trials run: worker threads here, or one Slurm job per trial (settings in the
+    /// file's `[slurm]` section; see `shaker_daemon::jobs::slurm`).
+    #[arg(long, value_enum, default_value = "local")]
+    pub executor: Executor,
+    /// Turn the calibrated early decisions off: every trial runs until the lab's definition
+    /// (or the standing stops: gas, all at rest) decides it.
+    #[arg(long)]
+    pub no_early_decisions: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Executor {
+    /// Worker threads in this process.
+    Local,
+    /// One Slurm job (one job step) per trial, submitted with sbatch.
+    Slurm,
+}
+
+/// `shaker scan-trial`: one trial of a scan, as a Slurm job step runs it (internal).
+#[derive(Debug, clap::Args)]
+pub struct ScanTrialArgs {
+    pub file: PathBuf,
+    #[arg(long, value_enum, default_value = "sim")]
+    pub backend: Backend,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    #[arg(long)]
+    pub scene: Option<PathBuf>,
+    #[arg(long)]
+    pub no_early_decisions: bool,
+    /// The trial (a `TrialSpec` as JSON).
+    #[arg(long)]
+    pub spec: String,
+    /// Write the trial's record (JSON) here (atomically: written whole or not at all).
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 /// Logs progress to stderr, draws the bar and appends trials to the journal.
@@ -137,6 +175,100 @@ impl RigFactory for Synthetic {
     fn make(&self, freq_hz: f64) -> Result<PsychometricRig, RigError> {
         Ok(PsychometricRig::paper_like(freq_hz.round() as u64))
     }
+    fn rigs_per_search(&self) -> usize {
+        usize::MAX
+    }
+    fn make_slot(&self, freq_hz: f64, slot: usize) -> Result<PsychometricRig, RigError> {
+        Ok(PsychometricRig::paper_like(
+            freq_hz.round() as u64 + 1_000 * slot as u64,
+        ))
+    }
+}
+
+/// The scene of `--backend sim`: `--scene`, else the file's `[sim] scene`.
+fn scene_of(file: &Path, scene: Option<&PathBuf>, parsed: &ScanFile) -> anyhow::Result<PathBuf> {
+    match (scene, &parsed.sim) {
+        (Some(s), _) => Ok(s.clone()),
+        (None, Some(sim)) => Ok(file.parent().unwrap_or(Path::new(".")).join(&sim.scene)),
+        (None, None) => anyhow::bail!(
+            "{}: no `[sim] scene` in the file and no --scene given",
+            file.display()
+        ),
+    }
+}
+
+/// Runs one trial on a fresh rig whose seed depends on the trial alone (slot 1 + 4·index +
+/// kind), so a trial's outcome does not depend on which job or node ran it.
+fn one_trial<F: RigFactory>(
+    plan: &ScanPlan,
+    factory: &F,
+    spec: &TrialSpec,
+) -> anyhow::Result<TrialRecord> {
+    let slot = 1 + 4 * spec.index + spec.kind as usize;
+    let mut rig = factory.make_slot(spec.freq_hz, slot)?;
+    Ok(run_trial_steps(&mut rig, plan, spec, &mut |_, _| {})?)
+}
+
+pub fn run_trial(args: ScanTrialArgs) -> anyhow::Result<()> {
+    let file = load_scan(&args.file, &Limits::lab())?;
+    let mut plan = ScanPlan::from_file(&file)?;
+    if args.no_early_decisions {
+        plan = plan.without_early_decisions();
+    }
+    let spec: TrialSpec = serde_json::from_str(&args.spec).context("--spec")?;
+    let rec = match args.backend {
+        Backend::Synthetic => one_trial(&plan, &Synthetic, &spec)?,
+        Backend::Sim => {
+            let scene = scene_of(&args.file, args.scene.as_ref(), &file)?;
+            let snapshots = file.sim.as_ref().map_or(2, |s| s.snapshots);
+            let factory = crate::rig::sim::factory::layer_factory(&scene, snapshots, args.seed)?;
+            one_trial(&plan, &factory, &spec)?
+        }
+    };
+    let text = serde_json::to_string(&rec)?;
+    let tmp = args.out.with_extension("json.tmp");
+    std::fs::write(&tmp, &text).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, &args.out).with_context(|| format!("writing {}", args.out.display()))?;
+    println!("{text}");
+    Ok(())
+}
+
+/// The Slurm executor for this scan: jobs run `shaker scan-trial` with the same file, backend,
+/// seed and scene.
+fn slurm_executor(args: &ScanArgs, file: &ScanFile) -> anyhow::Result<SlurmExecutor> {
+    let settings = file.slurm.clone().unwrap_or_default();
+    let abs = |p: &Path| std::fs::canonicalize(p).with_context(|| format!("{}", p.display()));
+    let scan_file = abs(&args.file)?;
+    let mut argv: Vec<String> = match &settings.command {
+        Some(c) if !c.is_empty() => c.clone(),
+        _ => vec![std::env::current_exe()?.display().to_string()],
+    };
+    argv.extend([
+        "scan-trial".to_string(),
+        scan_file.display().to_string(),
+        "--backend".into(),
+        match args.backend {
+            Backend::Sim => "sim".into(),
+            Backend::Synthetic => "synthetic".into(),
+        },
+        "--seed".into(),
+        args.seed.to_string(),
+    ]);
+    if let Some(s) = &args.scene {
+        argv.extend(["--scene".into(), abs(s)?.display().to_string()]);
+    }
+    if args.no_early_decisions {
+        argv.push("--no-early-decisions".into());
+    }
+    let workdir = crate::jobs::slurm::workdir_for(&scan_file, &file.name, &settings);
+    let job_name = format!("shaker-{}-{}", file.name, std::process::id());
+    Ok(SlurmExecutor::new(
+        settings,
+        Limits::lab(),
+        workdir,
+        argv,
+        job_name,
+    )?)
 }
 
 fn run_with<F: RigFactory>(
@@ -153,7 +285,10 @@ pub fn run(args: ScanArgs) -> anyhow::Result<()> {
     // File errors already name file:line and field; limits are checked against the lab's
     // here and against the chosen rig's in run_scan, before anything moves.
     let file = load_scan(&args.file, &Limits::lab())?;
-    let plan = ScanPlan::from_file(&file)?;
+    let mut plan = ScanPlan::from_file(&file)?;
+    if args.no_early_decisions {
+        plan = plan.without_early_decisions();
+    }
     let finished = match &args.journal {
         Some(p) => read_journal(p)?,
         None => Vec::new(),
@@ -184,21 +319,15 @@ pub fn run(args: ScanArgs) -> anyhow::Result<()> {
         finished,
         rig_per_threshold: true,
     };
-    let result = match args.backend {
-        Backend::Synthetic => run_with(&plan, &Synthetic, &observer, &opts)?,
-        Backend::Sim => {
-            let scene = match (&args.scene, &file.sim) {
-                (Some(s), _) => s.clone(),
-                (None, Some(sim)) => args
-                    .file
-                    .parent()
-                    .unwrap_or(Path::new("."))
-                    .join(&sim.scene),
-                (None, None) => anyhow::bail!(
-                    "{}: no `[sim] scene` in the file and no --scene given",
-                    args.file.display()
-                ),
-            };
+    let result = match (args.executor, args.backend) {
+        (Executor::Slurm, _) => {
+            let exec = slurm_executor(&args, &file)?;
+            crate::jobs::slurm::cancel_on_signal(exec.live_jobs());
+            run_scan_on(&plan, &exec, &observer, &opts)?
+        }
+        (Executor::Local, Backend::Synthetic) => run_with(&plan, &Synthetic, &observer, &opts)?,
+        (Executor::Local, Backend::Sim) => {
+            let scene = scene_of(&args.file, args.scene.as_ref(), &file)?;
             let snapshots = file.sim.as_ref().map_or(2, |s| s.snapshots);
             let factory = crate::rig::sim::factory::layer_factory(&scene, snapshots, args.seed)?;
             run_with(&plan, &factory, &observer, &opts)?

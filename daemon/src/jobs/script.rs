@@ -137,18 +137,25 @@ fn recipe(c: &ScriptSearchConfig) -> TrialRecipe {
             OutcomeRule::GasPersists {
                 gas_fraction,
                 min_gas_fraction,
+                front_won,
                 ..
             } => OutcomeRule::GasPersists {
                 persist_s: c.a_l_persist_s,
                 gas_fraction,
                 min_gas_fraction,
+                front_won,
             },
             other => other,
         },
         a_c_rule: match d.a_c_rule {
-            OutcomeRule::SpontaneousMelt { gas_fraction, .. } => OutcomeRule::SpontaneousMelt {
+            OutcomeRule::SpontaneousMelt {
+                gas_fraction,
+                front_won,
+                ..
+            } => OutcomeRule::SpontaneousMelt {
                 window_s: c.a_c_window_s,
                 gas_fraction,
+                front_won,
             },
             other => other,
         },

@@ -44,10 +44,22 @@ impl<L: SimLayer + 'static> RigFactory for SimRigFactory<L> {
     }
 
     fn make(&self, freq_hz: f64) -> Result<SimRig<L>, RigError> {
+        self.make_slot(freq_hz, 0)
+    }
+
+    /// Simulated rigs are free: every slot of a round gets one.
+    fn rigs_per_search(&self) -> usize {
+        usize::MAX
+    }
+
+    /// Slot s ≥ 1: a rig with a seed of its own (its own quenched snapshots, noise and
+    /// perturbation jitter), so the trials of a round are independent draws.
+    fn make_slot(&self, freq_hz: f64, slot: usize) -> Result<SimRig<L>, RigError> {
         let seed = self
             .seed
             .wrapping_mul(1_000_003)
-            .wrapping_add((freq_hz * 1000.0).round() as u64);
+            .wrapping_add((freq_hz * 1000.0).round() as u64)
+            .wrapping_add((slot as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
         let mut rig = SimRig::with_maker(self.make_layer.clone(), self.cfg.clone(), seed)?;
         rig.quench_cache = Some(self.quench_cache.clone());
         Ok(rig)
