@@ -47,6 +47,18 @@ pub struct Config {
     pub recorder: RecorderConfig,
     /// How a script's `find_a_l` / `find_a_c` searches make their trials.
     pub script: ScriptSearchConfig,
+    /// The live view for Foxglove's app (off unless `listen` is set).
+    pub live_view: LiveViewConfig,
+}
+
+/// The live view: the running recording served over the Foxglove WebSocket protocol.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct LiveViewConfig {
+    /// Where it listens, e.g. "127.0.0.1:8765" (port 0: any free port, named in the daemon's
+    /// log). Only loopback addresses are accepted: the protocol carries no credential, so a
+    /// remote viewer reaches it through an SSH tunnel (docs/recording.md).
+    pub listen: Option<String>,
 }
 
 /// The search recipe of protocol scripts (a scan file states its own; a script's searches use
@@ -88,6 +100,7 @@ impl Default for Config {
             safety: SafetyConfig::default(),
             recorder: RecorderConfig::default(),
             script: ScriptSearchConfig::default(),
+            live_view: LiveViewConfig::default(),
         }
     }
 }
@@ -355,6 +368,20 @@ impl Config {
                 return Err(bad(
                     "socket.tcp",
                     format!("`{addr}` is not a loopback address"),
+                ));
+            }
+        }
+        if let Some(addr) = &self.live_view.listen {
+            let a: std::net::SocketAddr = addr
+                .parse()
+                .map_err(|e| bad("live_view.listen", format!("`{addr}`: {e}")))?;
+            if !a.ip().is_loopback() {
+                return Err(bad(
+                    "live_view.listen",
+                    format!(
+                        "`{addr}` is not a loopback address (the live view has no credential; \
+                         reach it from another machine through an SSH tunnel)"
+                    ),
                 ));
             }
         }

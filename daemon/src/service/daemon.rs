@@ -64,7 +64,17 @@ async fn daemon_main(
 
     let (replayed, journal) = recover_journal(&config)?;
     repair_recordings(&config, &replayed);
-    let threads = start_threads(&config, &journal, catalog)?;
+    let live = match &config.live_view.listen {
+        Some(addr) => {
+            let lv = super::live_view::LiveView::start(addr)
+                .await
+                .map_err(|e| ServiceError::Other(e.to_string()))?;
+            eprintln!("live view on {} (Foxglove WebSocket, read-only)", lv.url());
+            Some(Arc::new(lv))
+        }
+        None => None,
+    };
+    let threads = start_threads(&config, &journal, catalog, live)?;
     let shared = Arc::new(Shared {
         config: config.clone(),
         config_text,
@@ -214,6 +224,7 @@ fn start_threads(
     config: &Config,
     journal: &Arc<Mutex<Journal>>,
     catalog: JobCatalog,
+    live: Option<Arc<super::live_view::LiveView>>,
 ) -> Result<Threads, ServiceError> {
     let heartbeat = Arc::new(Heartbeat::new(Duration::from_millis(
         config.safety.watchdog_ms,
@@ -228,7 +239,7 @@ fn start_threads(
         .name("shaker-recorder".into())
         .spawn({
             let flags = flags.clone();
-            move || super::recorder::run(rec_rx, rec_cfg, flags)
+            move || super::recorder::run(rec_rx, rec_cfg, flags, live)
         })
         .map_err(io("starting the recorder thread"))?;
     let wd_stop = Arc::new(AtomicBool::new(false));

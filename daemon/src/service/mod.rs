@@ -25,6 +25,7 @@ pub mod guard;
 pub mod hub;
 pub mod job;
 pub mod journal;
+pub mod live_view;
 pub mod queue;
 pub mod recorder;
 pub mod run_ctx;

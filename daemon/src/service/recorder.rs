@@ -42,6 +42,7 @@ use serde_json::{Value, json};
 
 use super::config::RecorderConfig;
 use super::guard::RunFlags;
+use super::live_view::LiveView;
 use super::sink::{RecItem, RecMsg};
 use super::types::{Event, unix_now_s};
 
@@ -79,7 +80,7 @@ fn file_err(path: &Path, e: &dyn std::fmt::Display) -> RecorderError {
 }
 
 /// (schema encoding, schema data, message encoding) of a schema name.
-fn schema(name: &str) -> (&'static str, Vec<u8>, &'static str) {
+pub(crate) fn schema(name: &str) -> (&'static str, Vec<u8>, &'static str) {
     match name {
         "shaker.AccelBlock" => ("protobuf", accel_descriptor_set(), "protobuf"),
         "foxglove.RawImage" => ("jsonschema", FOXGLOVE_RAW_IMAGE.as_bytes().to_vec(), "json"),
@@ -389,6 +390,8 @@ pub struct Recording {
     sequence: u32,
     clock: Clock,
     messages: u64,
+    /// Every message written is also served here (the live view), if one runs.
+    live: Option<Arc<LiveView>>,
 }
 
 impl Recording {
@@ -441,6 +444,7 @@ impl Recording {
             sequence: 0,
             clock: Clock::new(start_ns),
             messages: 0,
+            live: None,
         };
         // The header, schemas and provenance reach the disk now: a full disk shows here, before
         // the run starts.
@@ -450,6 +454,12 @@ impl Recording {
 
     fn err(&self, e: &dyn std::fmt::Display) -> RecorderError {
         file_err(&self.path, e)
+    }
+
+    /// Serves every message written from here on to the live view as well.
+    pub fn with_live_view(mut self, live: Option<Arc<LiveView>>) -> Self {
+        self.live = live;
+        self
     }
 
     fn put_bytes(&mut self, topic: usize, log_ns: u64, bytes: &[u8]) -> Result<(), RecorderError> {
@@ -464,6 +474,10 @@ impl Recording {
             .write_to_known_channel(&header, bytes)
             .map_err(|e| self.err(&e))?;
         self.messages += 1;
+        // Served once it is in the file: the live view never shows what the recording lacks.
+        if let Some(live) = &self.live {
+            live.publish(topic, log_ns, bytes);
+        }
         Ok(())
     }
 
@@ -734,8 +748,13 @@ pub fn check_runs_dir(dir: &Path) -> Result<(), String> {
 
 /// The recorder thread's body: records until `Shutdown` (or all senders are gone). A failure to
 /// write is reported once to `flags` (the guard then stops the drive); the rest of that
-/// recording is dropped.
-pub fn run(rx: Receiver<RecMsg>, cfg: RecorderConfig, flags: Arc<RunFlags>) {
+/// recording is dropped. `live`: the live view every written message is also served to.
+pub fn run(
+    rx: Receiver<RecMsg>,
+    cfg: RecorderConfig,
+    flags: Arc<RunFlags>,
+    live: Option<Arc<LiveView>>,
+) {
     let flush_every = Duration::from_millis(cfg.flush_ms.max(1));
     let mut open: Option<Recording> = None;
     let mut last_flush = Instant::now();
@@ -779,7 +798,7 @@ pub fn run(rx: Receiver<RecMsg>, cfg: RecorderConfig, flags: Arc<RunFlags>) {
                 let res = Recording::create(&path, &cfg, &provenance, start);
                 let reply = match res {
                     Ok(r) => {
-                        open = Some(r);
+                        open = Some(r.with_live_view(live.clone()));
                         Ok(())
                     }
                     Err(e) => {

@@ -1,0 +1,58 @@
+// A viewer of the daemon's live view, built on Foxglove's own client (@foxglove/ws-protocol's
+// FoxgloveClient over the `ws` package): connects, subscribes to TOPICS, and prints one JSON
+// line per event — {"op":"serverInfo",...}, {"op":"advertise",...}, then
+// {"op":"message","topic","schemaName","schemaEncoding","encoding","logTimeNs","data"(base64)}
+// for each message — until it has COUNT messages of every topic, or TIMEOUT_S passes.
+// Usage: NODE_PATH=<node_modules> node live_view_client.js ws://127.0.0.1:PORT COUNT TIMEOUT_S TOPIC...
+const { FoxgloveClient } = require("@foxglove/ws-protocol");
+const WebSocket = require("ws");
+
+const [url, countArg, timeoutArg, ...topics] = process.argv.slice(2);
+const count = Number(countArg);
+const out = (v) => process.stdout.write(JSON.stringify(v) + "\n");
+
+// The Foxglove SDK's server speaks the spec under the subprotocol names `foxglove.sdk.v1(.1)`;
+// FoxgloveClient works over any websocket with a compatible subprotocol.
+const ws = new WebSocket(url, ["foxglove.sdk.v1"]);
+const client = new FoxgloveClient({ ws });
+const channels = new Map(); // subscription id -> channel
+const seen = new Map(topics.map((t) => [t, 0]));
+
+const timer = setTimeout(() => {
+  out({ op: "timeout", seen: Object.fromEntries(seen) });
+  client.close();
+  process.exit(2);
+}, Number(timeoutArg) * 1000);
+
+client.on("error", (e) => {
+  out({ op: "error", message: String(e && e.message ? e.message : e) });
+});
+client.on("serverInfo", (info) => out({ op: "serverInfo", name: info.name, capabilities: info.capabilities }));
+client.on("advertise", (chs) => {
+  out({ op: "advertise", channels: chs.map((c) => ({ topic: c.topic, encoding: c.encoding, schemaName: c.schemaName, schemaEncoding: c.schemaEncoding })) });
+  for (const c of chs) {
+    if (seen.has(c.topic)) {
+      const id = client.subscribe(c.id);
+      channels.set(id, c);
+    }
+  }
+});
+client.on("message", ({ subscriptionId, timestamp, data }) => {
+  const c = channels.get(subscriptionId);
+  if (!c) return;
+  out({
+    op: "message",
+    topic: c.topic,
+    schemaName: c.schemaName,
+    schemaEncoding: c.schemaEncoding,
+    encoding: c.encoding,
+    logTimeNs: timestamp.toString(),
+    data: Buffer.from(data.buffer, data.byteOffset, data.byteLength).toString("base64"),
+  });
+  seen.set(c.topic, seen.get(c.topic) + 1);
+  if ([...seen.values()].every((n) => n >= count)) {
+    clearTimeout(timer);
+    client.close();
+    process.exit(0);
+  }
+});
