@@ -15,7 +15,8 @@
 //! w = 9.85 mg, λ = 0.02; a_c: θ = 0.9618 g, w = 3.02 mg, λ = 0), θ jittered by ±0.01 g per run,
 //! prior [0.60, 1.05] g, stop at a 0.01 g interval or at the cap: mean trials and rounds, the
 //! fraction of runs that reached 0.01 g, and the coverage. `THRESHOLD_SEARCH_PART=rounds` runs
-//! only this table.
+//! only this table, `THRESHOLD_SEARCH_RUNS` [200] sets its runs per row and `THRESHOLD_SEARCH_K`
+//! [1,2,8,32] its k values.
 
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use shaker_protocols::search::oracle::Oracle;
@@ -99,6 +100,14 @@ fn rounds_row(name: &str, theta0: f64, width_g: f64, lapse: f64, k: usize, cap: 
 }
 
 fn rounds_table() {
+    let runs: u64 = std::env::var("THRESHOLD_SEARCH_RUNS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(RUNS);
+    let ks: Vec<usize> = std::env::var("THRESHOLD_SEARCH_K")
+        .ok()
+        .map(|v| v.split(',').filter_map(|k| k.trim().parse().ok()).collect())
+        .unwrap_or_else(|| vec![1, 2, 8, 32]);
     println!(
         "| replay oracle | trials per round k | trial cap | mean trials | mean rounds | reached 0.01 g | 95 % interval coverage | mean abs error (g) |"
     );
@@ -107,9 +116,9 @@ fn rounds_table() {
         ("a_l (w = 9.85 mg)", 0.8700, 0.00985, 0.02),
         ("a_c (w = 3.02 mg)", 0.9618, 0.00302, 0.0),
     ] {
-        for k in [1usize, 2, 8, 32] {
+        for &k in &ks {
             for cap in [100usize, 400] {
-                rounds_row(name, theta, w, lapse, k, cap, RUNS);
+                rounds_row(name, theta, w, lapse, k, cap, runs);
             }
         }
     }
