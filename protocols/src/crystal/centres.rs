@@ -185,7 +185,7 @@ impl CentreFinder {
         let sep = self.cfg.min_separation_d * self.cfg.bead_diameter_mm * 1e-3;
         let kept = {
             let pts: Vec<[f64; 2]> = peaks.iter().map(|p| [p.1, p.2]).collect();
-            let nb = super::neighbours(&pts, sep);
+            let nb = super::neighbours::neighbours(&pts, sep);
             let mut gone = vec![false; pts.len()];
             let mut kept = Vec::with_capacity(pts.len());
             for i in 0..pts.len() {
@@ -263,7 +263,7 @@ impl CentreMatch {
 pub fn match_centres(truth: &[[f64; 2]], found: &[[f64; 2]], tol_m: f64) -> CentreMatch {
     let mut all: Vec<[f64; 2]> = truth.to_vec();
     all.extend_from_slice(found);
-    let nb = super::neighbours(&all, tol_m);
+    let nb = super::neighbours::neighbours(&all, tol_m);
     let nt = truth.len();
     let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
     for (i, list) in nb.iter().enumerate().take(nt) {

@@ -20,8 +20,10 @@ use rhai::packages::{
 use rhai::{Dynamic, Engine, EvalAltResult, Map, NativeCallContext, Position, Shared};
 
 use super::backend::{StepBackend, StepOutcome};
+use super::config::ScriptConfig;
+use super::error::{ScriptError, ScriptErrorKind};
+use super::step::StepRecord;
 use super::step::{DriveState, ScriptStep};
-use super::{ScriptConfig, ScriptError, ScriptErrorKind, StepRecord};
 
 type RhaiResult<T> = Result<T, Box<EvalAltResult>>;
 

@@ -34,8 +34,10 @@
 //! ([`backend::StepBackend::safe_point`]), the same places a scan pauses (between trials).
 
 pub mod backend;
+pub mod config;
 pub mod dry_run;
 pub mod engine;
+pub mod error;
 pub mod rig_backend;
 pub mod step;
 
@@ -44,241 +46,16 @@ mod tests;
 
 use std::sync::{Arc, Mutex};
 
-use rhai::{EvalAltResult, ParseError, Position};
 use serde::{Deserialize, Serialize};
 
 pub use backend::{BackendError, Observation, StepBackend, StepOutcome, ThresholdEstimate};
+pub use config::{Budget, Defaults, ScriptConfig};
 pub use dry_run::{DryRunBackend, DryRunTiming, ObservationModel, Scenario};
+pub use error::{ScriptError, ScriptErrorKind};
 pub use rig_backend::{RigBackend, TrialRecipe, limits_from};
-pub use step::{DriveState, LimitViolation, Limits, ScriptStep};
+pub use step::{DriveState, LimitViolation, Limits, ScriptStep, StepRecord};
 
 use engine::{Host, Mode, lock};
-
-/// Budgets that bound a script, in the dry run and the real run alike.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct Budget {
-    /// Rhai operations (each statement, expression, call) per run.
-    pub max_operations: u64,
-    /// Steps (calls of step functions, `record` included) per run.
-    pub max_steps: usize,
-    /// Time on the backend's clock (virtual in the dry run) a script may take.
-    pub max_time_s: f64,
-    /// Wall time the whole check may take (a guard on expensive single operations).
-    pub max_check_wall_s: f64,
-    pub max_string_bytes: usize,
-    /// Elements of an array, nested arrays counted.
-    pub max_array_len: usize,
-    pub max_map_len: usize,
-    pub max_call_levels: usize,
-    pub max_expr_depth: usize,
-    pub max_variables: usize,
-    pub max_functions: usize,
-    pub max_log_lines: usize,
-}
-
-impl Default for Budget {
-    fn default() -> Self {
-        Budget {
-            max_operations: 2_000_000,
-            max_steps: 20_000,
-            // Three days: a long weekend of scans.
-            max_time_s: 3.0 * 86_400.0,
-            max_check_wall_s: 10.0,
-            max_string_bytes: 16 * 1024,
-            max_array_len: 10_000,
-            max_map_len: 1_000,
-            max_call_levels: 32,
-            max_expr_depth: 64,
-            max_variables: 256,
-            max_functions: 256,
-            max_log_lines: 1_000,
-        }
-    }
-}
-
-/// What the short forms (`quench()`, `find_a_l(f)`, `perturb_at_cm(x, y)`) mean.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct Defaults {
-    pub quench_s: f64,
-    pub quench_g: f64,
-    pub perturb_speed_m_per_s: f64,
-    /// Γ range the searches explore.
-    pub search_range_g: (f64, f64),
-}
-
-impl Default for Defaults {
-    fn default() -> Self {
-        Defaults {
-            quench_s: 25.0,
-            quench_g: 2.5,
-            perturb_speed_m_per_s: 0.3,
-            search_range_g: (0.5, 1.5),
-        }
-    }
-}
-
-/// Everything a script is checked and run with.
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct ScriptConfig {
-    pub limits: Limits,
-    pub budget: Budget,
-    pub defaults: Defaults,
-    pub timing: DryRunTiming,
-}
-
-/// What kind of problem stopped a script.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ScriptErrorKind {
-    Syntax,
-    /// A step outside the shaker's limits.
-    Limit,
-    /// Operations, steps, time, memory or call depth exhausted.
-    Budget,
-    /// Something the sandbox does not allow (modules, files).
-    Sandbox,
-    Runtime,
-    /// The rig refused or faulted, or the run was aborted.
-    Backend,
-}
-
-/// A refused or failed script, with where in it.
-#[derive(Debug, Clone, PartialEq, thiserror::Error, Serialize, Deserialize)]
-pub struct ScriptError {
-    pub kind: ScriptErrorKind,
-    pub message: String,
-    pub script: String,
-    pub line: Option<usize>,
-    pub column: Option<usize>,
-    /// The dry-run scenario under which it happened (none: the real run, or compilation).
-    pub scenario: Option<String>,
-}
-
-impl std::fmt::Display for ScriptError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{}", self.script)?;
-        if let Some(l) = self.line {
-            write!(f, ":{l}")?;
-            if let Some(c) = self.column {
-                write!(f, ":{c}")?;
-            }
-        }
-        let kind = match self.kind {
-            ScriptErrorKind::Syntax => "syntax error",
-            ScriptErrorKind::Limit => "outside the shaker's limits",
-            ScriptErrorKind::Budget => "over budget",
-            ScriptErrorKind::Sandbox => "not allowed in scripts",
-            ScriptErrorKind::Runtime => "error",
-            ScriptErrorKind::Backend => "rig",
-        };
-        write!(f, ": {kind}: {}", self.message)?;
-        match &self.scenario {
-            Some(s) => write!(f, " (dry run, {s}; nothing was moved)"),
-            None => Ok(()),
-        }
-    }
-}
-
-impl ScriptError {
-    pub(crate) fn at(kind: ScriptErrorKind, message: String, script: &str, pos: Position) -> Self {
-        ScriptError {
-            kind,
-            message,
-            script: script.to_string(),
-            line: pos.line(),
-            column: pos.position(),
-            scenario: None,
-        }
-    }
-
-    fn from_parse(e: &ParseError, script: &str) -> Self {
-        let mut message = e.err_type().to_string();
-        // `import`, `export` and `eval` are disabled keywords in the sandboxed engine.
-        let sandboxed = ["import", "export", "eval"];
-        let kind = if message.contains("is disabled")
-            || matches!(e.err_type(), rhai::ParseErrorType::Reserved(k) if sandboxed.contains(&k.as_str()))
-        {
-            ScriptErrorKind::Sandbox
-        } else {
-            ScriptErrorKind::Syntax
-        };
-        if kind == ScriptErrorKind::Sandbox {
-            message.push_str(" (scripts cannot import modules or eval code)");
-        }
-        ScriptError::at(kind, message, script, e.position())
-    }
-
-    fn from_eval(e: &EvalAltResult, script: &str, cfg: &ScriptConfig) -> Self {
-        use EvalAltResult as E;
-        let b = &cfg.budget;
-        let (kind, message) = match e {
-            E::ErrorInFunctionCall(name, _, inner, pos) => {
-                let mut err = ScriptError::from_eval(inner, script, cfg);
-                let line = pos
-                    .line()
-                    .map_or(String::new(), |l| format!(" at line {l}"));
-                err.message = format!("{} (in `{name}` called{line})", err.message);
-                return err;
-            }
-            E::ErrorParsing(t, pos) => {
-                return ScriptError::at(ScriptErrorKind::Syntax, t.to_string(), script, *pos);
-            }
-            E::ErrorTooManyOperations(_) => (
-                ScriptErrorKind::Budget,
-                format!(
-                    "more than {} operations: an unbounded loop?",
-                    b.max_operations
-                ),
-            ),
-            E::ErrorDataTooLarge(what, _) => (
-                ScriptErrorKind::Budget,
-                format!(
-                    "{what} over the memory limit ({} elements per array, {} per map, {} bytes per string)",
-                    b.max_array_len, b.max_map_len, b.max_string_bytes
-                ),
-            ),
-            E::ErrorStackOverflow(_) => (
-                ScriptErrorKind::Budget,
-                format!("calls nested deeper than {} levels", b.max_call_levels),
-            ),
-            E::ErrorTooManyVariables(_) => (
-                ScriptErrorKind::Budget,
-                format!("more than {} variables", b.max_variables),
-            ),
-            E::ErrorTooManyModules(_) | E::ErrorModuleNotFound(..) => (
-                ScriptErrorKind::Sandbox,
-                "scripts cannot load modules (no file access)".into(),
-            ),
-            E::ErrorFunctionNotFound(sig, _) => (
-                ScriptErrorKind::Runtime,
-                format!(
-                    "no function {sig} (scripts have only the step functions and pure \
-                     maths, strings, arrays and maps: no file, network or process access)"
-                ),
-            ),
-            E::ErrorTerminated(v, _) => (ScriptErrorKind::Budget, v.to_string()),
-            E::ErrorRuntime(v, _) => (ScriptErrorKind::Runtime, v.to_string()),
-            other => {
-                let s = other.to_string();
-                // Rhai appends " (line L, position C)"; we report those separately.
-                let s = s.rfind(" (line ").map_or(s.clone(), |i| s[..i].to_string());
-                (ScriptErrorKind::Runtime, s)
-            }
-        };
-        ScriptError::at(kind, message, script, e.position())
-    }
-}
-
-/// One step a run took, where in the script it was asked for, and when (backend clock).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct StepRecord {
-    pub line: Option<usize>,
-    pub column: Option<usize>,
-    pub t_s: f64,
-    pub step: ScriptStep,
-}
 
 /// A compiled script and its verbatim text (recorded in the run's metadata).
 #[derive(Debug, Clone)]

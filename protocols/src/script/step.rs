@@ -318,6 +318,15 @@ impl Limits {
     }
 }
 
+/// One step a run took, where in the script it was asked for, and when (backend clock).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StepRecord {
+    pub line: Option<usize>,
+    pub column: Option<usize>,
+    pub t_s: f64,
+    pub step: ScriptStep,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -14,8 +14,9 @@
 //! ([`super::Stats::energy_integral_error_bound`]).
 
 use super::contact::{RootKind, find_first_root, find_first_root_local};
+use super::params::RunConfig;
 use super::perturb::Perturbations;
-use super::{RunConfig, Stats};
+use super::stats::Stats;
 use crate::impact::{Chatter, chatter_window, rebound_relative};
 use crate::plate::PlateMotion;
 

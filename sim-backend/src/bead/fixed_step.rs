@@ -11,8 +11,9 @@
 //! velocity. Perturbations due within a step are applied at its end (the method knows only grid
 //! times), and the energy average is the mean of ½v² + g z over the grid points.
 
+use super::params::RunConfig;
 use super::perturb::Perturbations;
-use super::{RunConfig, Stats};
+use super::stats::Stats;
 use crate::impact::rebound_velocity;
 use crate::plate::{PlateMotion, PlateState};
 

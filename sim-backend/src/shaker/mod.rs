@@ -14,8 +14,11 @@
 //! and the steady-state plate motion as a [`HarmonicPlate`] ([`SimShaker::true_plate`]).
 //! Everything random comes from one seeded PCG generator: the same seed gives the same bits.
 
+pub mod error;
 pub mod expm;
 pub mod plant;
+
+pub use error::ShakerParamError;
 
 use std::f64::consts::TAU;
 
@@ -95,14 +98,6 @@ impl Default for ShakerParams {
             dropout_at_s: None,
         }
     }
-}
-
-/// Why a set of shaker parameters was refused.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("invalid simulated-shaker parameter `{field}`: {message}")]
-pub struct ShakerParamError {
-    pub field: &'static str,
-    pub message: String,
 }
 
 fn check(

@@ -12,7 +12,7 @@
 //! `x[n+1] = Φ x[n] + Γ i[n]` with `[Φ Γ; 0 1] = exp([A B; 0 0] T)`, computed once per sample rate.
 #![allow(clippy::needless_range_loop)] // index loops read like the matrix algebra they do
 
-use super::ShakerParamError;
+use super::error::ShakerParamError;
 use super::expm::{Mat, expm};
 
 /// Physical parameters of the shaker and payload. [`Default`]: a VTS500-class shaker (1 kg
