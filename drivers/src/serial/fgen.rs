@@ -19,9 +19,9 @@
 //! amplifier's input) makes 20 mVpp to 20 Vpp. A request below the floor switches the output
 //! off rather than being sent (the instrument would clip it up to the floor and report -222).
 
+use super::error::{SerialError, check_range, close};
 use super::link::{Link, LinkConfig};
 use super::parse::{self, Identity, ScpiError};
-use super::{SerialError, check_range, close};
 use crate::drive::DriveSource;
 
 /// The generator's output load, as `OUTP:LOAD` knows it.

@@ -30,7 +30,7 @@
 use std::thread;
 use std::time::{Duration, Instant};
 
-use super::SerialError;
+use super::error::SerialError;
 use super::parse::ParseError;
 pub use crate::transport::FlowControl;
 use crate::transport::{

@@ -19,9 +19,9 @@
 //! timeout or a garbled reply the driver reads `CNT?` and retries only if the counter shows the
 //! kick did not happen.
 
+use super::error::{SerialError, check_range};
 use super::link::{LinkConfig, SerialLink};
 use super::parse::{self, Identity, PerturberReply};
-use super::{SerialError, check_range};
 use crate::perturber::{PerturbKick, Perturber};
 
 /// How the perturber is set up.

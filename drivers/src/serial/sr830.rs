@@ -38,10 +38,10 @@ use std::f64::consts::SQRT_2;
 use std::thread;
 use std::time::{Duration, Instant};
 
+use super::error::{SerialError, check_range, close};
 use super::link::{Link, LinkConfig};
 use super::lockin::{LockIn, LockInReading};
 use super::parse::{self, Identity, ParseError};
-use super::{SerialError, check_range, close};
 use crate::drive::DriveSource;
 
 /// Full-scale sensitivity of `SENS i`, in V rms.

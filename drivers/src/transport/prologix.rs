@@ -14,7 +14,7 @@
 
 use std::time::Duration;
 
-use super::{Transport, TransportError, read_line_raw};
+use super::interface::{Transport, TransportError, read_line_raw};
 
 const ESC: char = '\u{1b}';
 

@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 
 use serialport::{ClearBuffer, SerialPort, TTYPort};
 
-use super::{FlowControl, Transport, TransportError, io_disconnected};
+use super::interface::{FlowControl, Transport, TransportError, io_disconnected};
 
 /// Bits per character on the wire: start + 8 data + stop.
 const BITS_PER_CHAR: f64 = 10.0;

@@ -5,7 +5,7 @@ use std::io::{ErrorKind as IoKind, Read, Write};
 use std::net::{SocketAddr, TcpStream, ToSocketAddrs};
 use std::time::Duration;
 
-use super::{Transport, TransportError, io_disconnected};
+use super::interface::{Transport, TransportError, io_disconnected};
 
 pub struct TcpTransport {
     stream: TcpStream,

@@ -11,7 +11,7 @@ use std::io::{ErrorKind as IoKind, Read, Write};
 use std::os::fd::AsRawFd;
 use std::time::Duration;
 
-use super::{Transport, TransportError, io_disconnected};
+use super::interface::{Transport, TransportError, io_disconnected};
 
 /// `_IOW(USBTMC_IOC_NR = 91, 10, __u32)` from `<linux/usb/tmc.h>`.
 const USBTMC_IOCTL_SET_TIMEOUT: libc::c_ulong = (1 << 30) | (4 << 16) | (91 << 8) | 10;
