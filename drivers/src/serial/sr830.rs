@@ -33,6 +33,9 @@
 //! As a drive source the SR830's sine output has no off switch: its smallest amplitude is
 //! 4 mV rms. `set_output(false)` sets that minimum; a rig that drives the amplifier from the SR830
 //! needs the amplifier's own enable for a true 0 V (the function generator has `OUTP OFF`).
+//!
+//! The file stays whole: it is the driver's whole command set in the manual's order (setup,
+//! status, ranges, readings), so it is checked against the manual in one place.
 
 use std::f64::consts::SQRT_2;
 use std::thread;

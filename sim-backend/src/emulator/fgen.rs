@@ -17,6 +17,9 @@
 //! The same emulated generator answers as a 33250A on RS-232 (the pty: commands other than
 //! `SYST:REM`/`SYST:RWL` are ignored until it is put in remote, standing in for the manual's
 //! "unpredictable results") and as a 33220A on its LAN socket (TCP).
+//!
+//! The file stays whole: it is the generator's emulated SCPI tree in the manual's order, so it is
+//! checked against the manual in one place.
 
 use std::f64::consts::SQRT_2;
 use std::sync::OnceLock;

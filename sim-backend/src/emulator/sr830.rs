@@ -22,6 +22,9 @@
 //! SR830-sine wiring drives the amplifier). The data buffer (`SRAT`, `STRT`, `SPTS?`, `TRCA?`)
 //! counts points at the sample rate and transfers the display value at the time of the transfer;
 //! `TRCB?`/`TRCL?` (binary) and `FAST` streaming are not emulated.
+//!
+//! The file stays whole: it is the SR830's emulated command set in the manual's order, so it is
+//! checked against the manual in one place.
 
 use std::f64::consts::SQRT_2;
 
