@@ -2,8 +2,8 @@
 //! with converged a_l and a_c (0.01 g intervals) and the phase diagram it names on disk.
 //!
 //! A real scan on the bead layer (minutes of CPU), so ignored by default; `.ci/run` runs it
-//! explicitly with the release build:
-//! `cargo nextest run --release -p shaker-daemon --test readme_main_command --run-ignored all`.
+//! explicitly on the dev build (dependencies optimised, the same results as release):
+//! `cargo nextest run -p shaker-daemon --test readme_main_command --run-ignored all`.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -33,7 +33,7 @@ fn readme_main_command() -> Vec<String> {
 }
 
 #[test]
-#[ignore = "a real scan on the bead layer: run by .ci/run with --release"]
+#[ignore = "a real scan on the bead layer: run by .ci/run"]
 fn the_readme_main_command_reports_converged_thresholds() {
     let args = readme_main_command();
     assert_eq!(args[0], "scan");
