@@ -732,11 +732,14 @@ fn the_loopback_tcp_listener_serves_the_api_and_other_addresses_are_refused() {
     use std::io::{BufRead, BufReader, Write};
     let port = free_port();
     let d = Daemon::start(&format!("[socket]\ntcp = \"127.0.0.1:{port}\"\n"));
+    // Every request over TCP carries the daemon's token (e2e_security checks the refusals).
+    let token = d.token("operator");
     let tcp = std::net::TcpStream::connect(("127.0.0.1", port)).unwrap();
     tcp.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
     let mut reader = BufReader::new(tcp.try_clone().unwrap());
     let mut writer = tcp;
-    let mut call = |req: Value| -> Value {
+    let mut call = |mut req: Value| -> Value {
+        req["token"] = json!(token);
         let mut line = serde_json::to_vec(&req).unwrap();
         line.push(b'\n');
         writer.write_all(&line).unwrap();

@@ -1,4 +1,6 @@
-//! `shaker submit|status|queue|pause|resume|abort|estop|history|watch`: the daemon's client.
+//! `shaker submit|status|queue|pause|resume|abort|estop|history|watch`: the daemon's client,
+//! over the unix socket or (`--tcp`) the loopback TCP listener with a token (`--token-file`,
+//! `$SHAKER_TOKEN`).
 //!
 //! Each command sends one request over the daemon's socket and prints the reply (a short text for
 //! people, or the JSON with `--json`); `watch` subscribes and prints live Γ, drive, step, trial
@@ -13,15 +15,25 @@ use anyhow::{Context, bail};
 use serde::de::DeserializeOwned;
 use serde_json::Value;
 
-use crate::service::api_types::{Empty, History, NewItem, Queue, Queued, Reply, Request, Status};
+use crate::service::api_types::{
+    Audit, Empty, History, NewItem, Queue, Queued, Reply, Request, Status,
+};
 use crate::service::types::{Event, RunOutcome};
 
-/// Where the daemon listens.
+/// Where the daemon listens, and the credential for TCP.
 #[derive(Debug, Clone, clap::Args)]
 pub struct Conn {
     /// The daemon's control socket (default: $SHAKER_SOCKET, else shaker-data/shaker.sock).
     #[arg(long, value_name = "PATH", global = true)]
     pub socket: Option<PathBuf>,
+    /// Connect to the daemon's loopback TCP listener instead (`[socket] tcp`), e.g.
+    /// 127.0.0.1:7878. Every request then carries a token (--token-file or $SHAKER_TOKEN).
+    #[arg(long, value_name = "ADDR", global = true, conflicts_with = "socket")]
+    pub tcp: Option<String>,
+    /// A file holding the daemon's token (`shaker token show > FILE`; keep it 0600). Without
+    /// it, $SHAKER_TOKEN is the token, if set.
+    #[arg(long, value_name = "FILE", global = true)]
+    pub token_file: Option<PathBuf>,
     /// Print the daemon's JSON reply instead of a summary.
     #[arg(long, global = true)]
     pub json: bool,
@@ -44,8 +56,8 @@ pub enum ClientCommand {
     Abort(AbortArgs),
     /// Emergency stop: drive to 0 now, abort the run, stop the queue.
     Estop(EstopArgs),
-    /// Finished runs.
-    History(ConnOnly),
+    /// Finished runs; with --audit, who asked the daemon for what.
+    History(HistoryArgs),
     /// Follow the daemon live: Γ, drive, step, trial outcomes, progress.
     Watch(WatchArgs),
 }
@@ -114,6 +126,16 @@ pub struct EstopArgs {
 }
 
 #[derive(Debug, clap::Args)]
+pub struct HistoryArgs {
+    /// The audit trail instead: every state-changing request, accepted or refused, and every
+    /// refusal (who, from where, what, when).
+    #[arg(long)]
+    pub audit: bool,
+    #[command(flatten)]
+    pub conn: Conn,
+}
+
+#[derive(Debug, clap::Args)]
 pub struct AbortArgs {
     /// Why (recorded with the run).
     #[arg(long)]
@@ -137,33 +159,109 @@ pub struct WatchArgs {
     pub conn: Conn,
 }
 
+/// The stream to the daemon: its unix socket or its loopback TCP port.
+enum Stream {
+    Unix(UnixStream),
+    Tcp(std::net::TcpStream),
+}
+
+impl Stream {
+    fn try_clone(&self) -> std::io::Result<Self> {
+        Ok(match self {
+            Stream::Unix(s) => Stream::Unix(s.try_clone()?),
+            Stream::Tcp(s) => Stream::Tcp(s.try_clone()?),
+        })
+    }
+    fn set_read_timeout(&self, d: Option<Duration>) -> std::io::Result<()> {
+        match self {
+            Stream::Unix(s) => s.set_read_timeout(d),
+            Stream::Tcp(s) => s.set_read_timeout(d),
+        }
+    }
+}
+
+impl std::io::Read for Stream {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        match self {
+            Stream::Unix(s) => s.read(buf),
+            Stream::Tcp(s) => s.read(buf),
+        }
+    }
+}
+
+impl Write for Stream {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        match self {
+            Stream::Unix(s) => s.write(buf),
+            Stream::Tcp(s) => s.write(buf),
+        }
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        match self {
+            Stream::Unix(s) => s.flush(),
+            Stream::Tcp(s) => s.flush(),
+        }
+    }
+}
+
+/// The token to send: the file's first line (--token-file), else $SHAKER_TOKEN.
+fn token_of(conn: &Conn) -> anyhow::Result<Option<String>> {
+    if let Some(path) = &conn.token_file {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read the token file {}", path.display()))?;
+        let token = text.lines().next().unwrap_or("").trim().to_string();
+        if token.is_empty() {
+            bail!("the token file {} is empty", path.display());
+        }
+        return Ok(Some(token));
+    }
+    Ok(std::env::var("SHAKER_TOKEN")
+        .ok()
+        .map(|t| t.trim().to_string())
+        .filter(|t| !t.is_empty()))
+}
+
 /// A connection to the daemon.
 pub struct Client {
-    reader: BufReader<UnixStream>,
-    writer: UnixStream,
+    reader: BufReader<Stream>,
+    writer: Stream,
+    token: Option<String>,
 }
 
 impl Client {
     pub fn connect(conn: &Conn) -> anyhow::Result<Self> {
-        let path = conn
-            .socket
-            .clone()
-            .unwrap_or_else(crate::service::sockets::default_socket_path);
-        let s = UnixStream::connect(&path).with_context(|| {
-            format!(
-                "cannot reach the daemon at {} (is `shaker daemon` running?)",
-                path.display()
-            )
-        })?;
+        let token = token_of(conn)?;
+        let s = match &conn.tcp {
+            Some(addr) => Stream::Tcp(std::net::TcpStream::connect(addr).with_context(|| {
+                format!("cannot reach the daemon at tcp {addr} (is `[socket] tcp` set?)")
+            })?),
+            None => {
+                let path = conn
+                    .socket
+                    .clone()
+                    .unwrap_or_else(crate::service::sockets::default_socket_path);
+                Stream::Unix(UnixStream::connect(&path).with_context(|| {
+                    format!(
+                        "cannot reach the daemon at {} (is `shaker daemon` running?)",
+                        path.display()
+                    )
+                })?)
+            }
+        };
         Ok(Self {
             reader: BufReader::new(s.try_clone()?),
             writer: s,
+            token,
         })
     }
 
     /// Sends one request and returns the reply as the daemon sent it.
     pub fn call(&mut self, req: &Request) -> anyhow::Result<Value> {
-        let mut line = serde_json::to_vec(req)?;
+        let mut v = serde_json::to_value(req)?;
+        if let (Some(t), Value::Object(o)) = (&self.token, &mut v) {
+            o.insert("token".into(), Value::String(t.clone()));
+        }
+        let mut line = serde_json::to_vec(&v)?;
         line.push(b'\n');
         // A daemon that refuses us replies and closes at once: read its reply even if the
         // request could not be written.
@@ -290,6 +388,7 @@ pub fn run(cmd: ClientCommand) -> anyhow::Result<()> {
         ClientCommand::Estop(a) if a.signal => estop_signal(&a.conn, a.pid),
         ClientCommand::Estop(a) => simple(&a.conn, &Request::Estop)
             .context("e-stop over the socket failed; `shaker estop --signal` needs no socket"),
+        ClientCommand::History(a) if a.audit => print_audit(&a.conn),
         ClientCommand::History(a) => {
             let reply = Client::connect(&a.conn)?.call(&Request::HistoryGet)?;
             let history: History = body(&reply)?;
@@ -311,6 +410,39 @@ pub fn run(cmd: ClientCommand) -> anyhow::Result<()> {
         }
         ClientCommand::Watch(a) => watch(a),
     }
+}
+
+/// `shaker history --audit`: one line per entry, oldest first.
+fn print_audit(conn: &Conn) -> anyhow::Result<()> {
+    let reply = Client::connect(conn)?.call(&Request::AuditGet)?;
+    let audit: Audit = body(&reply)?;
+    if conn.json {
+        return crate::cli::output::print_json(&reply);
+    }
+    for e in &audit.items {
+        println!(
+            "{:.3} {:<8} {:<24} via {:<6}{} {:<18} {}{}{}",
+            e.when_unix_s,
+            if e.accepted { "accepted" } else { "REFUSED" },
+            e.who,
+            e.via.name(),
+            e.address
+                .as_deref()
+                .map(|a| format!(" {a}"))
+                .unwrap_or_default(),
+            e.what,
+            e.detail
+                .as_deref()
+                .map(|d| format!("[{d}] "))
+                .unwrap_or_default(),
+            e.msg,
+            e.run
+                .as_deref()
+                .map(|r| format!(" (run {r})"))
+                .unwrap_or_default(),
+        );
+    }
+    Ok(())
 }
 
 /// `shaker estop --signal`: SIGUSR1 to the daemon.

@@ -18,6 +18,7 @@ pub mod sim_crystal;
 pub mod sim_front;
 pub mod sim_instruments;
 pub mod sim_layer;
+pub mod token;
 
 /// shaker: runs a vibrated-granular-layer experiment, or its simulator.
 #[derive(Debug, Parser)]
@@ -47,6 +48,9 @@ pub enum Command {
     /// The rig's GenICam camera: snapshots for focusing and lighting, scale calibration.
     #[command(subcommand)]
     Camera(camera::CameraCommand),
+    /// The daemon's API tokens (the credential on its TCP listener): show or rotate.
+    #[command(subcommand)]
+    Token(token::TokenCommand),
     #[command(flatten)]
     Client(client::ClientCommand),
 }
@@ -102,6 +106,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Growth(a) => growth::run(a),
         Command::Daemon(a) => daemon_cmd::run(a),
         Command::Camera(c) => camera::run(c),
+        Command::Token(c) => token::run(c),
         Command::Client(c) => client::run(c),
     }
 }

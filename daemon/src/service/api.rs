@@ -9,8 +9,9 @@
 //! (only if the config allows it). Lines are split by tokio-util's `LinesCodec` with a maximum
 //! length of [`MAX_LINE`]. A malformed request (not UTF-8, not JSON, not a known method) or an
 //! unknown field gets an error reply naming it and the connection stays usable; a line longer
-//! than [`MAX_LINE`] gets an error reply and closes the connection. Unix-socket peers whose uid
-//! is not the daemon's are refused before any request is read.
+//! than [`MAX_LINE`] gets an error reply and closes the connection. Who may send what is
+//! [`super::auth`]'s: unix-socket peers without a role are refused before any request is read;
+//! on TCP each request carries a `"token"`; an HTTP request line is refused and closes.
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -22,13 +23,42 @@ use tokio::io::{AsyncRead, AsyncWrite, AsyncWriteExt};
 use tokio_util::codec::{Decoder, FramedRead, LinesCodec, LinesCodecError};
 
 pub use super::api_types::{Empty, MAX_LINE, NewItem, Reply, Request, fail};
+use super::auth::Peer;
 
-/// What answers the requests of a connection (the service's shared state).
+/// What answers the requests of a connection (the service's shared state). It checks each
+/// request's credential and role ([`super::auth`]) and audits what it must.
 pub trait Handler: Send + Sync + 'static {
-    /// Answers one request (not `subscribe`: the connection handles that).
-    fn handle(&self, req: Request) -> impl std::future::Future<Output = Value> + Send;
-    /// A receiver of the event stream, one JSON line per event.
-    fn subscribe(&self) -> tokio::sync::broadcast::Receiver<Arc<str>>;
+    /// Answers one request of `peer` carrying `token` (not `subscribe`: see below).
+    fn handle(
+        &self,
+        peer: &Peer,
+        token: Option<String>,
+        req: Request,
+    ) -> impl std::future::Future<Output = Value> + Send;
+    /// A receiver of the event stream, one JSON line per event, if the caller may watch; else
+    /// the refusal to send.
+    fn subscribe(
+        &self,
+        peer: &Peer,
+        token: Option<String>,
+    ) -> impl std::future::Future<Output = Result<tokio::sync::broadcast::Receiver<Arc<str>>, Value>>
+    + Send;
+    /// A line that is an HTTP request (a browser or a web page on this machine): refused and
+    /// audited; the connection is then closed.
+    fn refuse_http(
+        &self,
+        peer: &Peer,
+        line: &str,
+    ) -> impl std::future::Future<Output = Value> + Send;
+}
+
+/// Whether a line is an HTTP request line (`GET / HTTP/1.1`, ...): a browser, or a page making
+/// one send a request to the daemon's port, is not a client of this API.
+pub fn is_http_request_line(line: &str) -> bool {
+    const METHODS: [&str; 9] = [
+        "GET ", "POST ", "PUT ", "HEAD ", "DELETE ", "OPTIONS ", "PATCH ", "CONNECT ", "TRACE ",
+    ];
+    METHODS.iter().any(|m| line.starts_with(m)) && line.contains(" HTTP/")
 }
 
 /// One request line as read.
@@ -66,45 +96,51 @@ fn not_utf8_is_a_line(
     }
 }
 
-/// Refuses a peer whose uid differs from the daemon's.
-pub fn check_peer(peer_uid: Option<u32>, own_uid: u32) -> Result<(), String> {
-    match peer_uid {
-        Some(u) if u == own_uid => Ok(()),
-        Some(u) => Err(format!(
-            "refused: peer uid {u} is not the daemon's uid {own_uid}"
-        )),
-        None => Err("refused: the peer's uid cannot be established".into()),
-    }
+/// One parsed request line: its id (echoed back), its token (the credential on TCP), and the
+/// request or why it is malformed.
+#[derive(Debug)]
+pub struct Parsed {
+    pub id: Value,
+    pub token: Option<String>,
+    pub request: Result<Request, String>,
 }
 
-/// Parses one request line into (request id, request) or an error reply.
-pub fn parse_request(line: &[u8]) -> (Value, Result<Request, String>) {
+/// Parses one request line.
+pub fn parse_request(line: &[u8]) -> Parsed {
+    let bad = |msg: String| Parsed {
+        id: Value::Null,
+        token: None,
+        request: Err(msg),
+    };
     let v: Value = match serde_json::from_slice(line) {
         Ok(v) => v,
-        Err(e) => return (Value::Null, Err(format!("malformed request: {e}"))),
+        Err(e) => return bad(format!("malformed request: {e}")),
     };
     let Value::Object(mut obj) = v else {
-        return (
-            Value::Null,
-            Err("malformed request: expected a JSON object".into()),
-        );
+        return bad("malformed request: expected a JSON object".into());
     };
     let id = obj.remove("id").unwrap_or(Value::Null);
+    let token = match obj.remove("token") {
+        None | Some(Value::Null) => None,
+        Some(Value::String(t)) => Some(t),
+        Some(_) => {
+            return Parsed {
+                id,
+                token: None,
+                request: Err("malformed request: \"token\" must be a string".into()),
+            };
+        }
+    };
     let method = obj.get("method").and_then(Value::as_str).map(str::to_owned);
     // `re_abort`'s parameters are all optional, so it may come without any.
     if method.as_deref() == Some("re_abort") && !obj.contains_key("params") {
         obj.insert("params".into(), json!({}));
     }
-    match serde_json::from_value::<Request>(Value::Object(obj)) {
-        Ok(r) => (id, Ok(r)),
-        Err(e) => {
-            let msg = match method {
-                None => "malformed request: no \"method\" string".to_string(),
-                Some(m) => format!("bad request `{m}`: {e}"),
-            };
-            (id, Err(msg))
-        }
-    }
+    let request = serde_json::from_value::<Request>(Value::Object(obj)).map_err(|e| match method {
+        None => "malformed request: no \"method\" string".to_string(),
+        Some(m) => format!("bad request `{m}`: {e}"),
+    });
+    Parsed { id, token, request }
 }
 
 fn with_id(mut reply: Value, id: &Value) -> Value {
@@ -156,7 +192,7 @@ pub async fn refuse<S: AsyncWrite + Unpin>(mut stream: S, msg: String) {
 
 /// Serves one connection until it closes, the client idles past `limits.idle`, or a begun line
 /// is not finished within `limits.line`.
-pub async fn serve<H, S>(shared: Arc<H>, stream: S, limits: Limits)
+pub async fn serve<H, S>(shared: Arc<H>, peer: Peer, stream: S, limits: Limits)
 where
     H: Handler,
     S: AsyncRead + AsyncWrite + Unpin,
@@ -220,19 +256,26 @@ where
         if line.trim().is_empty() {
             continue;
         }
-        let (id, req) = parse_request(line.as_bytes());
-        let reply = match req {
+        if is_http_request_line(&line) {
+            let reply = shared.refuse_http(&peer, &line).await;
+            let _ = write_line(&mut wr, &reply).await;
+            return;
+        }
+        let Parsed { id, token, request } = parse_request(line.as_bytes());
+        let reply = match request {
             Err(msg) => fail(msg),
-            Ok(Request::Subscribe) => {
-                let rx = shared.subscribe();
-                let ok = with_id(Reply::ok("subscribed", Empty {}).to_value(), &id);
-                if write_line(&mut wr, &ok).await.is_err() {
+            Ok(Request::Subscribe) => match shared.subscribe(&peer, token).await {
+                Ok(rx) => {
+                    let ok = with_id(Reply::ok("subscribed", Empty {}).to_value(), &id);
+                    if write_line(&mut wr, &ok).await.is_err() {
+                        return;
+                    }
+                    stream_events(rx, &mut wr).await;
                     return;
                 }
-                stream_events(rx, &mut wr).await;
-                return;
-            }
-            Ok(r) => shared.handle(r).await,
+                Err(refusal) => refusal,
+            },
+            Ok(r) => shared.handle(&peer, token, r).await,
         };
         if write_line(&mut wr, &with_id(reply, &id)).await.is_err() {
             return;
@@ -279,12 +322,30 @@ mod tests {
     struct Echo;
 
     impl Handler for Echo {
-        fn handle(&self, req: Request) -> impl std::future::Future<Output = Value> + Send {
+        fn handle(
+            &self,
+            _peer: &Peer,
+            _token: Option<String>,
+            req: Request,
+        ) -> impl std::future::Future<Output = Value> + Send {
             let name = serde_json::to_value(&req).unwrap_or(Value::Null)["method"].clone();
             async move { json!({"success": true, "msg": name}) }
         }
-        fn subscribe(&self) -> tokio::sync::broadcast::Receiver<Arc<str>> {
-            tokio::sync::broadcast::channel(1).1
+        async fn subscribe(
+            &self,
+            _peer: &Peer,
+            _token: Option<String>,
+        ) -> Result<tokio::sync::broadcast::Receiver<Arc<str>>, Value> {
+            Ok(tokio::sync::broadcast::channel(1).1)
+        }
+        async fn refuse_http(&self, _peer: &Peer, _line: &str) -> Value {
+            fail("http")
+        }
+    }
+
+    fn tcp_peer() -> Peer {
+        Peer::Tcp {
+            addr: "127.0.0.1:9".parse().unwrap(),
         }
     }
 
@@ -297,7 +358,7 @@ mod tests {
             line: Duration::from_secs(5),
             idle: Duration::from_secs(60),
         };
-        let task = tokio::spawn(serve(Arc::new(Echo), server, limits));
+        let task = tokio::spawn(serve(Arc::new(Echo), tcp_peer(), server, limits));
         let (rd, mut wr) = tokio::io::split(client);
         let mut rd = BufReader::new(rd);
         let mut reply = String::new();
@@ -344,22 +405,29 @@ mod tests {
     }
 
     #[test]
-    fn peers_of_other_users_are_refused() {
-        assert!(check_peer(Some(1000), 1000).is_ok());
-        let e = check_peer(Some(0), 1000).unwrap_err();
-        assert!(e.contains("uid 0") && e.contains("1000"), "{e}");
-        assert!(check_peer(None, 1000).is_err());
+    fn http_request_lines_are_recognised() {
+        assert!(is_http_request_line("POST / HTTP/1.1"));
+        assert!(is_http_request_line("GET /status HTTP/1.0"));
+        assert!(!is_http_request_line(r#"{"method":"status"}"#));
+        assert!(!is_http_request_line("GET without a version"));
     }
 
     #[test]
     fn requests_parse_and_garbage_is_an_error_not_a_panic() {
-        let (id, r) = parse_request(br#"{"method":"status","id":7}"#);
-        assert!(matches!(r, Ok(Request::Status)));
-        assert_eq!(id, json!(7));
-        let (_, r) = parse_request(br#"{"method":"queue_item_move","params":{"uid":"a","pos":2}}"#);
+        let p = parse_request(br#"{"method":"status","id":7,"token":"shk_x"}"#);
+        assert!(matches!(p.request, Ok(Request::Status)));
+        assert_eq!(p.id, json!(7));
+        assert_eq!(p.token.as_deref(), Some("shk_x"));
+        let r =
+            parse_request(br#"{"method":"queue_item_move","params":{"uid":"a","pos":2}}"#).request;
         assert!(matches!(r, Ok(Request::QueueItemMove { pos: 2, .. })));
-        let (_, r) = parse_request(br#"{"method":"re_abort"}"#);
+        let r = parse_request(br#"{"method":"re_abort"}"#).request;
         assert!(matches!(r, Ok(Request::ReAbort { reason: None })), "{r:?}");
+        assert!(
+            parse_request(br#"{"method":"status","token":5}"#)
+                .request
+                .is_err()
+        );
         for bad in [
             &b"not json"[..],
             b"[1,2]",
@@ -369,7 +437,7 @@ mod tests {
             br#"{"method":"status","params":{"extra":1}}"#,
             b"\xff\xfe",
         ] {
-            let (_, r) = parse_request(bad);
+            let r = parse_request(bad).request;
             assert!(r.is_err(), "{:?} parsed", String::from_utf8_lossy(bad));
         }
     }

@@ -3,7 +3,8 @@
 //! body, each streamed event a [`super::types::Event`].
 //!
 //! On the wire (newline-delimited JSON, as bluesky-queueserver): a request is
-//! `{"method": ..., "params": {...}, "id": ...}` (params refused if unknown, `id` echoed back); a
+//! `{"method": ..., "params": {...}, "id": ..., "token": ...}` (params refused if unknown, `id`
+//! echoed back, `token` the credential on TCP, see [`super::auth`]); a
 //! reply is `{"success": ..., "msg": ..., <the body's fields>}`. These key names are the API's
 //! contract.
 
@@ -60,6 +61,8 @@ pub enum Request {
     },
     Estop,
     HistoryGet,
+    /// The audit trail (`shaker history --audit`).
+    AuditGet,
     Subscribe,
     InjectFault {
         fault: InjectedFault,
@@ -184,6 +187,12 @@ pub struct History {
     pub history_counter: u64,
 }
 
+/// `audit_get`: the audit trail, oldest first (the last [`super::types::AUDIT_KEPT`] entries).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Audit {
+    pub items: Vec<super::types::AuditEntry>,
+}
+
 /// `queue_item_add`: the item as queued.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Queued {
@@ -230,6 +239,7 @@ mod tests {
             },
             Request::QueueStart,
             Request::ReAbort { reason: None },
+            Request::AuditGet,
             Request::Subscribe,
             Request::InjectFault {
                 fault: InjectedFault::AccelGain { factor: 1.5 },

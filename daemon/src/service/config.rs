@@ -201,8 +201,19 @@ pub struct SocketConfig {
     /// File mode of the socket, octal as a string ("0600": only the daemon's user).
     pub mode: String,
     /// Optional loopback TCP listener, e.g. "127.0.0.1:7878". Only loopback addresses are
-    /// accepted, since TCP has no peer-uid check.
+    /// accepted; TCP has no peer credentials, so every request on it carries one of the data
+    /// dir's tokens (`shaker token show`; docs/security.md).
     pub tcp: Option<String>,
+    /// Unix groups (by name, or a gid as a string) granted a role on the unix socket, e.g.
+    /// `groups = { lab = "watching", shaker-ops = "operating" }`. The socket's `mode` must let
+    /// them connect (e.g. "0666": the daemon checks each peer's credentials itself).
+    pub groups: std::collections::BTreeMap<String, super::types::Role>,
+    /// A watcher (watching role) may e-stop once per this many seconds; an operator at any
+    /// time, the daemon's own user also by `shaker estop --signal`.
+    pub estop_cooldown_s: u64,
+    /// Refusals (bad or missing credential, role too low) of one source (a uid, a TCP address)
+    /// answered at once; each further one within a minute waits longer (0.1 s doubling to 5 s).
+    pub refusal_burst: u32,
     /// Connections served at once (unix and TCP together); more are refused with a message, so
     /// idle clients cannot use up the daemon's file descriptors. The e-stop does not need a
     /// connection: `shaker estop --signal` (SIGUSR1).
@@ -220,6 +231,9 @@ impl Default for SocketConfig {
             path: PathBuf::from("shaker.sock"),
             mode: "0600".into(),
             tcp: None,
+            groups: std::collections::BTreeMap::new(),
+            estop_cooldown_s: 600,
+            refusal_burst: 5,
             max_connections: 128,
             line_timeout_ms: 2000,
             idle_timeout_s: 300,

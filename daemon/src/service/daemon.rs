@@ -64,6 +64,11 @@ async fn daemon_main(
 
     let (replayed, journal) = recover_journal(&config)?;
     repair_recordings(&config, &replayed);
+    let grants = super::auth::resolve_grants(
+        &config.socket.groups,
+        &std::fs::read_to_string("/etc/group").unwrap_or_default(),
+    )
+    .map_err(|e| ServiceError::Other(format!("[socket] groups: {e}")))?;
     let live = match &config.live_view.listen {
         Some(addr) => {
             let lv = super::live_view::LiveView::start(addr)
@@ -81,6 +86,7 @@ async fn daemon_main(
         state: Mutex::new(State {
             queue: replayed.queue,
             history: replayed.history,
+            audit: replayed.audit,
             ..State::default()
         }),
         journal,
@@ -92,6 +98,11 @@ async fn daemon_main(
         next_uid: AtomicU64::new(0),
         control_updates: AtomicU64::new(0),
         catalog,
+        recorder: threads.rest.rec_tx.clone(),
+        tokens: super::auth::TokenStore::new(super::auth::tokens_path(&config.data_dir)),
+        grants,
+        throttle: super::auth::Throttle::new(config.socket.refusal_burst),
+        estop_rule: super::auth::EstopRule::default(),
     });
     let tasks = Tasks::spawn(&shared, threads.hub_rx, held.unix, held.tcp, held.usr1);
 
@@ -152,6 +163,9 @@ async fn hold_files(config: &Config) -> Result<Held, ServiceError> {
     let usr1 = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::user_defined1())
         .map_err(io("installing the SIGUSR1 (e-stop) handler"))?;
     let lock = lock_data_dir(&config.data_dir)?;
+    // The TCP credentials exist from the first start on (`shaker token show`); a tokens file
+    // others may read is refused here, before anything listens.
+    super::auth::ensure_tokens(&config.data_dir).map_err(|e| ServiceError::Other(e.to_string()))?;
     let mode = config
         .socket_mode()
         .map_err(|m| ServiceError::Other(format!("socket.mode: {m}")))?;
@@ -316,7 +330,7 @@ impl Tasks {
             let shared = shared.clone();
             tokio::spawn(async move {
                 while usr1.recv().await.is_some() {
-                    shared.estop("signal SIGUSR1");
+                    shared.estop_by_signal();
                 }
             })
         };

@@ -14,6 +14,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
+use super::types::AuditEntry;
 use super::types::{HistoryEntry, Interruption, QueueItem, RunOutcome, unix_now_s};
 
 #[derive(Debug, thiserror::Error)]
@@ -64,6 +65,10 @@ pub enum Record {
     RunEnd {
         entry: HistoryEntry,
     },
+    /// A request accepted or refused (who, from where, what, when).
+    Audit {
+        entry: AuditEntry,
+    },
 }
 
 /// The append side of the journal.
@@ -80,6 +85,8 @@ pub struct Replayed {
     pub history: Vec<HistoryEntry>,
     /// Attempts that were cut off by a crash (already marked in `queue` and `history`).
     pub interrupted: Vec<String>,
+    /// The audit trail's last [`super::types::AUDIT_KEPT`] entries.
+    pub audit: Vec<AuditEntry>,
 }
 
 impl Journal {
@@ -220,8 +227,16 @@ pub fn replay_records(records: Vec<Record>) -> Replayed {
                 }
                 out.history.push(entry);
             }
+            Record::Audit { entry } => {
+                out.audit.push(entry);
+                if out.audit.len() >= 2 * super::types::AUDIT_KEPT {
+                    out.audit.drain(..super::types::AUDIT_KEPT);
+                }
+            }
         }
     }
+    let extra = out.audit.len().saturating_sub(super::types::AUDIT_KEPT);
+    out.audit.drain(..extra);
     // Attempts with no end: the daemon died during them.
     for (uid, attempt, recording, trial) in running {
         if let Some(q) = out.queue.iter_mut().find(|q| q.uid == uid) {

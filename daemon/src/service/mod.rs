@@ -17,6 +17,8 @@
 
 pub mod api;
 pub mod api_types;
+pub mod audit;
+pub mod auth;
 pub mod config;
 pub mod daemon;
 pub mod data_dir;

@@ -11,13 +11,16 @@ use tokio::sync::{Notify, broadcast};
 
 use super::api::Handler;
 use super::api_types::{
-    Empty, History, ManagerState, Queue, Reply, Request, Running, Status, fail,
+    Audit, Empty, History, ManagerState, Queue, Reply, Request, Running, Status, fail,
 };
-use super::config::Config;
+use super::auth::{self, Caller, EstopRule, GroupGrant, Peer, Role, Throttle, TokenStore, Via};
+use super::config::{BackendConfig, Config};
 use super::guard::RunFlags;
 use super::job::JobCatalog;
 use super::journal::{Journal, Record};
 use super::runner::RunnerCmd;
+use super::sink::RecMsg;
+use super::types::AuditEntry;
 use super::types::{ControlUpdate, Event, HistoryEntry, QueueItem, unix_now_s};
 use super::watchdog::Heartbeat;
 
@@ -36,6 +39,8 @@ pub struct State {
     pub status_counter: u64,
     pub last_safety: Option<Value>,
     pub shutting_down: bool,
+    /// The audit trail's last [`super::types::AUDIT_KEPT`] entries.
+    pub audit: Vec<AuditEntry>,
 }
 
 /// What every task shares.
@@ -53,6 +58,14 @@ pub struct Shared {
     pub control_updates: AtomicU64,
     /// How protocol files become jobs (parsed and checked when queued).
     pub(super) catalog: JobCatalog,
+    /// The recorder thread (audit entries of a running run go into its recording).
+    pub(super) recorder: std::sync::mpsc::Sender<RecMsg>,
+    /// The TCP credentials.
+    pub(super) tokens: TokenStore,
+    /// `[socket] groups`, resolved at start.
+    pub(super) grants: Vec<GroupGrant>,
+    pub(super) throttle: Throttle,
+    pub(super) estop_rule: EstopRule,
 }
 
 impl Shared {
@@ -83,8 +96,8 @@ impl Shared {
         format!("{t:x}-{n}")
     }
 
-    /// Answers one request.
-    async fn answer(&self, req: Request) -> Value {
+    /// Answers one request of an authorised caller.
+    async fn answer(&self, req: Request, caller: &Caller) -> Value {
         match req {
             Request::Status => self.status(),
             Request::QueueGet => {
@@ -95,6 +108,16 @@ impl Shared {
                         items: s.queue.clone(),
                         running_item_uid: s.running.as_ref().map(|r| r.uid.clone()),
                         queue_counter: s.queue_counter,
+                    },
+                )
+                .to_value()
+            }
+            Request::AuditGet => {
+                let s = self.state();
+                Reply::ok(
+                    "",
+                    Audit {
+                        items: s.audit.clone(),
                     },
                 )
                 .to_value()
@@ -176,7 +199,7 @@ impl Shared {
                 self.flags.request_abort(reason.clone());
                 Reply::ok(format!("aborting: {reason}"), Empty {}).to_value()
             }
-            Request::Estop => self.estop("a client on the socket"),
+            Request::Estop => self.estop(&format!("{} via {}", caller.who, caller.via.name())),
             Request::InjectFault { fault } => {
                 if !self.config.safety.allow_fault_injection {
                     return fail("fault injection is disabled (safety.allow_fault_injection)");
@@ -252,11 +275,212 @@ impl Shared {
     }
 }
 
-impl Handler for Shared {
-    fn handle(&self, req: Request) -> impl std::future::Future<Output = Value> + Send {
-        self.answer(req)
+impl Shared {
+    /// The caller a request of `peer` comes from, or (who, why refused).
+    fn authenticate(&self, peer: &Peer, token: Option<&str>) -> Result<Caller, (String, String)> {
+        match peer {
+            // On the unix socket the kernel says who it is; a token adds nothing.
+            Peer::Unix { uid, role, .. } => Ok(Caller {
+                who: auth::uid_name(*uid, &read_etc("passwd")),
+                via: Via::Unix,
+                address: None,
+                role: *role,
+            }),
+            Peer::Tcp { addr } => self.tokens.caller(token, addr.to_string()),
+        }
     }
-    fn subscribe(&self) -> broadcast::Receiver<Arc<str>> {
-        Shared::subscribe(self)
+
+    /// The caller of `req`, checked for the role it needs and the request's own rules.
+    fn authorise(
+        &self,
+        peer: &Peer,
+        token: Option<&str>,
+        req: &Request,
+    ) -> Result<Caller, (String, Option<Role>, String)> {
+        let what = auth::method_name(req);
+        let caller = self
+            .authenticate(peer, token)
+            .map_err(|(who, msg)| (who, None, msg))?;
+        let refuse = |msg: String| (caller.who.clone(), Some(caller.role), msg);
+        let need = auth::needed_role(req);
+        if caller.role < need {
+            return Err(refuse(format!(
+                "refused: `{what}` needs the {} role; {} via {} has {}",
+                need.name(),
+                caller.who,
+                caller.via.name(),
+                caller.role.name()
+            )));
+        }
+        if matches!(req, Request::InjectFault { .. })
+            && !matches!(self.config.backend, BackendConfig::Sim(_))
+        {
+            return Err(refuse(
+                "refused: fault injection only on the simulated backend ([backend] kind = \
+                 \"sim\"), never on instruments"
+                    .into(),
+            ));
+        }
+        if matches!(req, Request::Estop) {
+            let cooldown = std::time::Duration::from_secs(self.config.socket.estop_cooldown_s);
+            self.estop_rule.allow(&caller, cooldown).map_err(refuse)?;
+        }
+        Ok(caller)
+    }
+
+    /// Audits a refusal, waits as the throttle says, and returns the reply.
+    async fn refuse(
+        &self,
+        peer: &Peer,
+        who: String,
+        role: Option<Role>,
+        what: String,
+        detail: Option<String>,
+        msg: String,
+    ) -> Value {
+        let mut e = AuditEntry::refused(peer.via(), peer.address(), who, what, msg.clone());
+        e.role = role;
+        e.detail = detail;
+        self.audit(e);
+        let wait = self.throttle.refused(&peer.source_key());
+        if !wait.is_zero() {
+            tokio::time::sleep(wait).await;
+        }
+        fail(msg)
+    }
+
+    /// One request: credential, role, the request's rules; the answer; the audit.
+    async fn handle_request(&self, peer: &Peer, token: Option<String>, req: Request) -> Value {
+        let what = auth::method_name(&req);
+        let detail = request_detail(&req);
+        let caller = match self.authorise(peer, token.as_deref(), &req) {
+            Ok(c) => c,
+            Err((who, role, msg)) => return self.refuse(peer, who, role, what, detail, msg).await,
+        };
+        let audited = auth::changes_state(&req);
+        let reply = self.answer(req, &caller).await;
+        if audited {
+            // Accepted: the caller was allowed to ask; the message says what came of it.
+            let msg = reply["msg"].as_str().unwrap_or("").to_owned();
+            let mut e = caller.audit_entry(what, true, msg);
+            e.detail = detail;
+            self.audit(e);
+        }
+        reply
+    }
+
+    /// The role of a unix-socket peer (uid, gid), or why it is refused.
+    pub(super) fn unix_peer(&self, cred: Option<(u32, u32)>, own_uid: u32) -> Result<Peer, String> {
+        // Only a stranger needs the group and user files.
+        let stranger = cred.is_some_and(|(uid, _)| uid != own_uid);
+        let (group, passwd) = if stranger {
+            (read_etc("group"), read_etc("passwd"))
+        } else {
+            (String::new(), String::new())
+        };
+        let (role, why) = auth::unix_peer_role(cred, own_uid, &self.grants, &group, &passwd)?;
+        let (uid, gid) = cred.unwrap_or_default();
+        Ok(Peer::Unix {
+            uid,
+            gid,
+            role,
+            why,
+        })
+    }
+
+    /// Audits a unix-socket connection refused before any request; returns the message to send.
+    pub(super) async fn refuse_connection(&self, uid: Option<u32>, msg: String) -> String {
+        let who = uid.map_or("unknown".into(), |u| auth::uid_name(u, &read_etc("passwd")));
+        self.audit(AuditEntry::refused(
+            Via::Unix,
+            None,
+            who.clone(),
+            "connect".into(),
+            msg.clone(),
+        ));
+        let key = uid.map_or("uid unknown".into(), |u| format!("uid {u}"));
+        let wait = self.throttle.refused(&key);
+        if !wait.is_zero() {
+            tokio::time::sleep(wait).await;
+        }
+        msg
+    }
+
+    /// The e-stop by SIGUSR1: never limited (only the daemon's user, or root, can send it).
+    pub fn estop_by_signal(&self) {
+        let reply = self.estop("signal SIGUSR1");
+        let msg = reply["msg"].as_str().unwrap_or("").to_owned();
+        self.audit(AuditEntry {
+            when_unix_s: unix_now_s(),
+            who: "signal SIGUSR1".into(),
+            via: Via::Signal,
+            address: None,
+            role: None,
+            what: "estop".into(),
+            detail: None,
+            accepted: true,
+            msg,
+            run: None,
+        });
+    }
+}
+
+/// What a request is about, for the audit.
+fn request_detail(req: &Request) -> Option<String> {
+    match req {
+        Request::QueueItemAdd { item } => Some(
+            item.name
+                .clone()
+                .or_else(|| item.protocol_path.clone())
+                .unwrap_or_else(|| format!("{} bytes of protocol", item.protocol_text.len())),
+        ),
+        Request::QueueItemRemove { uid } => Some(uid.clone()),
+        Request::QueueItemMove { uid, pos } => Some(format!("{uid} to {pos}")),
+        Request::ReAbort { reason } => reason.clone(),
+        Request::InjectFault { fault } => Some(format!("{fault:?}")),
+        _ => None,
+    }
+}
+
+/// A file of /etc (`group`, `passwd`), empty if unreadable (then no group grants apply).
+fn read_etc(name: &str) -> String {
+    std::fs::read_to_string(std::path::Path::new("/etc").join(name)).unwrap_or_default()
+}
+
+impl Handler for Shared {
+    fn handle(
+        &self,
+        peer: &Peer,
+        token: Option<String>,
+        req: Request,
+    ) -> impl std::future::Future<Output = Value> + Send {
+        self.handle_request(peer, token, req)
+    }
+    async fn subscribe(
+        &self,
+        peer: &Peer,
+        token: Option<String>,
+    ) -> Result<broadcast::Receiver<Arc<str>>, Value> {
+        match self.authorise(peer, token.as_deref(), &Request::Subscribe) {
+            Ok(_) => Ok(Shared::subscribe(self)),
+            Err((who, role, msg)) => Err(self
+                .refuse(peer, who, role, "subscribe".into(), None, msg)
+                .await),
+        }
+    }
+    async fn refuse_http(&self, peer: &Peer, line: &str) -> Value {
+        let mut first: String = line.chars().take(80).collect();
+        first.retain(|c| !c.is_control());
+        self.refuse(
+            peer,
+            "unknown".into(),
+            None,
+            "http".into(),
+            Some(first),
+            "refused: this is the shaker daemon's line-JSON API, not HTTP (a browser or a web \
+             page cannot use it); closing"
+                .into(),
+        )
+        .await
     }
 }

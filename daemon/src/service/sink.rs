@@ -25,6 +25,8 @@ pub enum RecItem {
         trial: usize,
         record: Value,
     },
+    /// A request to the daemon during the run, accepted or refused.
+    Audit(super::types::AuditEntry),
     Frame(Frame),
     /// A phase measurement (gas region: area, perimeter, moving fraction), at `t_s`.
     Phase {

@@ -1,6 +1,7 @@
 //! The daemon's sockets: the unix socket (mode from the config, never stolen from a live daemon,
 //! removed when the daemon ends), optional loopback TCP, and the accept loops that hand each
-//! connection to the API. Unix-socket peers of another uid are refused before any request.
+//! connection to the API. Unix-socket peers of another uid are refused before any request unless
+//! `[socket] groups` grants one of their groups a role.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -8,6 +9,7 @@ use std::time::Duration;
 
 use super::api;
 use super::api_types::fail;
+use super::auth::Peer;
 use super::config::Config;
 use super::error::{ServiceError, io};
 use super::shared::Shared;
@@ -99,7 +101,7 @@ impl AcceptBackoff {
     }
 }
 
-/// Accepts unix-socket connections (peers of our uid only) and serves each.
+/// Accepts unix-socket connections (peers of our uid, or of a granted group) and serves each.
 pub fn spawn_unix_accept(
     shared: Arc<Shared>,
     unix: tokio::net::UnixListener,
@@ -121,17 +123,20 @@ pub fn spawn_unix_accept(
                 tokio::spawn(api::refuse(stream, api::too_many_connections(adm.max)));
                 continue;
             };
-            let peer = stream.peer_cred().ok().map(|c| c.uid());
+            let cred = stream.peer_cred().ok().map(|c| (c.uid(), c.gid()));
             let shared = shared.clone();
             let limits = adm.limits;
             tokio::spawn(async move {
                 let _permit = permit;
-                if let Err(msg) = api::check_peer(peer, own_uid) {
-                    tracing::warn!("{msg}");
-                    refuse(stream, &msg).await;
-                    return;
-                }
-                api::serve(shared, stream, limits).await;
+                let peer = match shared.unix_peer(cred, own_uid) {
+                    Ok(peer) => peer,
+                    Err(msg) => {
+                        let msg = shared.refuse_connection(cred.map(|c| c.0), msg).await;
+                        refuse(stream, &msg).await;
+                        return;
+                    }
+                };
+                api::serve(shared, peer, stream, limits).await;
             });
         }
     })
@@ -166,7 +171,7 @@ pub fn spawn_tcp_accept(
             let limits = adm.limits;
             tokio::spawn(async move {
                 let _permit = permit;
-                api::serve(shared, stream, limits).await;
+                api::serve(shared, Peer::Tcp { addr: peer }, stream, limits).await;
             });
         }
     })

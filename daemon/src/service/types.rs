@@ -1,4 +1,5 @@
-//! Plain data shared by the service's parts: queue items, history entries, live events.
+//! Plain data shared by the service's parts: queue items, history entries, live events, roles
+//! and audit entries.
 
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
@@ -181,4 +182,97 @@ pub fn unix_now_s() -> f64 {
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.as_secs_f64())
         .unwrap_or(0.0)
+}
+
+/// What a caller may do.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Role {
+    /// Status, queue, history, watch, audit; e-stop within the watcher's rate.
+    Watching,
+    /// Everything a watcher may, and submit, start, stop, pause, resume, abort, remove, move.
+    Operating,
+}
+
+impl Role {
+    pub fn name(self) -> &'static str {
+        match self {
+            Role::Watching => "watching",
+            Role::Operating => "operating",
+        }
+    }
+}
+
+/// Which way a request came in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Via {
+    Unix,
+    Tcp,
+    /// SIGUSR1 (`shaker estop --signal`).
+    Signal,
+}
+
+impl Via {
+    pub fn name(self) -> &'static str {
+        match self {
+            Via::Unix => "unix",
+            Via::Tcp => "tcp",
+            Via::Signal => "signal",
+        }
+    }
+}
+
+/// Entries kept in memory for `audit_get` (the journal keeps them all).
+pub const AUDIT_KEPT: usize = 10_000;
+
+/// One audited request.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AuditEntry {
+    /// Wall time, seconds since the Unix epoch.
+    pub when_unix_s: f64,
+    /// `uid 1000 (alice)` on the unix socket, `token operator` on TCP, `unknown` for a TCP
+    /// caller without a valid token, `signal SIGUSR1` for the signal e-stop.
+    pub who: String,
+    /// `unix`, `tcp` or `signal`.
+    pub via: Via,
+    /// The TCP peer's address (none on the unix socket).
+    pub address: Option<String>,
+    /// The caller's role, once established.
+    pub role: Option<Role>,
+    /// The method (`queue_start`, `estop`, ...), or `connect` for a refused connection.
+    pub what: String,
+    /// What it was about: the item uid of a remove/move, the name of a submitted item, the fault.
+    pub detail: Option<String>,
+    /// Whether the caller was allowed to make the request (its credential, role and the
+    /// request's rules); `false` is a refusal. What came of an accepted one is in `msg`.
+    pub accepted: bool,
+    /// The reply's message (for a refusal: why).
+    pub msg: String,
+    /// The run going on at the time, if any.
+    pub run: Option<String>,
+}
+
+impl AuditEntry {
+    /// A refusal before any credential was accepted.
+    pub fn refused(
+        via: Via,
+        address: Option<String>,
+        who: String,
+        what: String,
+        msg: String,
+    ) -> Self {
+        Self {
+            when_unix_s: unix_now_s(),
+            who,
+            via,
+            address,
+            role: None,
+            what,
+            detail: None,
+            accepted: false,
+            msg,
+            run: None,
+        }
+    }
 }

@@ -128,6 +128,18 @@ impl Daemon {
         }
     }
 
+    /// The secret of one of the daemon's API tokens (`operator`, `viewer`), from its data dir.
+    pub fn token(&self, name: &str) -> String {
+        let text = std::fs::read_to_string(self.data().join("tokens")).expect("tokens file");
+        text.lines()
+            .filter(|l| !l.starts_with('#'))
+            .find_map(|l| {
+                let f: Vec<&str> = l.split_whitespace().collect();
+                (f.first() == Some(&name)).then(|| f[2].to_string())
+            })
+            .expect("token")
+    }
+
     pub fn log(&self) -> String {
         std::fs::read_to_string(self.dir.path().join("daemon.log")).unwrap_or_default()
     }

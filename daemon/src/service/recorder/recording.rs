@@ -177,6 +177,7 @@ impl Recording {
                 self.put(2, None, &v)
             }
             RecItem::Event(e) => self.put(2, None, &to(e)),
+            RecItem::Audit(a) => self.put(9, None, &to(a)),
             RecItem::Trial { trial, record } => {
                 self.put(3, None, &json!({"trial": trial, "record": record}))
             }

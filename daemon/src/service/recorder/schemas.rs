@@ -11,7 +11,7 @@ pub const FOXGLOVE_RAW_IMAGE: &str = include_str!("../../../schemas/foxglove/Raw
 pub const FOXGLOVE_SCENE_UPDATE: &str = include_str!("../../../schemas/foxglove/SceneUpdate.json");
 
 /// Channel topics and their schema names, in the order they are registered.
-pub const TOPICS: [(&str, &str); 9] = [
+pub const TOPICS: [(&str, &str); 10] = [
     ("/control", "shaker.ControlUpdate"),
     ("/accel", "shaker.AccelBlock"),
     ("/protocol/events", "shaker.ProtocolEvent"),
@@ -21,6 +21,7 @@ pub const TOPICS: [(&str, &str); 9] = [
     ("/scan/results", "shaker.ScanResult"),
     ("/layer/scene", "foxglove.SceneUpdate"),
     ("/safety", "shaker.SafetyEvent"),
+    ("/audit", "shaker.AuditEvent"),
 ];
 
 /// (schema encoding, schema data, message encoding) of a schema name.
@@ -85,6 +86,17 @@ pub fn shaker_schema(name: &str) -> Value {
         "shaker.ScanResult" => json!({"type": "object", "title": name,
             "description": "A frequency's thresholds, or the scan's results",
             "additionalProperties": true}),
+        "shaker.AuditEvent" => json!({"type": "object", "title": name,
+            "description": "A request to the daemon, accepted or refused: who, from where, what, when",
+            "properties": {
+                "when_unix_s": num, "who": {"type": "string"},
+                "via": {"enum": ["unix", "tcp", "signal"]}, "address": opt_str,
+                "role": {"enum": ["watching", "operating", null]}, "what": {"type": "string"},
+                "detail": opt_str, "accepted": {"type": "boolean"}, "msg": {"type": "string"},
+                "run": opt_str},
+            "required": ["when_unix_s", "who", "via", "address", "role", "what", "detail",
+                "accepted", "msg", "run"],
+            "additionalProperties": false}),
         _ => json!({"type": "object"}),
     }
 }
