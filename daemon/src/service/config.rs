@@ -620,4 +620,32 @@ mod tests {
         s.update_interval_s = 0.001;
         assert!(s.validate().unwrap_err().contains("update_interval_s"));
     }
+
+    #[test]
+    fn the_serial_backend_takes_a_genicam_camera() {
+        let text = "[backend]\nkind = \"serial\"\n[backend.camera]\nkind = \"genicam\"\n\
+                    device = \"192.168.10.20\"\nmm_per_px = 0.65\n";
+        let c: Config = toml::from_str(text).unwrap();
+        let BackendConfig::Serial(mut s) = c.backend else {
+            panic!("not serial")
+        };
+        s.sr830.link.path = "x".into();
+        s.fgen.link.path = "y".into();
+        let Some(shaker_drivers::genicam::CameraBackendConfig::Genicam(cam)) = &s.camera else {
+            panic!("no camera")
+        };
+        assert_eq!(
+            (cam.device.as_str(), cam.frame_rate_hz),
+            ("192.168.10.20", 2.0)
+        );
+        assert!(s.validate().is_ok());
+        let bad = text.replace("mm_per_px = 0.65", "pixel_format = \"Mono16\"");
+        let c: Config = toml::from_str(&bad).unwrap();
+        let BackendConfig::Serial(mut s) = c.backend else {
+            panic!("not serial")
+        };
+        s.sr830.link.path = "x".into();
+        s.fgen.link.path = "y".into();
+        assert!(s.validate().unwrap_err().contains("pixel_format"));
+    }
 }

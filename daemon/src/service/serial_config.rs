@@ -60,6 +60,9 @@ pub struct SerialBackendConfig {
     pub control: ControlConfig,
     /// How long to keep trying to switch the drive off after a fault, s.
     pub off_retry_s: f64,
+    /// `[backend.camera]`: the GenICam camera filming the plate (see docs/camera.md); none: the
+    /// rig cannot observe the layer.
+    pub camera: Option<shaker_drivers::genicam::CameraBackendConfig>,
 }
 
 impl Default for SerialBackendConfig {
@@ -75,6 +78,7 @@ impl Default for SerialBackendConfig {
             perturber: None,
             control: ControlConfig::default(),
             off_retry_s: 3.0,
+            camera: None,
         }
     }
 }
@@ -82,6 +86,9 @@ impl Default for SerialBackendConfig {
 impl SerialBackendConfig {
     /// Checks the numbers before anything is opened; errors name the field.
     pub fn validate(&self) -> Result<(), String> {
+        if let Some(shaker_drivers::genicam::CameraBackendConfig::Genicam(c)) = &self.camera {
+            c.validate().map_err(|e| e.to_string())?;
+        }
         let tc = self.sr830.time_constant_s;
         if !(self.update_interval_s.is_finite() && self.update_interval_s >= 3.0 * tc) {
             return Err(format!(
