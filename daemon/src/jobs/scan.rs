@@ -1,6 +1,8 @@
 //! Scan files in the queue: the protocols crate's scan runner on the rigs of the simulated
-//! backend ([`crate::rig::sim::backend`]). The scan's observer journals every finished trial
-//! before the scan moves on and implements the safe point: pauses land there, aborts stop there.
+//! backend ([`crate::rig::sim::backend`]) or on the instruments ([`crate::rig::serial`], with the
+//! camera of `[backend.camera]`: the same scan file, its trials decided by the phase detector on
+//! the camera's frames). The scan's observer journals every finished trial before the scan moves
+//! on and implements the safe point: pauses land there, aborts stop there.
 
 use std::sync::Mutex;
 
@@ -11,12 +13,16 @@ use shaker_protocols::scan::{
     RigFactory, SafePoint, ScanError, ScanEvent, ScanJson, ScanObserver, ScanOptions, ScanPlan,
     TrialRecord, run_scan,
 };
-use shaker_protocols::steps::Limits;
+use shaker_protocols::steps::{Limits, Observable};
 
 use super::errors::rig_job_error;
 use crate::rig::limits::daemon_limits;
+use crate::rig::serial::{SerialRig, loop_settings, serial_shaker};
 use crate::rig::sim::backend::{BackendRig, SimRigs};
-use crate::service::config::SafetyConfig;
+use crate::service::config::{BackendConfig, SafetyConfig};
+use crate::service::run_ctx::GuardMaker;
+use crate::service::serial_config::SerialBackendConfig;
+use crate::service::sink::Sink;
 use crate::service::job::Job;
 use crate::service::run_ctx::{JobError, RunCtx};
 use crate::service::sink::RecItem;
@@ -47,8 +53,11 @@ impl ScanProtocol {
             .map(|v| serde_json::from_value(v.clone()))
             .collect::<Result<_, _>>()
             .map_err(|e| JobError::Failed(format!("journaled trial unreadable: {e}")))?;
-        let factory = Factory {
-            rigs: SimRigs::new(ctx)?,
+        let factory = match &ctx.config.backend {
+            BackendConfig::Serial(cfg) => {
+                Factory::Serial(SerialRigs::new(ctx, cfg, self.plan.observable)?)
+            }
+            BackendConfig::Sim(_) => Factory::Sim(SimRigs::new(ctx)?),
         };
         let base = finished.len();
         let observer = Observer {
@@ -71,28 +80,94 @@ impl ScanProtocol {
         }
         match result {
             Ok(r) => Ok(serde_json::to_value(ScanJson::from(&r)).unwrap_or(Value::Null)),
-            Err(ScanError::Rig { source, .. }) => Err(rig_job_error(
-                factory.rigs.shakers().guards().stopped(),
-                source,
-            )),
+            Err(ScanError::Rig { source, .. }) => Err(rig_job_error(factory.stopped(), source)),
             Err(ScanError::Stopped) => Err(JobError::Failed("scan stopped".into())),
             Err(e) => Err(JobError::Failed(e.to_string())),
         }
     }
 }
 
-struct Factory {
-    rigs: SimRigs,
+enum Factory {
+    Sim(SimRigs),
+    Serial(SerialRigs),
+}
+
+impl Factory {
+    /// Why a guard of this run stopped its drive, if one did.
+    fn stopped(&self) -> Option<crate::service::guard::Stop> {
+        match self {
+            Factory::Sim(r) => r.shakers().guards().stopped(),
+            Factory::Serial(r) => r.guards.stopped(),
+        }
+    }
 }
 
 impl RigFactory for Factory {
     type Rig = BackendRig;
     fn limits(&self) -> Limits {
-        self.rigs.limits()
+        match self {
+            Factory::Sim(r) => r.limits(),
+            Factory::Serial(r) => daemon_limits(r.max_gamma_g),
+        }
     }
     fn make(&self, freq_hz: f64) -> Result<Self::Rig, RigError> {
-        // Seeds depend on the frequency only (as the CLI's `SimRigFactory`).
-        self.rigs.make((freq_hz * 1000.0).round() as u64, None)
+        match self {
+            // Seeds depend on the frequency only (as the CLI's `SimRigFactory`).
+            Factory::Sim(r) => r.make((freq_hz * 1000.0).round() as u64, None),
+            Factory::Serial(r) => r.make(),
+        }
+    }
+}
+
+/// The instrument rigs of a scan: the instruments and the camera opened per frequency, held by
+/// the control crate's loop as in `[steps]` runs.
+struct SerialRigs {
+    guards: GuardMaker,
+    cfg: SerialBackendConfig,
+    sink: Sink,
+    max_gamma_g: f64,
+}
+
+impl SerialRigs {
+    /// Refuses, before anything moves, a scan the instruments cannot decide: its trials need the
+    /// camera (`[backend.camera]`) and the phase detector.
+    fn new(ctx: &RunCtx, cfg: &SerialBackendConfig, observable: Observable) -> Result<Self, JobError> {
+        if cfg.camera.is_none() {
+            return Err(JobError::Failed(
+                "a scan on the serial backend needs [backend.camera]: its trials are decided by \
+                 the phase detector on the camera's frames"
+                    .into(),
+            ));
+        }
+        if observable != Observable::PhaseDetector {
+            return Err(JobError::Failed(format!(
+                "observable = {observable:?}: on the instruments a scan sees the layer through \
+                 the camera only (observable = \"phase_detector\")"
+            )));
+        }
+        Ok(Self {
+            guards: ctx.guard_maker(),
+            cfg: cfg.clone(),
+            sink: ctx.sink.clone(),
+            max_gamma_g: ctx.config.safety.max_gamma_g,
+        })
+    }
+
+    fn make(&self) -> Result<BackendRig, RigError> {
+        let failed = |e: JobError| RigError::Instrument {
+            kind: shaker_drivers::ErrorKind::Disconnected,
+            message: e.to_string(),
+        };
+        let sh = serial_shaker(&self.guards, &self.cfg).map_err(failed)?;
+        let rig = SerialRig::new(
+            sh,
+            loop_settings(&self.cfg),
+            self.cfg.update_interval_s,
+            self.max_gamma_g,
+        )
+        .with_camera(&self.cfg, &self.sink)
+        .map_err(failed)?;
+        Ok(Box::new(rig))
     }
 }
 

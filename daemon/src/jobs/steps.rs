@@ -50,7 +50,8 @@ impl StepsProtocol {
             loop_settings(&cfg),
             cfg.update_interval_s,
             ctx.config.safety.max_gamma_g,
-        );
+        )
+        .with_camera(&cfg, &ctx.sink)?;
         let start = ctx.finished().len();
         for trial in start..self.trials {
             if let Err(e) = ctx.safe_point() {

@@ -12,6 +12,7 @@
 //! error), and [`switch_drive_off`] (the drive forced off at daemon start).
 
 pub mod errors;
+pub mod lab_camera;
 pub mod limits;
 pub mod serial;
 pub mod setpoint;

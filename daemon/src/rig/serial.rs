@@ -18,6 +18,12 @@
 //! with the control crate's loop on the lock-in's readings (the same law as the simulator, see
 //! [`crate::rig::setpoint`]); the daemon runs `[steps]` and `[hold]` protocols on it
 //! ([`crate::jobs`]). The settings are [`crate::service::serial_config`]'s.
+//!
+//! With `[backend.camera]` the rig also films the plate ([`crate::rig::lab_camera`]): frames are
+//! stamped on the instruments' clock (the accelerometer blocks' zero), recorded on
+//! `/camera/image`, and judged by the phase detector, so scans run on the instruments as on the
+//! simulator; a camera that is lost or delivers no usable frame switches the drive off and ends
+//! the trial with the reason.
 
 use std::f64::consts::{PI, SQRT_2};
 use std::time::{Duration, Instant};
@@ -30,15 +36,19 @@ use shaker_drivers::serial::{
 use shaker_drivers::{
     AccelBlock, Accelerometer, DriveSource, Error as _, ErrorKind, PerturbKick, Perturber,
 };
+use shaker_drivers::Frame;
+use shaker_protocols::front_velocity::CameraRig;
 use shaker_protocols::rig::{Observation, Rig, RigError};
 use shaker_protocols::steps::{Limits, Observable, Quench};
 
 use crate::rig::errors::instrument_error;
+use crate::rig::lab_camera::{LabCamera, camera_fault, phase_observation};
 use crate::rig::limits::{daemon_limits, refuse_drive};
 use crate::rig::setpoint::{LawError, LockInReadings, SetpointLaw};
 use crate::service::guard::{GuardedShaker, Stop};
 use crate::service::run_ctx::{GuardMaker, JobError};
 use crate::service::serial_config::{DriveChoice, SerialBackendConfig};
+use crate::service::sink::{RecItem, Sink};
 
 /// Samples per second of the reconstructed accelerometer blocks.
 const BLOCK_RATE_HZ: f64 = 10_000.0;
@@ -95,6 +105,11 @@ impl SerialInstruments {
         };
         me.drive_mut().set_output(false)?;
         Ok(me)
+    }
+
+    /// The zero of the instruments' clock (the accelerometer blocks', and the camera's frames').
+    pub fn epoch(&self) -> Instant {
+        self.opened
     }
 
     fn drive_mut(&mut self) -> &mut dyn DriveSource<Error = SerialError> {
@@ -413,6 +428,16 @@ pub struct SerialRig<I: LabInstruments = SerialInstruments> {
     /// Every update with a target, with the loop's state after it.
     pub holds: Vec<HoldSample>,
     pub kicks: u32,
+    /// The camera filming the plate, if `[backend.camera]` is configured.
+    camera: Option<RigCamera>,
+}
+
+/// The rig's camera, where its frames are recorded, and its clock's offset from the rig's.
+struct RigCamera {
+    cam: LabCamera,
+    sink: Sink,
+    /// Rig time = instruments' time − this (the rig starts after the instruments are opened).
+    offset_s: f64,
 }
 
 impl<I: LabInstruments> SerialRig<I> {
@@ -443,7 +468,102 @@ impl<I: LabInstruments> SerialRig<I> {
             started: Instant::now(),
             holds: Vec::new(),
             kicks: 0,
+            camera: None,
         }
+    }
+
+    /// Whether the rig films the plate.
+    pub fn has_camera(&self) -> bool {
+        self.camera.is_some()
+    }
+
+    /// Frames the camera delivered to this rig and frames it missed.
+    pub fn camera_frames(&self) -> Option<(u64, u64)> {
+        self.camera.as_ref().map(|c| (c.cam.frames, c.cam.missed))
+    }
+
+    /// The next frame that is no older than one frame interval (older ones, queued while nobody
+    /// looked, are dropped), recorded on `/camera/image`. Any camera failure switches the drive
+    /// off first and says so. The frame keeps the instruments' clock.
+    fn fresh_frame(&mut self) -> Result<Frame, RigError> {
+        let now_s = self.time_s();
+        let Some(rc) = self.camera.as_mut() else {
+            return Err(RigError::Unsupported {
+                what: "observing the layer without [backend.camera]",
+            });
+        };
+        let oldest_s = now_s + rc.offset_s - 1.0 / rc.cam.frame_rate_hz();
+        // Aravis queues at most its buffers (4 by default): a few stale frames, then a fresh one.
+        let mut result = Err(None);
+        for _ in 0..16 {
+            match rc.cam.capture() {
+                Ok(f) if f.t_s < oldest_s => continue,
+                Ok(f) => {
+                    rc.sink.record(RecItem::Frame(f.clone()));
+                    result = Ok(f);
+                    break;
+                }
+                Err(e) => {
+                    result = Err(Some(e));
+                    break;
+                }
+            }
+        }
+        match result {
+            Ok(f) => Ok(f),
+            Err(e) => {
+                let off = match self.shutdown() {
+                    Ok(()) => "drive switched off".to_string(),
+                    Err(off) => off,
+                };
+                Err(match e {
+                    Some(e) => camera_fault(&e, &off),
+                    None => RigError::Instrument {
+                        kind: ErrorKind::Timeout,
+                        message: format!("camera frames all older than a frame interval; {off}"),
+                    },
+                })
+            }
+        }
+    }
+
+    /// One look by the phase detector: two fresh frames one frame interval apart (holding Γ in
+    /// between while the drive is on), recorded with the measurement on `/camera/phase`.
+    fn look(&mut self) -> Result<Observation, RigError> {
+        let a = self.fresh_frame()?;
+        let (dt_s, r_mm, offset_s) = match &self.camera {
+            Some(rc) => (
+                1.0 / rc.cam.frame_rate_hz(),
+                rc.cam.plate_radius_mm(),
+                rc.offset_s,
+            ),
+            None => unreachable_camera()?,
+        };
+        if self.target_g > 0.0 {
+            self.advance(dt_s)?;
+        }
+        let b = self.fresh_frame()?;
+        let (o, g) = phase_observation(&a, &b, r_mm).map_err(|message| {
+            let _ = self.shutdown();
+            RigError::Instrument {
+                kind: ErrorKind::InvalidReply,
+                message: format!("phase detector on camera frames: {message}; drive switched off"),
+            }
+        })?;
+        if let Some(rc) = &self.camera {
+            let mut value = serde_json::to_value(o).unwrap_or(Value::Null);
+            if let Value::Object(m) = &mut value {
+                m.insert(
+                    "gas".into(),
+                    serde_json::to_value(g).unwrap_or(Value::Null),
+                );
+            }
+            rc.sink.record(RecItem::Phase { t_s: o.t_s, value });
+        }
+        Ok(Observation {
+            t_s: o.t_s - offset_s,
+            ..o
+        })
     }
 
     fn law_err(&self, e: LawError) -> RigError {
@@ -548,27 +668,89 @@ impl<I: LabInstruments> Rig for SerialRig<I> {
         Ok(())
     }
 
-    fn observe(&mut self, _what: Observable) -> Result<Observation, RigError> {
-        Err(RigError::Unsupported {
-            what: "observing the layer (the serial rig has no camera)",
-        })
+    fn observe(&mut self, what: Observable) -> Result<Observation, RigError> {
+        match what {
+            Observable::PhaseDetector => self.look(),
+            Observable::GroundTruth => Err(RigError::Unsupported {
+                what: "ground truth on the instruments (observable = \"phase_detector\": the camera)",
+            }),
+        }
     }
 
     fn ramp_step_s(&self) -> f64 {
         self.update_interval_s
     }
 
-    /// Without a camera the rig cannot see the layer settle: it waits the full `settle_max_s`.
+    /// The quench: the file's Γ for its time, then off, waiting for the layer to settle. With a
+    /// camera, settled is two looks in a row without gas (at most `settle_max_s`); without one
+    /// the rig cannot see it and waits the full `settle_max_s`.
     fn quench(&mut self, q: &Quench) -> Result<(), RigError> {
         self.set_drive(q.freq_hz, q.accel_g)?;
         self.advance(q.duration_s)?;
         self.drive_off()?;
         let t0 = self.time_s();
+        let mut still = 0;
         while self.time_s() - t0 < q.settle_max_s {
-            std::thread::sleep(Duration::from_millis(20));
+            if self.camera.is_some() {
+                still = if self.look()?.all_asleep { still + 1 } else { 0 };
+                if still >= 2 {
+                    break;
+                }
+            } else {
+                std::thread::sleep(Duration::from_millis(20));
+            }
         }
         Ok(())
     }
+}
+
+impl<I: LabInstruments> CameraRig for SerialRig<I> {
+    /// A fresh frame, its time on the rig's clock.
+    fn capture_frame(&mut self) -> Result<Frame, RigError> {
+        let offset_s = self.camera.as_ref().map_or(0.0, |c| c.offset_s);
+        let f = self.fresh_frame()?;
+        Ok(Frame {
+            t_s: f.t_s - offset_s,
+            ..f
+        })
+    }
+    fn frame_rate_hz(&self) -> f64 {
+        self.camera.as_ref().map_or(0.0, |c| c.cam.frame_rate_hz())
+    }
+    fn plate_radius_mm(&self) -> f64 {
+        self.camera.as_ref().map_or(0.0, |c| c.cam.plate_radius_mm())
+    }
+}
+
+impl SerialRig<SerialInstruments> {
+    /// Opens `[backend.camera]`, if configured, on the instruments' clock; frames and phase
+    /// measurements go to `sink` (the run's recording). The drive is off while it opens.
+    pub fn with_camera(mut self, cfg: &SerialBackendConfig, sink: &Sink) -> Result<Self, JobError> {
+        let Some(cam_cfg) = &cfg.camera else {
+            return Ok(self);
+        };
+        let epoch = self
+            .sh
+            .with_inner(|s| s.epoch())
+            .map_err(|e| JobError::Failed(format!("opening the camera: {e}")))?;
+        let cam = LabCamera::open(cam_cfg, epoch)
+            .map_err(|e| JobError::Failed(format!("opening the camera: {e}")))?;
+        tracing::info!(camera = %cam.info_json(), "camera open");
+        let offset_s = self.started.saturating_duration_since(epoch).as_secs_f64();
+        self.camera = Some(RigCamera {
+            cam,
+            sink: sink.clone(),
+            offset_s,
+        });
+        Ok(self)
+    }
+}
+
+/// The camera vanished between two statements of one look: a bug, reported as a rig error.
+fn unreachable_camera() -> Result<(f64, f64, f64), RigError> {
+    Err(RigError::Unsupported {
+        what: "observing the layer without [backend.camera]",
+    })
 }
 
 /// Peak volts from a reading of R in V rms, for tests and tools.

@@ -1,0 +1,295 @@
+//! Hardware in the loop with a camera (feature `genicam`): `shaker daemon` on `[backend] kind =
+//! "serial"`, pointed at `shaker sim instruments` (emulated SR830 on a pty, 33220A on its LAN
+//! socket, perturber) and at Aravis's own fake GigE Vision camera (`arv-fake-gv-camera-0.8`,
+//! Debian's aravis-tools) on 127.0.0.1, runs `examples/hil-scan.toml` — the same scan file the
+//! simulated backend runs. Each test gets a network namespace of its own (root, as in CI), so its
+//! fake camera owns the GigE Vision port; the emulators and the daemon are started from the test
+//! thread and live in it too.
+//!
+//! The fake camera shows a test pattern, not beads: these tests show the lab pipeline (scan on
+//! the instruments, frames over GigE Vision on the instruments' clock into the recording, the
+//! drive off when the camera goes), not the thresholds.
+#![cfg(feature = "genicam")]
+
+mod support;
+
+use std::io::{BufRead, BufReader, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::mpsc::{Receiver, channel};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+use shaker_drivers::genicam::fake_gv::{FakeGvCamera, Loopback};
+
+const BIN: &str = env!("CARGO_BIN_EXE_shaker");
+
+fn temp_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("shaker-e2e-hil-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn example(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join("examples")
+        .join(name)
+}
+
+/// `shaker sim instruments`, with a line channel on its stdout.
+struct Emulators {
+    child: Child,
+    stdin: ChildStdin,
+    lines: Receiver<String>,
+    paths: Value,
+}
+
+impl Emulators {
+    fn start(dir: &Path) -> Self {
+        let mut child = Command::new(BIN)
+            .args(["sim", "instruments", "--json", "--seed", "3", "--dir"])
+            .arg(dir.join("dev"))
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(std::fs::File::create(dir.join("emulators.log")).unwrap())
+            .spawn()
+            .unwrap();
+        let stdin = child.stdin.take().unwrap();
+        let stdout = child.stdout.take().unwrap();
+        let (tx, lines) = channel();
+        std::thread::spawn(move || {
+            for l in BufReader::new(stdout).lines() {
+                let Ok(l) = l else { break };
+                if tx.send(l).is_err() {
+                    break;
+                }
+            }
+        });
+        let first = lines.recv_timeout(Duration::from_secs(10)).unwrap();
+        let paths: Value = serde_json::from_str(&first).unwrap();
+        Self {
+            child,
+            stdin,
+            lines,
+            paths,
+        }
+    }
+
+    fn path(&self, name: &str) -> String {
+        self.paths[name].as_str().unwrap().to_string()
+    }
+
+    fn status(&mut self) -> Value {
+        writeln!(self.stdin, "status").unwrap();
+        let line = self.lines.recv_timeout(Duration::from_secs(5)).unwrap();
+        serde_json::from_str(&line).unwrap()
+    }
+}
+
+impl Drop for Emulators {
+    fn drop(&mut self) {
+        let _ = writeln!(self.stdin, "quit");
+        let end = Instant::now() + Duration::from_secs(3);
+        while Instant::now() < end {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// The daemon on the instruments and the camera: examples/hil.toml with this test's paths.
+struct Daemon {
+    child: Child,
+    socket: PathBuf,
+    dir: PathBuf,
+}
+
+impl Daemon {
+    fn start(dir: &Path, emu: &Emulators) -> Self {
+        let text = std::fs::read_to_string(example("hil.toml")).unwrap();
+        let dev = emu.path("sr830");
+        let dev_dir = Path::new(&dev).parent().unwrap().display().to_string();
+        let config = text
+            .replace(
+                "data_dir = \"/tmp/shaker-hil/data\"",
+                &format!("data_dir = \"{}\"", dir.join("data").display()),
+            )
+            .replace("/tmp/shaker-hil", &dev_dir)
+            .replace("127.0.0.1:5025", &emu.path("fgen_tcp"));
+        assert!(config.contains(&emu.path("fgen_tcp")) && config.contains(&dev));
+        let cfg = dir.join("shaker.toml");
+        std::fs::write(&cfg, config).unwrap();
+        let child = Command::new(BIN)
+            .args(["daemon", "--config"])
+            .arg(&cfg)
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(dir.join("daemon.log")).unwrap())
+            .spawn()
+            .unwrap();
+        let socket = dir.join("data").join("shaker.sock");
+        let end = Instant::now() + Duration::from_secs(10);
+        while !socket.exists() {
+            assert!(Instant::now() < end, "daemon did not come up: {}", log(dir));
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        Self {
+            child,
+            socket,
+            dir: dir.to_path_buf(),
+        }
+    }
+
+    fn client(&self, args: &[&str]) -> Value {
+        let out = Command::new(BIN)
+            .args(args)
+            .arg("--socket")
+            .arg(&self.socket)
+            .arg("--json")
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{args:?}: {}\n{}",
+            String::from_utf8_lossy(&out.stderr),
+            log(&self.dir)
+        );
+        serde_json::from_slice(&out.stdout).unwrap()
+    }
+
+    fn submit(&self, file: &Path, name: &str) -> String {
+        let r = self.client(&["submit", file.to_str().unwrap(), "--start", "--name", name]);
+        r["item"]["uid"].as_str().unwrap().to_string()
+    }
+
+    fn wait_ended(&self, uid: &str, timeout: Duration) -> Value {
+        let end = Instant::now() + timeout;
+        loop {
+            let h = self.client(&["history"]);
+            if let Some(e) = h["items"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|e| e["uid"] == uid)
+            {
+                return e.clone();
+            }
+            assert!(
+                Instant::now() < end,
+                "run {uid} did not end: {}",
+                log(&self.dir)
+            );
+            std::thread::sleep(Duration::from_millis(200));
+        }
+    }
+
+    fn recording(&self, uid: &str) -> support::Mcap {
+        support::read_mcap(&self.dir.join("data").join("runs").join(format!("{uid}-a1.mcap")))
+    }
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = Command::new("kill")
+            .arg(self.child.id().to_string())
+            .status();
+        let end = Instant::now() + Duration::from_secs(5);
+        while Instant::now() < end {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn log(dir: &Path) -> String {
+    let d = std::fs::read_to_string(dir.join("daemon.log")).unwrap_or_default();
+    let tail: Vec<&str> = d.lines().rev().take(30).collect();
+    tail.into_iter().rev().collect::<Vec<_>>().join("\n")
+}
+
+/// Times (s) of a topic's messages, from their log times.
+fn times_s(m: &support::Mcap, topic: &str) -> Vec<f64> {
+    m.topics
+        .get(topic)
+        .map(|v| v.iter().map(|(t, _)| *t as f64 * 1e-9).collect())
+        .unwrap_or_default()
+}
+
+#[test]
+fn the_scan_file_runs_on_the_instruments_with_frames_over_gige_vision_in_the_recording() {
+    let _lo = Loopback::private().unwrap();
+    let _camera = FakeGvCamera::start(&[]).unwrap();
+    let dir = temp_dir("scan");
+    let mut emu = Emulators::start(&dir);
+    let d = Daemon::start(&dir, &emu);
+    let t0 = Instant::now();
+    let uid = d.submit(&example("hil-scan.toml"), "hil-scan");
+    let h = d.wait_ended(&uid, Duration::from_secs(300));
+    let wall_s = t0.elapsed().as_secs_f64();
+    assert_eq!(h["outcome"], "completed", "{h}\n{}", log(&dir));
+    eprintln!("hil scan: {wall_s:.0} s wall; result {}", h["result"]);
+    // The scan's result, as on the simulated backend: both thresholds at 80 Hz.
+    let f = &h["result"]["results"][0];
+    assert_eq!(f["freq_hz"], 80.0, "{h}");
+    let n = |k: &str| f[k]["trials"].as_u64().unwrap_or(0);
+    assert!(n("a_l") >= 2 && n("a_c") >= 2, "{f}");
+    // The drive is off on the emulated generator itself.
+    assert_eq!(emu.status()["fgen"]["output_on"], false);
+    // Frames from the camera are in the run's recording, with the phase measurements made
+    // from them; their times are on the instruments' clock, the accelerometer blocks'.
+    let m = d.recording(&uid);
+    let frames = times_s(&m, "/camera/image");
+    let phases = times_s(&m, "/camera/phase");
+    assert!(frames.len() >= 2 * phases.len() && phases.len() >= 8, "{} frames, {} phase looks", frames.len(), phases.len());
+    let (_, img) = &m.topics["/camera/image"][0];
+    assert_eq!((img["width"].as_u64(), img["height"].as_u64()), (Some(512), Some(512)));
+    assert_eq!(img["encoding"], "mono8");
+    let accel = times_s(&m, "/accel");
+    let (a0, a1) = (accel[0], accel[accel.len() - 1]);
+    assert!(
+        frames.iter().all(|t| *t >= a0 - 1.0 && *t <= a1 + 1.0),
+        "frames outside the accelerometer's span [{a0}, {a1}]: {:?}",
+        &frames[..frames.len().min(5)]
+    );
+}
+
+#[test]
+fn a_camera_killed_mid_trial_stops_the_drive_and_says_so() {
+    let _lo = Loopback::private().unwrap();
+    let mut camera = FakeGvCamera::start(&[]).unwrap();
+    let dir = temp_dir("kill");
+    let mut emu = Emulators::start(&dir);
+    let d = Daemon::start(&dir, &emu);
+    let uid = d.submit(&example("hil-scan.toml"), "hil-kill");
+    // Into the first trial: the quench drives the plate.
+    let end = Instant::now() + Duration::from_secs(30);
+    while emu.status()["fgen"]["output_on"] != true {
+        assert!(Instant::now() < end, "the drive never came on: {}", log(&dir));
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    camera.kill();
+    let t = Instant::now();
+    let h = d.wait_ended(&uid, Duration::from_secs(120));
+    let reason = h["reason"].as_str().unwrap_or_default().to_string();
+    assert_ne!(h["outcome"], "completed", "{h}");
+    assert!(
+        reason.contains("camera lost mid-trial") && reason.contains("127.0.0.1"),
+        "{h}"
+    );
+    assert!(reason.contains("drive switched off"), "{reason}");
+    assert_eq!(emu.status()["fgen"]["output_on"], false, "{h}");
+    eprintln!(
+        "camera killed: run ended {:.1} s later: {reason}",
+        t.elapsed().as_secs_f64()
+    );
+}
