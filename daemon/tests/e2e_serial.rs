@@ -542,3 +542,21 @@ fn injected_faults_end_with_drive_off_a_reason_and_no_lost_data() {
     let h = daemon.client(&["history"]);
     assert_eq!(h["items"].as_array().unwrap().len(), 6, "{h}");
 }
+
+/// A scan file on the instruments without `[backend.camera]`: its trials could not be decided,
+/// so the run is refused with the reason before the drive is switched on.
+#[test]
+fn a_scan_without_a_camera_is_refused_before_anything_moves() {
+    let dir = temp_dir("scan-no-camera");
+    let mut emu = Emulators::start(&dir);
+    let daemon = Daemon::start(&dir, &emu);
+    let scan = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/hil-scan.toml");
+    let uid = daemon.submit("scan", &std::fs::read_to_string(scan).unwrap());
+    let e = daemon.wait_ended(&uid, Duration::from_secs(20));
+    assert_ne!(e["outcome"], "completed", "{e}");
+    let reason = e["reason"].as_str().unwrap_or_default();
+    assert!(reason.contains("needs [backend.camera]"), "{e}");
+    let s = emu.status();
+    assert_eq!(s["fgen"]["output_on"], false, "{s}");
+    assert!(s["fundamental_g"].as_f64().unwrap() < 0.01, "{s}");
+}

@@ -20,12 +20,12 @@ use crate::rig::limits::daemon_limits;
 use crate::rig::serial::{SerialRig, loop_settings, serial_shaker};
 use crate::rig::sim::backend::{BackendRig, SimRigs};
 use crate::service::config::{BackendConfig, SafetyConfig};
-use crate::service::run_ctx::GuardMaker;
-use crate::service::serial_config::SerialBackendConfig;
-use crate::service::sink::Sink;
 use crate::service::job::Job;
+use crate::service::run_ctx::GuardMaker;
 use crate::service::run_ctx::{JobError, RunCtx};
+use crate::service::serial_config::SerialBackendConfig;
 use crate::service::sink::RecItem;
+use crate::service::sink::Sink;
 
 /// A parsed scan file.
 #[derive(Debug, Clone, PartialEq)]
@@ -55,9 +55,9 @@ impl ScanProtocol {
             .map_err(|e| JobError::Failed(format!("journaled trial unreadable: {e}")))?;
         let factory = match &ctx.config.backend {
             BackendConfig::Serial(cfg) => {
-                Factory::Serial(SerialRigs::new(ctx, cfg, self.plan.observable)?)
+                Factory::Serial(Box::new(SerialRigs::new(ctx, cfg, self.plan.observable)?))
             }
-            BackendConfig::Sim(_) => Factory::Sim(SimRigs::new(ctx)?),
+            BackendConfig::Sim(_) => Factory::Sim(Box::new(SimRigs::new(ctx)?)),
         };
         let base = finished.len();
         let observer = Observer {
@@ -88,8 +88,8 @@ impl ScanProtocol {
 }
 
 enum Factory {
-    Sim(SimRigs),
-    Serial(SerialRigs),
+    Sim(Box<SimRigs>),
+    Serial(Box<SerialRigs>),
 }
 
 impl Factory {
@@ -131,7 +131,11 @@ struct SerialRigs {
 impl SerialRigs {
     /// Refuses, before anything moves, a scan the instruments cannot decide: its trials need the
     /// camera (`[backend.camera]`) and the phase detector.
-    fn new(ctx: &RunCtx, cfg: &SerialBackendConfig, observable: Observable) -> Result<Self, JobError> {
+    fn new(
+        ctx: &RunCtx,
+        cfg: &SerialBackendConfig,
+        observable: Observable,
+    ) -> Result<Self, JobError> {
         if cfg.camera.is_none() {
             return Err(JobError::Failed(
                 "a scan on the serial backend needs [backend.camera]: its trials are decided by \

@@ -14,7 +14,7 @@ use std::time::Instant;
 
 use shaker_drivers::genicam::{CameraBackendConfig, FrameClock, GenicamCamera, GenicamError};
 use shaker_drivers::{Camera, Error as _, ErrorKind, Frame};
-use shaker_protocols::phase::{GasRegion, PhaseConfig, PhaseDetector};
+use shaker_protocols::gas_detector::{GasRegion, PhaseConfig, PhaseDetector};
 use shaker_protocols::rig::{Observation, RigError};
 
 /// The opened camera and what the phase detector needs to know about its frames.
@@ -90,7 +90,8 @@ pub fn camera_fault(e: &GenicamError, off: &str) -> RigError {
 }
 
 /// The phase detector on two frames one frame interval apart, as the protocols' observation
-/// (the gas area over the plate's area is the moving fraction), and the region it found.
+/// (as on the simulated rig: the detector's share of beads that moved, and the gas region's share
+/// of the plate), and the region it found.
 pub fn phase_observation(
     a: &Frame,
     b: &Frame,
@@ -106,11 +107,14 @@ pub fn phase_observation(
     let plate_cm2 = std::f64::consts::PI * (plate_radius_mm / 10.0).powi(2);
     let o = Observation {
         t_s: b.t_s,
-        moving_fraction: (g.area_cm2 / plate_cm2).min(1.0),
+        moving_fraction: g.moving_fraction,
         gas_area_cm2: Some(g.area_cm2),
         all_asleep: g.area_cm2 == 0.0,
         // A camera cannot know that nothing will start by itself.
         settled: false,
+        gas_cover_fraction: Some((g.area_cm2 / plate_cm2).min(1.0)),
+        // No simulator behind the instruments.
+        truth: None,
     };
     Ok((o, g))
 }
@@ -160,7 +164,9 @@ mod tests {
         );
         assert_eq!(o.t_s, 0.5);
         let plate = std::f64::consts::PI * 100.0;
-        assert!((o.moving_fraction - g.area_cm2 / plate).abs() < 1e-12);
+        assert_eq!(o.gas_cover_fraction, Some(g.area_cm2 / plate));
+        assert_eq!(o.moving_fraction, g.moving_fraction);
+        assert!(o.truth.is_none());
     }
 
     #[test]

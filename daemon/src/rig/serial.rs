@@ -30,13 +30,13 @@ use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
 use shaker_control::{ControlConfig, DemodReading};
+use shaker_drivers::Frame;
 use shaker_drivers::serial::{
     FunctionGenerator, LockIn, SerialError, SerialPerturber, Sr830, Sr830Config,
 };
 use shaker_drivers::{
     AccelBlock, Accelerometer, DriveSource, Error as _, ErrorKind, PerturbKick, Perturber,
 };
-use shaker_drivers::Frame;
 use shaker_protocols::front_velocity::CameraRig;
 use shaker_protocols::rig::{Observation, Rig, RigError};
 use shaker_protocols::steps::{Limits, Observable, Quench};
@@ -553,10 +553,7 @@ impl<I: LabInstruments> SerialRig<I> {
         if let Some(rc) = &self.camera {
             let mut value = serde_json::to_value(o).unwrap_or(Value::Null);
             if let Value::Object(m) = &mut value {
-                m.insert(
-                    "gas".into(),
-                    serde_json::to_value(g).unwrap_or(Value::Null),
-                );
+                m.insert("gas".into(), serde_json::to_value(g).unwrap_or(Value::Null));
             }
             rc.sink.record(RecItem::Phase { t_s: o.t_s, value });
         }
@@ -692,7 +689,11 @@ impl<I: LabInstruments> Rig for SerialRig<I> {
         let mut still = 0;
         while self.time_s() - t0 < q.settle_max_s {
             if self.camera.is_some() {
-                still = if self.look()?.all_asleep { still + 1 } else { 0 };
+                still = if self.look()?.all_asleep {
+                    still + 1
+                } else {
+                    0
+                };
                 if still >= 2 {
                     break;
                 }
@@ -718,7 +719,9 @@ impl<I: LabInstruments> CameraRig for SerialRig<I> {
         self.camera.as_ref().map_or(0.0, |c| c.cam.frame_rate_hz())
     }
     fn plate_radius_mm(&self) -> f64 {
-        self.camera.as_ref().map_or(0.0, |c| c.cam.plate_radius_mm())
+        self.camera
+            .as_ref()
+            .map_or(0.0, |c| c.cam.plate_radius_mm())
     }
 }
 
