@@ -404,3 +404,23 @@ pub fn journal(d: &Daemon) -> Vec<Value> {
         .filter_map(|l| serde_json::from_str(l).ok())
         .collect()
 }
+
+/// True if the third-party checkers (node with the npm packages of `.ci/run`, the Python `mcap`
+/// reader) are at `node_modules`. Without them a test skips those checks and says so, unless
+/// `SHAKER_EXTERNAL_CHECKS=required` (which `.ci/run` sets): then their absence fails the test.
+#[allow(dead_code)]
+pub fn external_checks_available(node_modules: &Path, package: &str) -> bool {
+    if node_modules.join(package).exists() {
+        return true;
+    }
+    assert!(
+        std::env::var("SHAKER_EXTERNAL_CHECKS").as_deref() != Ok("required"),
+        "{} has no {package}: run the npm step of .ci/run",
+        node_modules.display()
+    );
+    eprintln!(
+        "skipping the third-party check: {} has no {package} (.ci/run installs it)",
+        node_modules.display()
+    );
+    false
+}
