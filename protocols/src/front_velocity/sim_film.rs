@@ -405,8 +405,8 @@ mod tests {
     /// small scene's beads and settings, ~880 beads) at 80 Hz, 0.93 g, grows past 20 cm² (of
     /// 38 cm²) within a few seconds; once it has, the image-derived area must agree with the
     /// ground truth (beads displaced by more than the camera resolves) within 10 % at every
-    /// frame pair, the criterion. The perimeter is only checked loosely (within 35 %
-    /// on average): the simulated front is ragged on the bead scale and the two estimators see
+    /// frame pair (the camera pipeline's stated accuracy). The perimeter is only checked loosely
+    /// (within 35 % on average): the simulated front is ragged on the bead scale and the two estimators see
     /// that raggedness differently (docs/physics.md, camera section).
     #[test]
     fn tiny_layer_image_area_matches_truth() {
