@@ -24,8 +24,9 @@
 use std::f64::consts::SQRT_2;
 use std::sync::OnceLock;
 
+use super::bench::{Bench, Instrument, Interface};
 use super::scpi::{self, Num, Pattern, Quantity, ScpiErr, Unit};
-use super::{Bench, Instrument, Interface};
+use super::state::{FgenState, HIGH_Z, load_factor};
 
 /// The model an endpoint answers as.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -61,132 +62,6 @@ impl FgenModel {
             (FgenModel::A33250, _) => 25e6,
         }
     }
-}
-
-/// The generator's settings (its front panel).
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct FgenState {
-    /// Short form: SIN, SQU, RAMP, PULS, NOIS, DC, USER.
-    pub function: String,
-    pub freq_hz: f64,
-    /// Amplitude as displayed for `load_ohms`, Vpp.
-    pub vpp: f64,
-    pub offset_v: f64,
-    /// VPP, VRMS or DBM.
-    pub unit: String,
-    /// `OUTP:LOAD`; 9.9E+37 is high impedance.
-    pub load_ohms: f64,
-    pub output_on: bool,
-    pub sync_on: bool,
-    pub polarity_inverted: bool,
-    pub range_auto: bool,
-    pub am: bool,
-    pub fm: bool,
-    pub pm: bool,
-    pub fsk: bool,
-    pub pwm: bool,
-    pub burst: bool,
-    pub sweep: bool,
-    pub burst_mode: String,
-    pub burst_ncycles: f64,
-    pub trigger_source: String,
-    pub output_trigger: bool,
-    pub trigger_slope: String,
-    pub square_dcyc_pct: f64,
-    pub ramp_symm_pct: f64,
-    pub pulse_period_s: f64,
-    pub pulse_width_s: f64,
-    pub pulse_dcyc_pct: f64,
-    pub pulse_transition_s: f64,
-    pub pulse_hold: String,
-    pub beeper: bool,
-    /// LOC, REM or RWL.
-    pub remote: String,
-    pub esr: u8,
-    pub ese: u8,
-    pub sre: u8,
-    pub errors: Vec<(i32, String)>,
-}
-
-/// High impedance as `OUTP:LOAD?` reports it.
-pub const HIGH_Z: f64 = 9.9e37;
-
-impl FgenState {
-    /// The power-on (and `*RST`) state: 1 kHz sine, 100 mVpp into 50 Ω, output off, SYNC on.
-    pub fn power_on() -> Self {
-        Self {
-            function: "SIN".into(),
-            freq_hz: 1000.0,
-            vpp: 0.1,
-            offset_v: 0.0,
-            unit: "VPP".into(),
-            load_ohms: 50.0,
-            output_on: false,
-            sync_on: true,
-            polarity_inverted: false,
-            range_auto: true,
-            am: false,
-            fm: false,
-            pm: false,
-            fsk: false,
-            pwm: false,
-            burst: false,
-            sweep: false,
-            burst_mode: "TRIG".into(),
-            burst_ncycles: 1.0,
-            trigger_source: "IMM".into(),
-            output_trigger: false,
-            trigger_slope: "POS".into(),
-            square_dcyc_pct: 50.0,
-            ramp_symm_pct: 100.0,
-            pulse_period_s: 1e-3,
-            pulse_width_s: 100e-6,
-            pulse_dcyc_pct: 10.0,
-            pulse_transition_s: 5e-9,
-            pulse_hold: "WIDT".into(),
-            beeper: true,
-            remote: "LOC".into(),
-            esr: 0x80,
-            ese: 0,
-            sre: 0,
-            errors: Vec::new(),
-        }
-    }
-
-    /// Factor from the 50 Ω amplitude range to the configured load's: 2R/(R + 50).
-    pub fn load_factor(&self) -> f64 {
-        load_factor(self.load_ohms)
-    }
-
-    /// Peak volts at a high-impedance input (the open-circuit output), 0 with the output off.
-    pub fn open_circuit_peak_volts(&self) -> f64 {
-        if self.output_on {
-            self.vpp / self.load_factor()
-        } else {
-            0.0
-        }
-    }
-
-    fn push_error(&mut self, (code, msg): ScpiErr) {
-        self.esr |= match code {
-            -199..=-100 => 1 << 5,
-            -299..=-200 => 1 << 4,
-            -399..=-300 => 1 << 3,
-            -499..=-400 => 1 << 2,
-            _ => 0,
-        };
-        if self.errors.len() >= 20 {
-            if let Some(last) = self.errors.last_mut() {
-                *last = (scpi::QUEUE_OVERFLOW.0, scpi::QUEUE_OVERFLOW.1.to_string());
-            }
-        } else {
-            self.errors.push((code, msg.to_string()));
-        }
-    }
-}
-
-fn load_factor(r: f64) -> f64 {
-    if r >= 1e37 { 2.0 } else { 2.0 * r / (r + 50.0) }
 }
 
 /// 4 significant digits, never finer than 0.1 mV (the generators' amplitude resolution).

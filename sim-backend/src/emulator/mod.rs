@@ -17,15 +17,21 @@
 //! generator SYNC → SR830 REF IN) and the instruments' physical state. Faults are injected per
 //! endpoint ([`Faults`]): delayed, garbled or truncated replies, a stuck instrument, a disconnect.
 //! [`EmulatorSet::command`] takes the text commands `shaker sim instruments` reads on stdin.
+//!
+//! Imports run one way: this file (the endpoints and their threads) → the command interpreters
+//! ([`fgen`], [`sr830`], [`prologix`], [`perturber`]) → [`bench`] (the shared bench, its wiring
+//! and the lock-in's signal path, the [`Instrument`] trait) → [`state`] (each instrument's
+//! settings and registers) and [`plant`].
 
+pub mod bench;
 pub mod fgen;
 pub mod perturber;
 pub mod plant;
 pub mod prologix;
 pub mod scpi;
 pub mod sr830;
+pub mod state;
 
-use std::f64::consts::SQRT_2;
 use std::io::{ErrorKind as IoKind, Read, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
@@ -37,197 +43,12 @@ use std::time::{Duration, Instant};
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use serialport::{SerialPort, TTYPort};
 
-pub use fgen::{FgenModel, FgenState};
+pub use bench::{
+    Bench, BenchConfig, BenchStatus, DriveWiring, Instrument, Interface, KickRecord, enbw_tau,
+};
+pub use fgen::FgenModel;
 pub use plant::{LinearPlant, LinearPlantConfig, Plant};
-
-/// Which source drives the power amplifier.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum DriveWiring {
-    /// The function generator's output (its sync drives the SR830's reference input).
-    Fgen,
-    /// The SR830's sine output (internal reference).
-    Sr830Sine,
-}
-
-/// Settings of the emulated bench.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct BenchConfig {
-    pub plant: LinearPlantConfig,
-    pub wiring: DriveWiring,
-    /// Accelerometer sensitivity, V per g (what the SR830 input sees).
-    pub accel_v_per_g: f64,
-    /// Accelerometer noise, g RMS per sample at `accel_sample_rate_hz` (white).
-    pub accel_noise_g: f64,
-    pub accel_sample_rate_hz: f64,
-    /// Seed of the emulators' own randomness (measurement noise, fault bytes).
-    pub seed: u64,
-    /// Mains frequency the SR830's line notches are tuned to, Hz.
-    pub line_hz: f64,
-    /// The SR830's GPIB address behind the emulated Prologix adapter (the SR830's default: 8).
-    pub sr830_gpib_address: u8,
-    /// Port of the generator's LAN socket on 127.0.0.1 (0: any free port).
-    pub fgen_tcp_port: u16,
-}
-
-impl Default for BenchConfig {
-    fn default() -> Self {
-        Self {
-            plant: LinearPlantConfig::default(),
-            wiring: DriveWiring::Fgen,
-            accel_v_per_g: 0.1,
-            accel_noise_g: 0.01,
-            accel_sample_rate_hz: 10_000.0,
-            seed: 1,
-            line_hz: 50.0,
-            sr830_gpib_address: 8,
-            fgen_tcp_port: 0,
-        }
-    }
-}
-
-pub use sr830::Sr830State;
-
-/// The SR830's sine-out amplitude the emulated bench starts with (its minimum), V rms.
-const SLVL_PARKED_VRMS: f64 = 0.004;
-
-/// The interface a command arrived on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Interface {
-    Rs232,
-    Gpib,
-    Lan,
-}
-
-/// One kick the perturber made.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct KickRecord {
-    pub t_s: f64,
-    pub x_cm: f64,
-    pub y_cm: f64,
-    pub speed_m_per_s: f64,
-}
-
-/// Shared state of the emulated bench.
-pub struct Bench {
-    cfg: BenchConfig,
-    plant: Box<dyn Plant>,
-    started: Instant,
-    pub fgen: FgenState,
-    pub sr830: Sr830State,
-    pub kicks: Vec<KickRecord>,
-    pub perturber_interlock: bool,
-    /// The cable from the generator's SYNC to the SR830's REF IN is plugged in.
-    pub reference_cable: bool,
-    rng: StdRng,
-}
-
-/// A snapshot for `status`.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct BenchStatus {
-    pub time_s: f64,
-    pub wiring: DriveWiring,
-    /// Peak volts at the amplifier input, and their frequency.
-    pub drive_volts: f64,
-    pub drive_freq_hz: f64,
-    /// True peak acceleration of the fundamental, g.
-    pub fundamental_g: f64,
-    pub fgen: FgenState,
-    pub sr830: Sr830State,
-    pub kicks: Vec<KickRecord>,
-    pub perturber_interlock: bool,
-}
-
-impl Bench {
-    pub fn new(cfg: BenchConfig, plant: Box<dyn Plant>) -> Self {
-        Self {
-            rng: StdRng::seed_from_u64(cfg.seed),
-            cfg,
-            plant,
-            started: Instant::now(),
-            fgen: FgenState::power_on(),
-            sr830: {
-                // As the last user left it: sine out at its minimum.
-                let mut st = Sr830State::defaults();
-                st.slvl_vrms = SLVL_PARKED_VRMS;
-                st
-            },
-            kicks: Vec::new(),
-            perturber_interlock: false,
-            reference_cable: true,
-        }
-    }
-
-    pub fn config(&self) -> &BenchConfig {
-        &self.cfg
-    }
-
-    /// Peak volts and frequency at the amplifier input, from the wiring.
-    pub fn drive(&self) -> (f64, f64) {
-        match self.cfg.wiring {
-            DriveWiring::Fgen => (self.fgen.open_circuit_peak_volts(), self.fgen.freq_hz),
-            DriveWiring::Sr830Sine => (self.sr830.slvl_vrms * SQRT_2, self.sr830.freq_hz),
-        }
-    }
-
-    fn apply_drive(&mut self) {
-        let (v, f) = self.drive();
-        self.plant.set_drive(f, v);
-    }
-
-    /// Brings the plant (and the lock-in's reference tracking and output filter) up to the wall
-    /// clock.
-    pub fn sync(&mut self) {
-        self.apply_drive();
-        self.track_reference();
-        let target = self.started.elapsed().as_secs_f64();
-        let tc = sr830::time_constant_s(self.sr830.oflt);
-        // Steps of at most 1 ms (and a tenth of the time constant) keep the RC cascade accurate.
-        let max_dt = 1e-3f64.min(tc / 10.0).max(1e-5);
-        let mut budget = 5_000_000usize;
-        while self.plant.time_s() < target && budget > 0 {
-            budget -= 1;
-            let before = self.plant.time_s();
-            let dt = (target - before).min(max_dt);
-            self.plant.advance(dt);
-            let dt = self.plant.time_s() - before;
-            if dt <= 0.0 {
-                // The plant steps in whole samples: the remainder waits for the next sync.
-                break;
-            }
-            let t = self.plant.time_s();
-            self.step_lockin(t, dt);
-        }
-        self.track_reference();
-    }
-
-    pub(crate) fn normal(&mut self) -> f64 {
-        let u1: f64 = self.rng.random_range(f64::EPSILON..1.0);
-        let u2: f64 = self.rng.random::<f64>();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    }
-
-    pub fn plant_mut(&mut self) -> &mut dyn Plant {
-        self.plant.as_mut()
-    }
-
-    pub fn status(&mut self) -> BenchStatus {
-        self.sync();
-        let (drive_volts, drive_freq_hz) = self.drive();
-        BenchStatus {
-            time_s: self.plant.time_s(),
-            wiring: self.cfg.wiring,
-            drive_volts,
-            drive_freq_hz,
-            fundamental_g: self.plant.fundamental().0,
-            fgen: self.fgen.clone(),
-            sr830: self.sr830.clone(),
-            kicks: self.kicks.clone(),
-            perturber_interlock: self.perturber_interlock,
-        }
-    }
-}
+pub use state::{FgenState, HIGH_Z, Sr830State};
 
 /// Faults to inject into one instrument's replies. Counted faults apply to the next n replies.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -243,22 +64,6 @@ pub struct Faults {
     pub stuck_until: Option<Instant>,
     /// Disconnect now, and come back after this long.
     pub disconnect_for: Option<Duration>,
-}
-
-/// An instrument's command set.
-pub trait Instrument: Send {
-    /// Endpoint name used in paths and fault commands (`sr830`, `fgen`, `fgen_tcp`, ...).
-    fn name(&self) -> &'static str;
-    /// Reply terminator.
-    fn terminator(&self) -> &'static [u8];
-    /// Takes one command line (without its terminator) off the front of `rx`, if complete.
-    fn take_line(&self, rx: &mut Vec<u8>) -> Option<Vec<u8>> {
-        let i = rx.iter().position(|&b| b == b'\n' || b == b'\r')?;
-        Some(rx.drain(..=i).take(i).collect())
-    }
-    /// Handles one command line that arrived on `iface`; returns the reply lines (without
-    /// terminators).
-    fn handle(&mut self, line: &str, bench: &mut Bench, iface: Interface) -> Vec<String>;
 }
 
 /// Where an endpoint is reached.

@@ -1,6 +1,6 @@
 //! The emulated serial perturber (protocol in `shaker_drivers::serial::perturber`).
 
-use super::{Bench, Instrument, Interface, KickRecord};
+use super::bench::{Bench, Instrument, Interface, KickRecord};
 
 /// The perturber's command interpreter.
 #[derive(Debug, Default)]

@@ -15,8 +15,8 @@
 
 use std::collections::VecDeque;
 
+use super::bench::{Bench, Instrument, Interface};
 use super::sr830::Sr830Emulator;
-use super::{Bench, Instrument, Interface};
 
 const ESC: u8 = 27;
 

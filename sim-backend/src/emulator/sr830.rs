@@ -26,300 +26,13 @@
 //! The file stays whole: it is the SR830's emulated command set in the manual's order, so it is
 //! checked against the manual in one place.
 
-use std::f64::consts::SQRT_2;
-
-use super::{Bench, Instrument, Interface};
+use super::bench::{Bench, Instrument, Interface};
+use super::state::Sr830State;
 
 use shaker_drivers::serial::sr830::{
-    FREQ_MAX_HZ, FREQ_MIN_HZ, MAX_OFLT, MAX_SENS, SLVL_MAX_VRMS, SLVL_MIN_VRMS, lias, lock_time_s,
+    FREQ_MAX_HZ, FREQ_MIN_HZ, MAX_OFLT, MAX_SENS, SLVL_MAX_VRMS, SLVL_MIN_VRMS,
 };
-pub use shaker_drivers::serial::sr830::{round_frequency_hz, sensitivity_v, time_constant_s};
-
-/// The SR830's settings, status registers and output filter.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct Sr830State {
-    /// Reply interface: 0 RS-232, 1 GPIB.
-    pub outx: u8,
-    pub internal_ref: bool,
-    /// The internal oscillator's frequency, Hz.
-    pub freq_hz: f64,
-    pub phase_deg: f64,
-    pub harmonic: u32,
-    pub rslp: u8,
-    pub slvl_vrms: f64,
-    pub isrc: u8,
-    pub ignd: u8,
-    pub icpl: u8,
-    pub ilin: u8,
-    pub sens: u8,
-    pub rmod: u8,
-    pub oflt: u8,
-    pub ofsl: u8,
-    pub sync: u8,
-    /// `DDEF` per channel: (display, ratio).
-    pub ddef: [(u8, u8); 2],
-    pub fpop: [u8; 2],
-    /// `OEXP` for X, Y, R: (offset %, expand index).
-    pub oexp: [(f64, u8); 3],
-    pub auxv: [f64; 4],
-    pub locl: u8,
-    pub ovrm: u8,
-    pub kclk: u8,
-    pub alrm: u8,
-    pub srat: u8,
-    pub send: u8,
-    pub tstr: u8,
-    pub fast: u8,
-    /// Plant time the data-storage scan started at, and points stored before a pause.
-    pub scan_started_s: Option<f64>,
-    pub scan_points: u32,
-    /// Latched LIA status (cleared by `LIAS?`), error status, standard event status.
-    pub lias: u8,
-    pub errs: u8,
-    pub esr: u8,
-    pub ese: u8,
-    pub sre: u8,
-    pub psc: u8,
-    pub erre: u8,
-    pub liae: u8,
-    /// The reference as the PLL last saw it (Hz, none without a reference signal).
-    pub reference_hz: Option<f64>,
-    /// Plant time until which the reference stays unlocked after a frequency change.
-    pub unlocked_until_s: f64,
-    /// `OFSL`+1 cascaded RC stages on X and on Y, V rms.
-    #[serde(skip)]
-    pub(crate) filter: [[f64; 2]; 4],
-    #[serde(skip)]
-    saved: Vec<Option<Sr830State>>,
-}
-
-impl Sr830State {
-    /// The state after `*RST` (and at first power-on): internal reference at 1 kHz, sine out
-    /// 1.000 V rms, 1 V full scale, 100 ms at 12 dB/oct, RS-232 replies.
-    pub fn defaults() -> Self {
-        Self {
-            outx: 0,
-            internal_ref: true,
-            freq_hz: 1000.0,
-            phase_deg: 0.0,
-            harmonic: 1,
-            rslp: 0,
-            slvl_vrms: 1.0,
-            isrc: 0,
-            ignd: 0,
-            icpl: 0,
-            ilin: 0,
-            sens: 26,
-            rmod: 1,
-            oflt: 8,
-            ofsl: 1,
-            sync: 0,
-            ddef: [(0, 0), (0, 0)],
-            fpop: [0, 0],
-            oexp: [(0.0, 0); 3],
-            auxv: [0.0; 4],
-            locl: 0,
-            ovrm: 0,
-            kclk: 1,
-            alrm: 1,
-            srat: 4,
-            send: 1,
-            tstr: 0,
-            fast: 0,
-            scan_started_s: None,
-            scan_points: 0,
-            lias: 0,
-            errs: 0,
-            esr: 0x80,
-            ese: 0,
-            sre: 0,
-            psc: 1,
-            erre: 0,
-            liae: 0,
-            reference_hz: None,
-            unlocked_until_s: 0.0,
-            filter: [[0.0; 2]; 4],
-            saved: vec![None; 9],
-        }
-    }
-
-    /// Full scale in V rms.
-    pub fn full_scale_v(&self) -> f64 {
-        sensitivity_v(self.sens)
-    }
-
-    /// Input-stage headroom over full scale for the reserve mode (the emulator's model:
-    /// high reserve 1000×, normal 100×, low noise 10×), capped by the 1 V input range.
-    pub fn input_range_vrms(&self) -> f64 {
-        let headroom = [1000.0, 100.0, 10.0][usize::from(self.rmod.min(2))];
-        (self.full_scale_v() * headroom).min(1.0 / SQRT_2)
-    }
-
-    /// The serial poll status byte: bit 0 no scan, 1 no command executing, 2 an enabled error
-    /// bit, 3 an enabled LIA bit, 5 an enabled event bit, 6 service request.
-    pub fn status_byte(&self) -> u8 {
-        let mut s = 0u8;
-        if self.scan_started_s.is_none() {
-            s |= 1;
-        }
-        s |= 1 << 1;
-        if self.errs & self.erre != 0 {
-            s |= 1 << 2;
-        }
-        if self.lias & self.liae != 0 {
-            s |= 1 << 3;
-        }
-        if self.esr & self.ese != 0 {
-            s |= 1 << 5;
-        }
-        if s & self.sre & !(1 << 6) != 0 {
-            s |= 1 << 6;
-        }
-        s
-    }
-
-    /// The sample rate of `SRAT i`, Hz (14 = trigger).
-    fn sample_rate_hz(&self) -> Option<f64> {
-        (self.srat < 14).then(|| 0.0625 * 2f64.powi(i32::from(self.srat)))
-    }
-}
-
-/// ENBW of `n` cascaded RC stages of time constant τ, times τ.
-pub fn enbw_tau(stages: usize) -> f64 {
-    [0.25, 0.125, 3.0 / 32.0, 5.0 / 64.0][stages.clamp(1, 4) - 1]
-}
-
-/// Gain of a line notch (Q = 4) at `f`.
-fn notch_gain(f: f64, f0: f64) -> f64 {
-    let r = f / f0;
-    let re = 1.0 - r * r;
-    re.abs() / re.hypot(r / 4.0)
-}
-
-impl Bench {
-    /// The reference the SR830's PLL sees: its own oscillator, or the generator's SYNC (if it is
-    /// on and cabled to REF IN).
-    pub fn reference_input_hz(&self) -> Option<f64> {
-        if self.sr830.internal_ref {
-            Some(self.sr830.freq_hz)
-        } else if self.fgen.sync_on && self.reference_cable {
-            Some(self.fgen.freq_hz)
-        } else {
-            None
-        }
-    }
-
-    /// The reference frequency the SR830 reports (`FREQ?`, `SNAP?` item 9).
-    pub fn reference_hz(&self) -> f64 {
-        self.sr830
-            .reference_hz
-            .or_else(|| self.reference_input_hz())
-            .unwrap_or(self.sr830.freq_hz)
-    }
-
-    /// Notes a change of the reference: unlock (latched) for the acquisition time, and the
-    /// range bit if the detection frequency crossed 200 Hz.
-    pub(crate) fn track_reference(&mut self) {
-        let now = self.plant.time_s();
-        let input = self.reference_input_hz();
-        let st = &mut self.sr830;
-        match (st.reference_hz, input) {
-            (_, None) => st.lias |= lias::REFERENCE_UNLOCK,
-            (Some(old), Some(new)) if (old - new).abs() <= 1e-9 * new => {}
-            (old, Some(new)) => {
-                if !st.internal_ref {
-                    st.lias |= lias::REFERENCE_UNLOCK;
-                    st.unlocked_until_s = now + lock_time_s(new);
-                }
-                let h = f64::from(st.harmonic);
-                if old.is_some_and(|o| (o * h > 200.0) != (new * h > 200.0)) {
-                    st.lias |= lias::RANGE_CHANGE;
-                }
-                st.reference_hz = Some(new);
-            }
-        }
-        if input.is_some() && now < st.unlocked_until_s {
-            st.lias |= lias::REFERENCE_UNLOCK;
-        }
-    }
-
-    /// One step of the SR830's input and output filter over `dt` at plant time `t`.
-    pub(crate) fn step_lockin(&mut self, t: f64, dt: f64) {
-        let drive_f = self.drive().1;
-        let (a_g, plant_phase) = self.plant.fundamental();
-        let line_hz = self.cfg.line_hz;
-        let v_per_g = self.cfg.accel_v_per_g;
-        let inverted = self.fgen.polarity_inverted && self.cfg.wiring == super::DriveWiring::Fgen;
-        let reference = self.reference_input_hz();
-        let st = &mut self.sr830;
-        let input_vrms = a_g * v_per_g / SQRT_2;
-        let mut seen = if st.isrc >= 2 { 0.0 } else { input_vrms };
-        if st.ilin & 1 != 0 {
-            seen *= notch_gain(drive_f, line_hz);
-        }
-        if st.ilin & 2 != 0 {
-            seen *= notch_gain(drive_f, 2.0 * line_hz);
-        }
-        if seen > st.input_range_vrms() {
-            st.lias |= lias::INPUT_OVERLOAD;
-        }
-        let locked = reference.is_some() && t >= st.unlocked_until_s;
-        let detect_hz = reference.unwrap_or(0.0) * f64::from(st.harmonic);
-        let in_band = locked && (detect_hz - drive_f).abs() < 1e-3;
-        let vrms = if in_band { seen } else { 0.0 };
-        let phase = plant_phase + if inverted { std::f64::consts::PI } else { 0.0 }
-            - st.phase_deg.to_radians();
-        let mut input = [vrms * phase.cos(), vrms * phase.sin()];
-        let tc = time_constant_s(st.oflt);
-        let k = 1.0 - (-dt / tc).exp();
-        let stages = usize::from(st.ofsl) + 1;
-        let fs = st.full_scale_v();
-        // The filter's dynamic range: 10 × full scale at its input.
-        if input[0].hypot(input[1]) > 10.0 * fs {
-            st.lias |= lias::FILTER_OVERLOAD;
-        }
-        for stage in st.filter.iter_mut().take(stages) {
-            for c in 0..2 {
-                stage[c] += (input[c] - stage[c]) * k;
-            }
-            input = *stage;
-        }
-    }
-
-    /// X, Y, R (V rms, offsets applied) and θ (degrees) at the SR830's outputs: the filtered
-    /// fundamental plus the accelerometer's noise in the filter's bandwidth, saturated at 110 %
-    /// of full scale. Latches the output overload bit.
-    pub fn lockin_outputs(&mut self) -> [f64; 4] {
-        self.sync();
-        let st = &self.sr830;
-        let tc = time_constant_s(st.oflt);
-        let stages = usize::from(st.ofsl) + 1;
-        let fs = st.full_scale_v();
-        // White noise σ per sample at rate fs_s has density σ²/(fs_s/2); drawn fresh per reading
-        // (readings taken more than a few τ apart are nearly independent).
-        let enbw = enbw_tau(stages) / tc;
-        let sigma_g =
-            self.cfg.accel_noise_g * (enbw / (self.cfg.accel_sample_rate_hz / 2.0)).sqrt();
-        let sigma_v = sigma_g * self.cfg.accel_v_per_g / SQRT_2;
-        let [x, y] = self.sr830.filter[stages - 1];
-        let (x, y) = (x + sigma_v * self.normal(), y + sigma_v * self.normal());
-        let st = &mut self.sr830;
-        let expand = |i: usize| [1.0, 10.0, 100.0][usize::from(st.oexp[i].1.min(2))];
-        let ox = x - st.oexp[0].0 / 100.0 * fs;
-        let oy = y - st.oexp[1].0 / 100.0 * fs;
-        let r = x.hypot(y) - st.oexp[2].0 / 100.0 * fs;
-        if ox.abs() * expand(0) > fs || oy.abs() * expand(1) > fs || r.abs() * expand(2) > fs {
-            st.lias |= lias::OUTPUT_OVERLOAD;
-        }
-        // Saturation at 110 % of full scale, of the vector (X, Y and R stay consistent).
-        let sat = 1.1 * fs;
-        let m = ox.hypot(oy).max(r.abs());
-        let k = if m > sat { sat / m } else { 1.0 };
-        let (ox, oy, r) = (ox * k, oy * k, r * k);
-        let theta = y.atan2(x).to_degrees();
-        [ox, oy, r, theta]
-    }
-}
+use shaker_drivers::serial::sr830::{round_frequency_hz, sensitivity_v};
 
 /// The SR830's command interpreter on one interface.
 #[derive(Debug)]
@@ -736,7 +449,7 @@ impl Sr830Emulator {
             "STRT" if !q && p.is_empty() => {
                 b.sync();
                 if b.sr830.scan_started_s.is_none() {
-                    b.sr830.scan_started_s = Some(b.plant.time_s());
+                    b.sr830.scan_started_s = Some(b.plant_time_s());
                 }
                 Ok(None)
             }
@@ -754,7 +467,7 @@ impl Sr830Emulator {
             "TRIG" if !q && p.is_empty() => Ok(None),
             "STRD" if !q && p.is_empty() => {
                 b.sync();
-                b.sr830.scan_started_s = Some(b.plant.time_s());
+                b.sr830.scan_started_s = Some(b.plant_time_s());
                 Ok(None)
             }
             "SPTS" if q && p.is_empty() => {
@@ -807,7 +520,7 @@ impl Sr830Emulator {
     fn points(b: &Bench) -> u32 {
         let st = &b.sr830;
         let running = match (st.scan_started_s, st.sample_rate_hz()) {
-            (Some(t0), Some(rate)) => ((b.plant.time_s() - t0).max(0.0) * rate) as u32,
+            (Some(t0), Some(rate)) => ((b.plant_time_s() - t0).max(0.0) * rate) as u32,
             _ => 0,
         };
         (st.scan_points + running).min(16_383)

@@ -344,7 +344,7 @@ fn connecting_clears_what_the_front_panel_left() {
             g.unit.as_str(),
             g.function.as_str()
         ),
-        (0.0, fgen::HIGH_Z, "VPP", "SIN")
+        (0.0, HIGH_Z, "VPP", "SIN")
     );
     let l = &st.sr830;
     assert_eq!(
