@@ -44,8 +44,8 @@ fn a_small_scan_completes_and_its_mcap_has_every_channel_and_the_provenance() {
     let text = String::from_utf8_lossy(&watch.stdout);
     assert!(text.contains("completed after"), "watch output:\n{text}");
     assert!(
-        text.contains("trial 0 →"),
-        "watch shows trial outcomes:\n{text}"
+        text.contains("decided by") && text.contains("    0 "),
+        "watch shows trial outcomes as a table:\n{text}"
     );
 
     let h = d.wait_history(&uid, LONG);

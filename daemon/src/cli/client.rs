@@ -3,8 +3,11 @@
 //! `$SHAKER_TOKEN`).
 //!
 //! Each command sends one request over the daemon's socket and prints the reply (a short text for
-//! people, or the JSON with `--json`); `watch` subscribes and prints live Γ, drive, step, trial
-//! outcomes and a progress bar until the run ends (or Ctrl-C).
+//! people, or the JSON with `--json`). `status` shows the run's trial, its frequency, threshold and
+//! Γ, trials done of the expected total with the ETA, the last trials as a table and the run's
+//! safety actions as they happened; `watch` subscribes and prints live Γ, drive, step, the same
+//! progress and each trial outcome as a row of that table until the run ends (or Ctrl-C).
+//! `submit --resume RUN` queues an aborted scan of the history again from its trial journal.
 
 use std::io::{BufRead, BufReader, Write};
 use std::os::unix::net::UnixStream;
@@ -18,7 +21,7 @@ use serde_json::Value;
 use crate::service::api_types::{
     Audit, Empty, History, NewItem, Queue, Queued, Reply, Request, Status,
 };
-use crate::service::types::{Event, RunOutcome};
+use crate::service::types::{Event, RunOutcome, SafetyNote, TrialRow};
 
 /// Where the daemon listens, and the credential for TCP.
 #[derive(Debug, Clone, clap::Args)]
@@ -71,13 +74,19 @@ pub struct ConnOnly {
 #[derive(Debug, clap::Args)]
 pub struct SubmitArgs {
     /// The protocol file.
-    pub file: PathBuf,
+    #[arg(required_unless_present = "resume")]
+    pub file: Option<PathBuf>,
+    /// Queue an aborted or failed scan of the history again instead (RUN: its uid in `shaker
+    /// history`): same protocol and seed, from its trial journal, so its finished trials are
+    /// not redone.
+    #[arg(long, value_name = "RUN", conflicts_with_all = ["file", "name", "seed"])]
+    pub resume: Option<String>,
     /// Name shown in the queue (default: the file name).
     #[arg(long)]
     pub name: Option<String>,
-    /// Seed for the run.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
+    /// Seed for the run (default 1).
+    #[arg(long)]
+    pub seed: Option<u64>,
     /// Also start the queue.
     #[arg(long)]
     pub start: bool,
@@ -317,24 +326,39 @@ fn simple(conn: &Conn, req: &Request) -> anyhow::Result<()> {
 pub fn run(cmd: ClientCommand) -> anyhow::Result<()> {
     match cmd {
         ClientCommand::Submit(a) => {
-            let text = std::fs::read_to_string(&a.file)
-                .with_context(|| format!("cannot read {}", a.file.display()))?;
-            let path = std::fs::canonicalize(&a.file).unwrap_or(a.file.clone());
-            let mut c = Client::connect(&a.conn)?;
-            let reply = c.call(&Request::QueueItemAdd {
-                item: NewItem {
-                    name: a.name,
-                    protocol_text: text,
-                    protocol_path: Some(path.to_string_lossy().into_owned()),
-                    seed: Some(a.seed),
+            let item = match (&a.resume, &a.file) {
+                (Some(run), _) => NewItem {
+                    name: None,
+                    protocol_text: String::new(),
+                    protocol_path: None,
+                    seed: None,
+                    resume: Some(run.clone()),
                 },
-            })?;
+                (None, Some(file)) => {
+                    let text = std::fs::read_to_string(file)
+                        .with_context(|| format!("cannot read {}", file.display()))?;
+                    let path = std::fs::canonicalize(file).unwrap_or(file.clone());
+                    NewItem {
+                        name: a.name,
+                        protocol_text: text,
+                        protocol_path: Some(path.to_string_lossy().into_owned()),
+                        seed: Some(a.seed.unwrap_or(1)),
+                        resume: None,
+                    }
+                }
+                (None, None) => bail!("give a protocol file, or --resume RUN"),
+            };
+            let mut c = Client::connect(&a.conn)?;
+            let reply = c.call(&Request::QueueItemAdd { item })?;
             let queued: Queued = body(&reply)?;
             if a.start {
                 body::<Empty>(&c.call(&Request::QueueStart)?)?;
             }
             if a.conn.json {
                 crate::cli::output::print_json(&reply)?;
+            } else if a.resume.is_some() {
+                let msg = reply["msg"].as_str().unwrap_or("queued");
+                println!("{msg}");
             } else {
                 println!("queued {}", queued.item.uid);
             }
@@ -405,6 +429,14 @@ pub fn run(cmd: ClientCommand) -> anyhow::Result<()> {
                     h.trials,
                     h.reason.as_deref().unwrap_or("")
                 );
+                for n in &h.safety {
+                    println!("    {}", safety_line(n));
+                }
+                if let Some(j) = &h.journal
+                    && !matches!(h.outcome, RunOutcome::Completed)
+                {
+                    println!("    trial journal {j} (shaker submit --resume {})", h.uid);
+                }
             }
             Ok(())
         }
@@ -499,6 +531,93 @@ fn outcome_name(o: RunOutcome) -> &'static str {
     }
 }
 
+/// A duration for people: `4.2 s`, `42 s`, `3 min 05 s`, `2 h 07 min`.
+fn duration(s: f64) -> String {
+    if !s.is_finite() || s < 0.0 {
+        return "-".into();
+    }
+    if s < 10.0 {
+        return format!("{s:.1} s");
+    }
+    let t = s.round() as u64;
+    match t {
+        0..60 => format!("{t} s"),
+        60..3600 => format!("{} min {:02} s", t / 60, t % 60),
+        _ => format!("{} h {:02} min", t / 3600, (t % 3600) / 60),
+    }
+}
+
+/// Wall time of day (UTC) of a Unix time, `HH:MM:SS`.
+fn clock(unix_s: f64) -> String {
+    let t = unix_s.max(0.0) as u64 % 86_400;
+    format!("{:02}:{:02}:{:02} UTC", t / 3600, (t % 3600) / 60, t % 60)
+}
+
+/// One safety action: when, what, why.
+fn safety_line(n: &SafetyNote) -> String {
+    format!("{} {}: {}", clock(n.when_unix_s), n.kind, n.reason)
+}
+
+/// The header of the trial table.
+const TRIAL_HEADER: &str =
+    "  trial   f (Hz)  threshold   Γ (g)   outcome            decided by   time";
+
+/// One row of the trial table.
+fn trial_line(r: &TrialRow) -> String {
+    let opt = |v: Option<f64>, p: usize| v.map_or("-".to_string(), |x| format!("{x:.p$}"));
+    let decided = match (&r.decided_by, r.truth_disagrees) {
+        (Some(d), true) => format!("{d} (truth disagrees)"),
+        (Some(d), false) => d.clone(),
+        (None, _) => "-".into(),
+    };
+    format!(
+        "  {:>5}   {:>6}  {:<9}  {:>6}   {:<17}  {:<11}  {}",
+        r.trial,
+        opt(r.freq_hz, 1),
+        r.threshold.as_deref().unwrap_or("-"),
+        opt(r.gamma_g, 4),
+        r.outcome,
+        decided,
+        r.duration_s.map_or("-".into(), duration)
+    )
+}
+
+/// Trials done of the expected total, the mean trial time and the ETA.
+fn progress_line(
+    done: usize,
+    total: Option<usize>,
+    mean_s: Option<f64>,
+    eta_s: Option<f64>,
+) -> String {
+    let mut t = bar(done, total);
+    if let Some(m) = mean_s {
+        t.push_str(&format!("  {} per trial", duration(m)));
+    }
+    if let Some(e) = eta_s {
+        t.push_str(&format!("  ETA {}", duration(e)));
+    }
+    t
+}
+
+/// What runs now: frequency, threshold and Γ of the trial.
+fn now_line(
+    trial: Option<usize>,
+    freq_hz: Option<f64>,
+    threshold: Option<&str>,
+    gamma_g: Option<f64>,
+) -> Option<String> {
+    let f = freq_hz?;
+    let mut t = format!(
+        "trial {} at {f} Hz: {}",
+        trial.map_or("-".to_string(), |t| t.to_string()),
+        threshold.unwrap_or("-")
+    );
+    if let Some(g) = gamma_g {
+        t.push_str(&format!(" at Γ = {g:.4} g"));
+    }
+    Some(t)
+}
+
 fn print_status(s: &Status) {
     let f = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.4}"));
     println!(
@@ -521,6 +640,19 @@ fn print_status(s: &Status) {
             r.trial.map_or("-".to_string(), |t| t.to_string()),
             r.trials_done
         );
+        if let Some(now) = now_line(r.trial, r.freq_hz, r.threshold.as_deref(), r.gamma_g) {
+            println!("now {now}");
+        }
+        println!(
+            "progress {}",
+            progress_line(r.trials_done, r.trials_total, r.mean_trial_s, r.eta_s)
+        );
+        if !r.recent_trials.is_empty() {
+            println!("{TRIAL_HEADER}");
+            for t in &r.recent_trials {
+                println!("{}", trial_line(t));
+            }
+        }
     }
     println!(
         "Γ target {} g  measured {} g  drive {} V  output {}",
@@ -529,7 +661,15 @@ fn print_status(s: &Status) {
         f(Some(s.drive_volts)),
         if s.output_on { "on" } else { "off" }
     );
-    if let Some(safety) = &s.last_safety {
+    if !s.safety_events.is_empty() {
+        println!(
+            "safety ({} run):",
+            if s.run.is_some() { "this" } else { "last" }
+        );
+        for n in &s.safety_events {
+            println!("  {}", safety_line(n));
+        }
+    } else if let Some(safety) = &s.last_safety {
         println!(
             "last safety action: {}",
             safety["reason"].as_str().unwrap_or("?")
@@ -548,16 +688,43 @@ fn bar(done: usize, total: Option<usize>) -> String {
     }
 }
 
+/// A trial record without a table row (jobs other than scans): its scalar fields, `key=value`.
+fn record_fields(record: &Value) -> String {
+    match record.as_object() {
+        Some(o) => o
+            .iter()
+            .filter(|(_, v)| !v.is_array() && !v.is_object())
+            .map(|(k, v)| match v.as_f64() {
+                Some(x) if v.is_f64() => format!("{k}={x:.4}"),
+                _ => format!("{k}={v}"),
+            })
+            .collect::<Vec<_>>()
+            .join(" "),
+        None => record.to_string(),
+    }
+}
+
+/// What `watch` has shown so far (the table's header once, each running trial once).
+#[derive(Default)]
+struct Shown {
+    last_control: Option<std::time::Instant>,
+    header: bool,
+    now: Option<String>,
+}
+
 /// One event for people (None: not shown); live Γ at most 10 times a second, since a terminal
 /// cannot show more.
-fn describe(ev: &Event, last_control: &mut std::time::Instant) -> Option<String> {
+fn describe(ev: &Event, shown: &mut Shown) -> Option<String> {
     let trial = |t: &Option<usize>| t.map_or("-".to_string(), |t| t.to_string());
     match ev {
         Event::Control { update, .. } => {
-            if last_control.elapsed() < Duration::from_millis(100) {
+            if shown
+                .last_control
+                .is_some_and(|t| t.elapsed() < Duration::from_millis(100))
+            {
                 return None;
             }
-            *last_control = std::time::Instant::now();
+            shown.last_control = Some(std::time::Instant::now());
             Some(format!(
                 "t {:>9.2} s  Γ target {:.4} g  measured {:.4} g  drive {:.4} V",
                 update.t_s, update.gamma_target_g, update.gamma_measured_g, update.drive_volts
@@ -566,10 +733,42 @@ fn describe(ev: &Event, last_control: &mut std::time::Instant) -> Option<String>
         Event::Step { step, trial: t, .. } => Some(format!("step {step} (trial {})", trial(t))),
         Event::TrialFinished {
             trial: t,
+            total,
+            row: Some(row),
+            ..
+        } => {
+            let mut text = String::new();
+            if !shown.header {
+                shown.header = true;
+                text.push_str(TRIAL_HEADER);
+                text.push('\n');
+            }
+            text.push_str(&trial_line(row));
+            text.push_str(&format!("   {}", bar(t + 1, *total)));
+            Some(text)
+        }
+        Event::TrialFinished {
+            trial: t,
             record,
             total,
+            row: None,
             ..
-        } => Some(format!("trial {t} → {record}  {}", bar(t + 1, *total))),
+        } => Some(format!(
+            "trial {t} done: {}  {}",
+            record_fields(record),
+            bar(t + 1, *total)
+        )),
+        Event::Progress { progress: p, .. } => {
+            let now = now_line(p.trial, p.freq_hz, p.threshold.as_deref(), p.gamma_g)?;
+            if shown.now.as_deref() == Some(now.as_str()) {
+                return None;
+            }
+            shown.now = Some(now.clone());
+            Some(format!(
+                "now {now}  {}",
+                progress_line(p.trials_done, p.trials_total, p.mean_trial_s, p.eta_s)
+            ))
+        }
         Event::RunStarted {
             uid,
             attempt,
@@ -593,7 +792,10 @@ fn describe(ev: &Event, last_control: &mut std::time::Instant) -> Option<String>
                 .map(|r| format!(": {r}"))
                 .unwrap_or_default()
         )),
-        Event::Safety { kind, reason, .. } => Some(format!("SAFETY {kind}: {reason}")),
+        Event::Safety { kind, reason, .. } => Some(format!(
+            "SAFETY {} {kind}: {reason}",
+            clock(crate::service::types::unix_now_s())
+        )),
         Event::Paused { after_trials, .. } => Some(format!("paused after {after_trials} trials")),
         Event::Resumed { .. } => Some("resumed".into()),
         Event::Lagged { missed } => Some(format!("(fell behind: {missed} events missed)")),
@@ -611,7 +813,7 @@ fn watch(a: WatchArgs) -> anyhow::Result<()> {
         c.set_read_timeout(Some(Duration::from_millis(200)))?;
     }
     let mut n = 0u64;
-    let mut last_control = std::time::Instant::now() - Duration::from_secs(1);
+    let mut shown = Shown::default();
     loop {
         if deadline.is_some_and(|d| std::time::Instant::now() > d) {
             return Ok(());
@@ -637,7 +839,7 @@ fn watch(a: WatchArgs) -> anyhow::Result<()> {
         let ev: Option<Event> = serde_json::from_value(line.clone()).ok();
         if a.conn.json {
             println!("{line}");
-        } else if let Some(text) = ev.as_ref().and_then(|e| describe(e, &mut last_control)) {
+        } else if let Some(text) = ev.as_ref().and_then(|e| describe(e, &mut shown)) {
             println!("{text}");
         }
         let _ = std::io::stdout().flush();

@@ -145,25 +145,13 @@ impl ScanObserver for CliObserver {
     }
 }
 
+/// The trials a `--journal` file holds (none if it does not exist yet), read as the daemon
+/// reads a run's trial journal (the same format).
 fn read_journal(path: &Path) -> anyhow::Result<Vec<TrialRecord>> {
-    let text = match std::fs::read_to_string(path) {
-        Ok(t) => t,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
-        Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
-    };
-    let mut out = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        if line.trim().is_empty() {
-            continue;
-        }
-        match serde_json::from_str(line) {
-            Ok(t) => out.push(t),
-            // A torn last line (a crash mid-write) is dropped; anything else is an error.
-            Err(_) if i + 1 == text.lines().count() => break,
-            Err(e) => anyhow::bail!("{}:{}: bad trial record: {e}", path.display(), i + 1),
-        }
+    if !path.exists() {
+        return Ok(Vec::new());
     }
-    Ok(out)
+    Ok(crate::service::trials_file::read(path)?)
 }
 
 struct Synthetic;

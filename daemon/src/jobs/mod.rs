@@ -1,5 +1,6 @@
 //! The jobs the daemon runs, one module each: [`hold`] (hold Γ set points), [`steps`] (a step
-//! list on the instrument rig), [`scan`] (a hysteresis scan file), [`script`] (a protocol
+//! list on the instrument rig), [`scan`] (a hysteresis scan file; [`scan_progress`] how far it
+//! is), [`script`] (a protocol
 //! script, `.rhai`); [`slurm`] runs a scan's trials as Slurm jobs (`shaker scan --executor
 //! slurm`). [`parse`] tells them apart by the file's type; [`catalog`] hands the
 //! parser to the service, which sees jobs only as [`Job`]s.
@@ -7,6 +8,7 @@
 pub mod errors;
 pub mod hold;
 pub mod scan;
+pub mod scan_progress;
 pub mod script;
 pub mod slurm;
 pub mod steps;

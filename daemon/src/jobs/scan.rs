@@ -2,7 +2,9 @@
 //! backend ([`crate::rig::sim::backend`]) or on the instruments ([`crate::rig::serial`], with the
 //! camera of `[backend.camera]`: the same scan file, its trials decided by the phase detector on
 //! the camera's frames). The scan's observer journals every finished trial before the scan moves
-//! on and implements the safe point: pauses land there, aborts stop there.
+//! on, publishes where the scan stands (frequency, threshold, Γ, trials done of those expected,
+//! ETA from the trials' times: [`super::scan_progress`]) and implements the safe point: pauses
+//! land there, aborts stop there. An aborted scan resumes from its trial journal.
 
 use std::sync::Mutex;
 
@@ -11,11 +13,12 @@ use shaker_protocols::file::parse_scan;
 use shaker_protocols::rig::RigError;
 use shaker_protocols::scan::{
     RigFactory, SafePoint, ScanError, ScanEvent, ScanJson, ScanObserver, ScanOptions, ScanPlan,
-    TrialRecord, run_scan,
+    TrialKind, TrialRecord, run_scan,
 };
-use shaker_protocols::steps::{Limits, Observable};
+use shaker_protocols::steps::{Limits, Observable, Step};
 
 use super::errors::rig_job_error;
+use super::scan_progress::{ExpectedTrials, kind_name};
 use crate::rig::limits::daemon_limits;
 use crate::rig::serial::{SerialRig, loop_settings, serial_shaker};
 use crate::rig::sim::backend::{BackendRig, SimRigs};
@@ -26,6 +29,7 @@ use crate::service::run_ctx::{JobError, RunCtx};
 use crate::service::serial_config::SerialBackendConfig;
 use crate::service::sink::RecItem;
 use crate::service::sink::Sink;
+use crate::service::types::{Progress, TrialRow};
 
 /// A parsed scan file.
 #[derive(Debug, Clone, PartialEq)]
@@ -60,13 +64,27 @@ impl ScanProtocol {
             BackendConfig::Sim(_) => Factory::Sim(Box::new(SimRigs::new(ctx)?)),
         };
         let base = finished.len();
+        let mut expected = ExpectedTrials::new(&self.plan);
+        for t in &finished {
+            expected.trial_done(t);
+        }
+        let decided_by = match self.plan.observable {
+            Observable::GroundTruth => "truth",
+            _ => "camera",
+        };
         let observer = Observer {
-            ctx: Mutex::new(Progress {
+            ctx: Mutex::new(Tracker {
                 ctx,
                 next_trial: base,
                 failed: None,
+                expected,
+                now: Progress::default(),
+                decided_by,
             }),
         };
+        if let Ok(t) = observer.ctx.lock() {
+            t.publish();
+        }
         // One rig per frequency: the daemon's record is one continuous run per frequency.
         let options = ScanOptions {
             workers: 1,
@@ -175,14 +193,75 @@ impl SerialRigs {
     }
 }
 
-struct Progress<'a> {
+struct Tracker<'a> {
     ctx: &'a mut RunCtx,
     next_trial: usize,
     failed: Option<JobError>,
+    expected: ExpectedTrials,
+    /// The running trial (frequency, threshold, Γ).
+    now: Progress,
+    decided_by: &'static str,
+}
+
+impl Tracker<'_> {
+    /// Publishes where the scan stands.
+    fn publish(&self) {
+        self.ctx.progress(Progress {
+            trials_done: self.expected.done(),
+            trials_total: Some(self.expected.total()),
+            mean_trial_s: self.expected.mean_trial_s(),
+            eta_s: self.expected.eta_s(),
+            ..self.now.clone()
+        });
+    }
+
+    /// A finished trial as a table row.
+    fn row(&self, trial: usize, t: &TrialRecord) -> TrialRow {
+        let ramp = matches!(t.kind, TrialKind::UpRamp | TrialKind::DownRamp);
+        let mut outcome = match (ramp, t.positive) {
+            (true, true) => "crossed",
+            (true, false) => "no event",
+            (false, true) => "positive",
+            (false, false) => "negative",
+        }
+        .to_string();
+        if t.early {
+            outcome.push_str(", early");
+        }
+        TrialRow {
+            trial,
+            freq_hz: Some(t.freq_hz),
+            threshold: Some(kind_name(t.kind).into()),
+            gamma_g: t.accel_g,
+            outcome,
+            decided_by: (!ramp).then(|| self.decided_by.into()),
+            truth_disagrees: t.truth_positive.is_some_and(|p| p != t.positive),
+            duration_s: t.wall_s,
+        }
+    }
+}
+
+/// Resumed trials must be this scan's: each a trial record of one of its frequencies.
+fn check_journaled(plan: &ScanPlan, finished: &[Value]) -> Result<(), String> {
+    for (i, v) in finished.iter().enumerate() {
+        let t: TrialRecord = serde_json::from_value(v.clone())
+            .map_err(|e| format!("trial {i}: not a scan's trial record: {e}"))?;
+        if !plan
+            .frequencies_hz
+            .iter()
+            .any(|&f| (f - t.freq_hz).abs() < 1e-9)
+        {
+            return Err(format!(
+                "trial {i}: {} Hz is not one of the scan's frequencies",
+                t.freq_hz
+            ));
+        }
+    }
+    Ok(())
 }
 
 struct Observer<'a> {
-    ctx: Mutex<Progress<'a>>,
+    ctx: Mutex<Tracker<'a>>,
 }
 
 impl ScanObserver for Observer<'_> {
@@ -205,17 +284,37 @@ impl ScanObserver for Observer<'_> {
                     p.failed.get_or_insert(e);
                 }
                 p.ctx.step(step.name(), Some(n));
+                if *step_index == 0 {
+                    p.now = Progress {
+                        freq_hz: Some(*freq_hz),
+                        threshold: Some(kind_name(*kind).into()),
+                        trial: Some(n),
+                        ..Progress::default()
+                    };
+                }
+                if let Step::SetAccel { accel_g, .. } = step {
+                    p.now.gamma_g = Some(*accel_g);
+                }
+                if *step_index == 0 || matches!(step, Step::SetAccel { .. }) {
+                    p.publish();
+                }
             }
             ScanEvent::TrialOutcome(rec) => {
                 let v = serde_json::to_value(rec).unwrap_or(Value::Null);
-                match p.ctx.trial_finished(n, v, None) {
+                p.expected.trial_done(rec);
+                let row = p.row(n, rec);
+                let total = Some(p.expected.total());
+                match p.ctx.trial_finished_as(n, v, total, Some(row)) {
                     Ok(()) => p.next_trial += 1,
                     Err(e) => {
                         p.failed.get_or_insert(e);
                     }
                 }
+                p.publish();
             }
             ScanEvent::FrequencyDone(fr) => {
+                p.expected.frequency_done(fr);
+                p.publish();
                 let v = serde_json::to_value(fr).unwrap_or(Value::Null);
                 p.ctx
                     .sink
@@ -246,6 +345,12 @@ impl Job for ScanProtocol {
     }
     fn check_limits(&self, safety: &SafetyConfig) -> Result<(), String> {
         self.check(safety.max_gamma_g)
+    }
+    fn resumable(&self) -> bool {
+        true
+    }
+    fn check_resume(&self, finished: &[Value]) -> Result<(), String> {
+        check_journaled(&self.plan, finished)
     }
     fn run(&self, ctx: &mut RunCtx) -> Result<Value, JobError> {
         self.run_scan(ctx)

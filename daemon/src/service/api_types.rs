@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use super::guard::InjectedFault;
-use super::types::{HistoryEntry, QueueItem};
+use super::types::{HistoryEntry, QueueItem, SafetyNote, TrialRow};
 
 /// Longest accepted request line, bytes (protocol files are sent inline; 1 MiB is plenty).
 pub const MAX_LINE: usize = 1 << 20;
@@ -28,6 +28,11 @@ pub struct NewItem {
     pub protocol_path: Option<String>,
     #[serde(default)]
     pub seed: Option<u64>,
+    /// Queue an aborted or failed run of the history again instead (its uid): the same protocol
+    /// and seed, from its trial journal, so its finished trials are not redone (scans only).
+    /// `protocol_text` is then ignored.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub resume: Option<String>,
 }
 
 /// One API request.
@@ -108,6 +113,9 @@ pub fn fail(msg: impl Into<String>) -> Value {
     .to_value()
 }
 
+/// Rows of [`Running::recent_trials`].
+pub const RECENT_TRIALS: usize = 20;
+
 /// The run currently on the control thread.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Running {
@@ -117,11 +125,35 @@ pub struct Running {
     pub recording: String,
     pub step: Option<String>,
     pub trial: Option<usize>,
+    /// Trials finished, over all attempts.
     pub trials_done: usize,
+    /// Trials expected in all (a scan: from its plan, its searches' caps and the searches
+    /// finished so far).
     pub trials_total: Option<usize>,
     pub pause_pending: bool,
     pub paused: bool,
     pub abort_pending: bool,
+    /// The run's trial journal (what `shaker submit --resume` continues from).
+    #[serde(default)]
+    pub journal: Option<String>,
+    /// The running trial's frequency, Hz (scans).
+    #[serde(default)]
+    pub freq_hz: Option<f64>,
+    /// The threshold the running trial searches: `a_l`, `a_c`, or a first-guess ramp.
+    #[serde(default)]
+    pub threshold: Option<String>,
+    /// Γ of the running trial, g.
+    #[serde(default)]
+    pub gamma_g: Option<f64>,
+    /// Mean wall-clock time of the finished trials (the trial journal's times), s.
+    #[serde(default)]
+    pub mean_trial_s: Option<f64>,
+    /// Time left at that pace for the trials expected, s.
+    #[serde(default)]
+    pub eta_s: Option<f64>,
+    /// The last [`RECENT_TRIALS`] finished trials, oldest first.
+    #[serde(default)]
+    pub recent_trials: Vec<TrialRow>,
 }
 
 /// What the queue manager is doing.
@@ -164,8 +196,13 @@ pub struct Status {
     pub t_s: Option<f64>,
     pub control_updates: u64,
     pub watchdog_trips: u64,
-    /// The last safety event, as published.
+    /// The last safety event of the current (or, between runs, the last) run, as published;
+    /// cleared when a run starts.
     pub last_safety: Option<Value>,
+    /// Every safety action of the current (or the last) run, as it happened; each run's are
+    /// kept in its history entry.
+    #[serde(default)]
+    pub safety_events: Vec<SafetyNote>,
     pub queue_counter: u64,
     pub history_counter: u64,
     pub status_counter: u64,
@@ -230,6 +267,16 @@ mod tests {
                     protocol_text: "[hold]".into(),
                     protocol_path: None,
                     seed: Some(3),
+                    resume: None,
+                },
+            },
+            Request::QueueItemAdd {
+                item: NewItem {
+                    name: None,
+                    protocol_text: String::new(),
+                    protocol_path: None,
+                    seed: None,
+                    resume: Some("a".into()),
                 },
             },
             Request::QueueItemRemove { uid: "a".into() },

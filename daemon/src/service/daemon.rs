@@ -87,6 +87,7 @@ async fn daemon_main(
             queue: replayed.queue,
             history: replayed.history,
             audit: replayed.audit,
+            ended: replayed.ended,
             ..State::default()
         }),
         journal,

@@ -4,9 +4,10 @@
 
 use std::sync::atomic::Ordering;
 
+use super::api_types::RECENT_TRIALS;
 use super::journal::Record;
 use super::shared::Shared;
-use super::types::{Event, HistoryEntry, Interruption, RunOutcome, unix_now_s};
+use super::types::{Event, HistoryEntry, Interruption, RunOutcome, SafetyNote, unix_now_s};
 
 impl Shared {
     /// Applies one event from the control thread to the state, then publishes it.
@@ -31,7 +32,11 @@ impl Shared {
                 s.status_counter += 1;
             }
             Event::TrialFinished {
-                uid, record, total, ..
+                uid,
+                record,
+                total,
+                row,
+                ..
             } => {
                 if let Some(q) = s.queue.iter_mut().find(|q| &q.uid == uid) {
                     q.finished_trials.push(record.clone());
@@ -39,6 +44,25 @@ impl Shared {
                 if let Some(r) = s.running.as_mut() {
                     r.trials_done += 1;
                     r.trials_total = *total;
+                    if let Some(row) = row {
+                        r.recent_trials.push(row.clone());
+                        let extra = r.recent_trials.len().saturating_sub(RECENT_TRIALS);
+                        r.recent_trials.drain(..extra);
+                    }
+                }
+                s.status_counter += 1;
+            }
+            Event::Progress { progress: p, .. } => {
+                if let Some(r) = s.running.as_mut() {
+                    r.freq_hz = p.freq_hz;
+                    r.threshold = p.threshold.clone();
+                    r.gamma_g = p.gamma_g;
+                    if p.trial.is_some() {
+                        r.trial = p.trial;
+                    }
+                    r.trials_total = p.trials_total.or(r.trials_total);
+                    r.mean_trial_s = p.mean_trial_s;
+                    r.eta_s = p.eta_s;
                 }
                 s.status_counter += 1;
             }
@@ -55,8 +79,21 @@ impl Shared {
                 }
                 s.status_counter += 1;
             }
-            Event::Safety { .. } => {
+            Event::Safety {
+                kind,
+                reason,
+                update,
+                estop,
+                ..
+            } => {
                 s.last_safety = serde_json::to_value(e).ok();
+                s.safety_events.push(SafetyNote {
+                    when_unix_s: unix_now_s(),
+                    kind: kind.clone(),
+                    reason: reason.clone(),
+                    update: *update,
+                    estop: estop.clone(),
+                });
                 s.status_counter += 1;
             }
             Event::RunEnded {
@@ -87,6 +124,8 @@ impl Shared {
                         .map(|r| r.recording.clone()),
                     results: results.clone(),
                     ended_unix_s: unix_now_s(),
+                    journal: s.running.as_ref().and_then(|r| r.journal.clone()),
+                    safety: s.safety_events.clone(),
                 };
                 if let Err(err) = self.journal(&Record::RunEnd {
                     entry: entry.clone(),
@@ -103,7 +142,12 @@ impl Shared {
                             });
                         }
                     }
-                    _ => s.queue.retain(|q| &q.uid != uid),
+                    _ => {
+                        if let Some(i) = s.queue.iter().position(|q| &q.uid == uid) {
+                            let item = s.queue.remove(i);
+                            s.ended.insert(uid.clone(), item);
+                        }
+                    }
                 }
                 // After anything but a clean finish the queue stops: nothing starts unattended
                 // after a fault.
@@ -118,9 +162,6 @@ impl Shared {
                 s.status_counter += 1;
             }
             Event::RunStarted { .. } => {
-                // A new run starts with a clean slate: the previous run's safety action is in
-                // its history entry and recording.
-                s.last_safety = None;
                 s.status_counter += 1;
             }
             Event::QueueChanged { .. } | Event::Lagged { .. } => {}

@@ -21,6 +21,16 @@ pub trait Job: std::fmt::Debug {
     fn total_trials(&self) -> Option<usize> {
         None
     }
+    /// Whether an aborted run of this job can resume from its trial journal (`shaker submit
+    /// --resume`): the job rebuilds its state from the finished trials alone.
+    fn resumable(&self) -> bool {
+        false
+    }
+    /// Checks the trials of the trial journal a resumed run would start from.
+    fn check_resume(&self, finished: &[Value]) -> Result<(), String> {
+        let _ = finished;
+        Ok(())
+    }
     /// Runs (or resumes, from `ctx.finished()`) the job; returns its results.
     fn run(&self, ctx: &mut RunCtx) -> Result<Value, JobError>;
 }

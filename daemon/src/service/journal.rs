@@ -87,6 +87,9 @@ pub struct Replayed {
     pub interrupted: Vec<String>,
     /// The audit trail's last [`super::types::AUDIT_KEPT`] entries.
     pub audit: Vec<AuditEntry>,
+    /// Items whose run ended and left the queue, by uid (`shaker submit --resume` queues them
+    /// again).
+    pub ended: std::collections::BTreeMap<String, QueueItem>,
 }
 
 impl Journal {
@@ -170,7 +173,11 @@ pub fn replay_records(records: Vec<Record>) -> Replayed {
     let mut running: Vec<(String, u32, String, usize)> = Vec::new();
     for rec in records {
         match rec {
-            Record::QueueAdd { item } => out.queue.push(item),
+            Record::QueueAdd { item } => {
+                // A resumed run (`shaker submit --resume`) is queued again under its uid.
+                out.ended.remove(&item.uid);
+                out.queue.push(item);
+            }
             Record::QueueRemove { uid } => out.queue.retain(|q| q.uid != uid),
             Record::QueueMove { uid, pos } => {
                 if let Some(i) = out.queue.iter().position(|q| q.uid == uid) {
@@ -222,8 +229,9 @@ pub fn replay_records(records: Vec<Record>) -> Replayed {
                             reason: entry.reason.clone().unwrap_or_default(),
                         });
                     }
-                } else {
-                    out.queue.retain(|q| q.uid != entry.uid);
+                } else if let Some(i) = out.queue.iter().position(|q| q.uid == entry.uid) {
+                    let item = out.queue.remove(i);
+                    out.ended.insert(entry.uid.clone(), item);
                 }
                 out.history.push(entry);
             }
@@ -253,9 +261,15 @@ pub fn replay_records(records: Vec<Record>) -> Replayed {
                 outcome: RunOutcome::Interrupted,
                 reason: Some(reason),
                 trials: q.finished_trials.len(),
+                journal: std::path::Path::new(&recording).parent().map(|runs| {
+                    super::trials_file::path_for(runs, &uid)
+                        .to_string_lossy()
+                        .into_owned()
+                }),
                 recording: Some(recording),
                 results: Value::Null,
                 ended_unix_s: unix_now_s(),
+                safety: vec![],
             });
             out.interrupted.push(uid);
         }
@@ -365,6 +379,8 @@ mod tests {
             recording: None,
             results: Value::Null,
             ended_unix_s: 0.0,
+            journal: None,
+            safety: vec![],
         };
         let r = replay_records(vec![
             Record::QueueAdd { item: item("a") },
@@ -373,6 +389,7 @@ mod tests {
             },
         ]);
         assert!(r.queue.is_empty());
+        assert!(r.ended.contains_key("a"), "kept for a resume");
         entry.outcome = RunOutcome::Interrupted;
         let r = replay_records(vec![
             Record::QueueAdd { item: item("a") },

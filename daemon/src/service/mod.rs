@@ -6,7 +6,8 @@
 //! control thread hands out (events, records) goes through non-blocking channels, so neither a
 //! hammered API nor a busy recorder can delay a control update. The recorder ([`recorder`]) and
 //! the watchdog ([`watchdog`]) have their own threads. State that must survive a crash is written
-//! to the journal ([`journal`]) before it is acted on.
+//! to the journal ([`journal`]) before it is acted on; each run's finished trials also go to its
+//! trial journal ([`trials_file`]), from which an aborted scan resumes.
 //!
 //! Files: [`daemon`] starts the service and shuts it down, [`sockets`] and [`data_dir`] are what
 //! it holds on the file system, [`shared`] is the state every task shares and the answer to each
@@ -37,5 +38,6 @@ pub mod serial_config;
 pub mod shared;
 pub mod sink;
 pub mod sockets;
+pub mod trials_file;
 pub mod types;
 pub mod watchdog;

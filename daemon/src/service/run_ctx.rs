@@ -3,6 +3,9 @@
 //! instruments wrapped by the guard ([`GuardMaker`]), the safe point between trials, and
 //! `trial_started` / `trial_finished`, which journal each trial (fsync) before the job moves
 //! on, so a restarted daemon hands the finished trials back and the job redoes none of them.
+//! Each finished trial also goes to the run's trial journal ([`super::trials_file`]), which the
+//! history names and `shaker submit --resume` continues from; [`RunCtx::progress`] publishes
+//! where the run stands (status and watch show it).
 
 use std::sync::{Arc, Mutex};
 
@@ -14,7 +17,8 @@ use super::guard::{GuardLimits, GuardedShaker, Pacing, RunFlags, Stop, Target};
 use super::journal::{Journal, Record};
 use super::safe_point::SafePoint;
 use super::sink::{RecItem, Sink};
-use super::types::Event;
+use super::trials_file::TrialsFile;
+use super::types::{Event, Progress, TrialRow};
 use super::watchdog::Heartbeat;
 
 /// Why a job did not complete.
@@ -40,6 +44,7 @@ pub struct RunCtx {
     pub target: Arc<Target>,
     last_stop: Arc<Mutex<Option<Stop>>>,
     finished: Vec<Value>,
+    trials_file: Option<TrialsFile>,
 }
 
 impl RunCtx {
@@ -67,7 +72,22 @@ impl RunCtx {
             target: Arc::new(Target::default()),
             last_stop: Arc::new(Mutex::new(None)),
             finished,
+            trials_file: None,
         }
+    }
+
+    /// Appends each finished trial to `file` too (the run's trial journal).
+    pub fn with_trials_file(mut self, file: TrialsFile) -> Self {
+        self.trials_file = Some(file);
+        self
+    }
+
+    /// Publishes where the run stands (status and `shaker watch` show it; not recorded).
+    pub fn progress(&self, progress: Progress) {
+        self.sink.publish(Event::Progress {
+            uid: self.uid.clone(),
+            progress,
+        });
     }
 
     /// Trials finished so far (earlier attempts first), in order.
@@ -143,6 +163,20 @@ impl RunCtx {
         record: Value,
         total: Option<usize>,
     ) -> Result<(), JobError> {
+        self.trial_finished_as(trial, record, total, None)
+    }
+
+    /// [`RunCtx::trial_finished`], with the trial as a table row for people.
+    pub fn trial_finished_as(
+        &mut self,
+        trial: usize,
+        record: Value,
+        total: Option<usize>,
+        row: Option<TrialRow>,
+    ) -> Result<(), JobError> {
+        if let Some(f) = self.trials_file.as_mut() {
+            f.append(&record).map_err(JobError::Failed)?;
+        }
         self.journal(&Record::Trial {
             uid: self.uid.clone(),
             trial,
@@ -158,6 +192,7 @@ impl RunCtx {
             trial,
             record,
             total,
+            row,
         });
         Ok(())
     }

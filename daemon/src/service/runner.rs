@@ -19,6 +19,7 @@ use super::job::JobCatalog;
 use super::journal::Journal;
 use super::run_ctx::{JobError, RunCtx};
 use super::sink::{RecItem, RecMsg, Sink};
+use super::trials_file::TrialsFile;
 use super::types::{Event, QueueItem, RunOutcome};
 use super::watchdog::Heartbeat;
 
@@ -35,6 +36,8 @@ pub struct RunOrder {
     pub item: QueueItem,
     pub attempt: u32,
     pub recording: PathBuf,
+    /// The run's trial journal ([`super::trials_file`]).
+    pub trials_file: PathBuf,
     /// The recordings of the item's earlier attempts (the time base continues after them).
     pub previous_recordings: Vec<PathBuf>,
     pub provenance: BTreeMap<String, String>,
@@ -65,11 +68,8 @@ pub fn run(rx: std::sync::mpsc::Receiver<RunnerCmd>, ctx: RunnerCtx) {
     }
 }
 
-fn run_one(ctx: &RunnerCtx, order: RunOrder) {
-    let uid = order.item.uid.clone();
-    let sink = Sink::new(uid.clone(), ctx.hub.clone(), ctx.rec.clone());
-    // No run without its recording: the file is created (and its header written) before
-    // anything moves; if that fails the run ends here with the drive never on.
+/// Creates the attempt's recording (its header written), or says why it could not.
+fn open_recording(ctx: &RunnerCtx, order: &RunOrder) -> Result<(), String> {
     let (open_tx, open_rx) = std::sync::mpsc::channel();
     let _ = ctx.rec.send(RecMsg::Open {
         path: order.recording.clone(),
@@ -77,33 +77,46 @@ fn run_one(ctx: &RunnerCtx, order: RunOrder) {
         previous: order.previous_recordings.clone(),
         done: open_tx,
     });
-    let opened = match open_rx.recv_timeout(OPEN_WAIT) {
+    match open_rx.recv_timeout(OPEN_WAIT) {
         Ok(r) => r,
         Err(_) => Err(format!(
             "recording {}: the recorder did not answer within {OPEN_WAIT:?}",
             order.recording.display()
         )),
-    };
-    if let Err(e) = opened {
-        let reason = format!("{e}; the run did not start (drive stayed 0)");
-        sink.publish(Event::Safety {
-            uid: Some(uid.clone()),
-            kind: "recording_failed".into(),
-            reason: reason.clone(),
-            update: None,
-            estop: None,
-        });
-        let _ = ctx.hub.send(Event::RunEnded {
-            uid,
-            attempt: order.attempt,
-            outcome: RunOutcome::Failed,
-            reason: Some(reason),
-            trials: order.item.finished_trials.len(),
-            results: Value::Null,
-            recorded: false,
-        });
-        return;
     }
+}
+
+fn run_one(ctx: &RunnerCtx, order: RunOrder) {
+    let uid = order.item.uid.clone();
+    let sink = Sink::new(uid.clone(), ctx.hub.clone(), ctx.rec.clone());
+    // No run without its trial journal and its recording: both files are created (the
+    // recording's header written) before anything moves; if that fails the run ends here with
+    // the drive never on.
+    let started = TrialsFile::start(&order.trials_file, &order.item.finished_trials)
+        .and_then(|t| open_recording(ctx, &order).map(|()| t));
+    let trials = match started {
+        Ok(t) => t,
+        Err(e) => {
+            let reason = format!("{e}; the run did not start (drive stayed 0)");
+            sink.publish(Event::Safety {
+                uid: Some(uid.clone()),
+                kind: "recording_failed".into(),
+                reason: reason.clone(),
+                update: None,
+                estop: None,
+            });
+            let _ = ctx.hub.send(Event::RunEnded {
+                uid,
+                attempt: order.attempt,
+                outcome: RunOutcome::Failed,
+                reason: Some(reason),
+                trials: order.item.finished_trials.len(),
+                results: Value::Null,
+                recorded: false,
+            });
+            return;
+        }
+    };
     sink.event(Event::RunStarted {
         uid: uid.clone(),
         attempt: order.attempt,
@@ -120,7 +133,8 @@ fn run_one(ctx: &RunnerCtx, order: RunOrder) {
         ctx.heartbeat.clone(),
         ctx.journal.clone(),
         order.item.finished_trials.clone(),
-    );
+    )
+    .with_trials_file(trials);
     let result = match (ctx.catalog.parse)(
         &order.item.protocol_text,
         order.item.protocol_path.as_deref(),

@@ -3,6 +3,7 @@
 //! answer to each API request. Editing and starting the queue is [`super::queue`]'s, applying
 //! the control thread's events [`super::hub`]'s.
 
+use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 
@@ -21,7 +22,7 @@ use super::journal::{Journal, Record};
 use super::runner::RunnerCmd;
 use super::sink::RecMsg;
 use super::types::AuditEntry;
-use super::types::{ControlUpdate, Event, HistoryEntry, QueueItem, unix_now_s};
+use super::types::{ControlUpdate, Event, HistoryEntry, QueueItem, SafetyNote, unix_now_s};
 use super::watchdog::Heartbeat;
 
 /// Queue, history and live status.
@@ -37,7 +38,13 @@ pub struct State {
     pub queue_counter: u64,
     pub history_counter: u64,
     pub status_counter: u64,
+    /// The last safety event of the current (or the last) run; cleared when a run starts.
     pub last_safety: Option<Value>,
+    /// The safety actions of the current (or the last) run, as they happened.
+    pub safety_events: Vec<SafetyNote>,
+    /// Items whose run ended and left the queue (aborted, failed, completed), by uid: what
+    /// `shaker submit --resume` queues again.
+    pub ended: BTreeMap<String, QueueItem>,
     pub shutting_down: bool,
     /// The audit trail's last [`super::types::AUDIT_KEPT`] entries.
     pub audit: Vec<AuditEntry>,
@@ -266,6 +273,7 @@ impl Shared {
             control_updates: self.control_updates.load(Ordering::Relaxed),
             watchdog_trips: self.heartbeat.trips(),
             last_safety: s.last_safety.clone(),
+            safety_events: s.safety_events.clone(),
             queue_counter: s.queue_counter,
             history_counter: s.history_counter,
             status_counter: s.status_counter,
@@ -428,6 +436,9 @@ impl Shared {
 /// What a request is about, for the audit.
 fn request_detail(req: &Request) -> Option<String> {
     match req {
+        Request::QueueItemAdd { item } if item.resume.is_some() => {
+            item.resume.as_ref().map(|uid| format!("resume {uid}"))
+        }
         Request::QueueItemAdd { item } => Some(
             item.name
                 .clone()

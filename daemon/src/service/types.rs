@@ -65,6 +65,72 @@ pub struct HistoryEntry {
     pub recording: Option<String>,
     pub results: Value,
     pub ended_unix_s: f64,
+    /// The run's trial journal: its finished trials over all attempts, one JSON line each (for a
+    /// scan, the format of `shaker scan --journal`); `shaker submit --resume UID` continues
+    /// from it.
+    #[serde(default)]
+    pub journal: Option<String>,
+    /// The safety actions of this attempt (e-stop, abort, watchdog, interlock), as they happened.
+    #[serde(default)]
+    pub safety: Vec<SafetyNote>,
+}
+
+/// A safety action as it happened: when, what and why.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct SafetyNote {
+    /// Wall time the service saw it, seconds since the Unix epoch.
+    pub when_unix_s: f64,
+    pub kind: String,
+    pub reason: String,
+    /// The control update at which the action was taken.
+    #[serde(default)]
+    pub update: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub estop: Option<EstopRecord>,
+}
+
+/// One finished trial as a row of the table `shaker status` and `shaker watch` print.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct TrialRow {
+    /// The trial's index in the run (over all attempts).
+    pub trial: usize,
+    pub freq_hz: Option<f64>,
+    /// What the trial measures: `a_l`, `a_c`, `up-ramp`, `down-ramp`.
+    pub threshold: Option<String>,
+    /// Γ of the trial (for a ramp: where the watched event came, if it came), g.
+    pub gamma_g: Option<f64>,
+    /// `positive` or `negative` (a ramp: `crossed` or `no event`); `, early` when decided
+    /// before the end of its window.
+    pub outcome: String,
+    /// Who decided it: `camera` (the phase detector) or `truth` (the simulator's ground truth).
+    pub decided_by: Option<String>,
+    /// Whether the ground truth disagreed with the camera's decision (simulator only).
+    #[serde(default)]
+    pub truth_disagrees: bool,
+    /// Wall-clock time the trial took, s.
+    pub duration_s: Option<f64>,
+}
+
+/// Where a run stands: what runs now, trials done of the expected total and the time left.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct Progress {
+    /// The frequency of the running trial, Hz.
+    pub freq_hz: Option<f64>,
+    /// The threshold it searches: `a_l`, `a_c` (or a first-guess ramp).
+    pub threshold: Option<String>,
+    /// Γ of the running trial, g (none for a ramp, or before it is set).
+    pub gamma_g: Option<f64>,
+    /// The running trial's index in the run.
+    pub trial: Option<usize>,
+    /// Trials finished, over all attempts.
+    pub trials_done: usize,
+    /// Trials expected in all (finished searches as they ended, the others from the plan and
+    /// the searches' caps).
+    pub trials_total: Option<usize>,
+    /// Mean wall-clock time of the finished trials (from the trial journal), s.
+    pub mean_trial_s: Option<f64>,
+    /// Time left at that pace, s.
+    pub eta_s: Option<f64>,
 }
 
 /// One control update as seen by the service (not the loop's internals).
@@ -120,6 +186,15 @@ pub enum Event {
         trial: usize,
         record: Value,
         total: Option<usize>,
+        /// The trial as a table row (jobs that know how to show their trials).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        row: Option<TrialRow>,
+    },
+    /// Where the run stands (published, not recorded: the trials are).
+    Progress {
+        uid: String,
+        #[serde(flatten)]
+        progress: Progress,
     },
     Paused {
         uid: String,
