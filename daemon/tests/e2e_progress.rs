@@ -207,6 +207,10 @@ fn status_and_watch_follow_a_scan_and_an_aborted_scan_resumes_from_its_journal()
     assert_eq!(st["run"]["attempt"], 2, "{st}");
     // The ETA is there from the start: the journal's trial times.
     assert!(st["run"]["eta_s"].as_f64().is_some_and(|e| e > 0.0), "{st}");
+    // The table starts with the journal's trials.
+    let rows = st["run"]["recent_trials"].as_array().unwrap();
+    assert!(rows.len() >= done, "{st}");
+    assert_eq!(rows[0]["trial"], 0, "{st}");
     let text = stdout(&cli(&d, &["status"]));
     assert!(!text.contains("abort"), "{text}");
 
@@ -231,6 +235,10 @@ fn status_and_watch_follow_a_scan_and_an_aborted_scan_resumes_from_its_journal()
     assert!(
         text.contains("decided by"),
         "watch prints the trial table:\n{text}"
+    );
+    assert!(
+        text.contains(&format!("{done} trials of earlier attempts:")),
+        "{text}"
     );
     assert!(text.contains("now trial") && text.contains("ETA"), "{text}");
     assert!(text.contains("completed after"), "{text}");

@@ -759,15 +759,26 @@ fn describe(ev: &Event, shown: &mut Shown) -> Option<String> {
             bar(t + 1, *total)
         )),
         Event::Progress { progress: p, .. } => {
-            let now = now_line(p.trial, p.freq_hz, p.threshold.as_deref(), p.gamma_g)?;
-            if shown.now.as_deref() == Some(now.as_str()) {
-                return None;
+            let mut text = Vec::new();
+            if !p.resumed_rows.is_empty() {
+                text.push(format!(
+                    "{} trials of earlier attempts:",
+                    p.resumed_rows.len()
+                ));
+                text.push(TRIAL_HEADER.to_string());
+                text.extend(p.resumed_rows.iter().map(trial_line));
+                shown.header = false;
             }
-            shown.now = Some(now.clone());
-            Some(format!(
-                "now {now}  {}",
-                progress_line(p.trials_done, p.trials_total, p.mean_trial_s, p.eta_s)
-            ))
+            if let Some(now) = now_line(p.trial, p.freq_hz, p.threshold.as_deref(), p.gamma_g)
+                && shown.now.as_deref() != Some(now.as_str())
+            {
+                shown.now = Some(now.clone());
+                text.push(format!(
+                    "now {now}  {}",
+                    progress_line(p.trials_done, p.trials_total, p.mean_trial_s, p.eta_s)
+                ));
+            }
+            (!text.is_empty()).then(|| text.join("\n"))
         }
         Event::RunStarted {
             uid,

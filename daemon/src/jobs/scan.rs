@@ -83,7 +83,12 @@ impl ScanProtocol {
             }),
         };
         if let Ok(t) = observer.ctx.lock() {
-            t.publish();
+            let rows = finished
+                .iter()
+                .enumerate()
+                .map(|(i, r)| t.row(i, r))
+                .collect();
+            t.publish_with(rows);
         }
         // One rig per frequency: the daemon's record is one continuous run per frequency.
         let options = ScanOptions {
@@ -206,11 +211,17 @@ struct Tracker<'a> {
 impl Tracker<'_> {
     /// Publishes where the scan stands.
     fn publish(&self) {
+        self.publish_with(Vec::new());
+    }
+
+    /// [`Tracker::publish`], with the trials of earlier attempts as rows.
+    fn publish_with(&self, resumed_rows: Vec<TrialRow>) {
         self.ctx.progress(Progress {
             trials_done: self.expected.done(),
             trials_total: Some(self.expected.total()),
             mean_trial_s: self.expected.mean_trial_s(),
             eta_s: self.expected.eta_s(),
+            resumed_rows,
             ..self.now.clone()
         });
     }

@@ -63,6 +63,10 @@ impl Shared {
                     r.trials_total = p.trials_total.or(r.trials_total);
                     r.mean_trial_s = p.mean_trial_s;
                     r.eta_s = p.eta_s;
+                    if !p.resumed_rows.is_empty() {
+                        let from = p.resumed_rows.len().saturating_sub(RECENT_TRIALS);
+                        r.recent_trials = p.resumed_rows[from..].to_vec();
+                    }
                 }
                 s.status_counter += 1;
             }

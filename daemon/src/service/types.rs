@@ -131,6 +131,9 @@ pub struct Progress {
     pub mean_trial_s: Option<f64>,
     /// Time left at that pace, s.
     pub eta_s: Option<f64>,
+    /// The trials of earlier attempts as table rows (sent once, when a resumed run starts).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub resumed_rows: Vec<TrialRow>,
 }
 
 /// One control update as seen by the service (not the loop's internals).
