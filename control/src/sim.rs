@@ -20,8 +20,8 @@ pub struct SimControlSpec {
 }
 
 impl SimControlSpec {
-    /// The issue's defaults: simulated shaker defaults (0.01 g RMS noise at 10 kS/s), loop
-    /// defaults, holding `accel_g` at `freq_hz` for `duration_s`.
+    /// The defaults `shaker sim control` runs with: simulated shaker defaults (0.01 g RMS noise
+    /// at 10 kS/s), loop defaults, holding `accel_g` at `freq_hz` for `duration_s`.
     pub fn new(freq_hz: f64, accel_g: f64, duration_s: f64, seed: u64) -> Self {
         Self {
             control: ControlConfig::new(freq_hz, accel_g),
@@ -57,7 +57,7 @@ pub struct SimControlReport {
     pub updates: u64,
     /// Wall-clock time of the simulation, s.
     pub wall_time_s: f64,
-    // --- more than the issue asks:
+    // --- the run's settings and final state:
     pub freq_hz: f64,
     pub target_g: f64,
     pub simulated_s: f64,
@@ -174,8 +174,8 @@ pub struct TruthMetrics {
     pub step_overshoot_pct: Option<f64>,
 }
 
-/// The issue's definitions applied to per-cycle true amplitudes. Errors are relative to the
-/// target, in %.
+/// Settle time, overshoot and rms error of the per-cycle true amplitudes. Errors are relative to
+/// the target, in %.
 pub fn metrics(truth: &[TruthSample], target_g: f64, step: Option<GainStep>) -> TruthMetrics {
     let mut m = TruthMetrics::default();
     if truth.is_empty() || target_g <= 0.0 {

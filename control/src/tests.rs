@@ -1,6 +1,6 @@
-//! The "Must show" figures and the loop's safety behaviour, each run in virtual time on
-//! the simulated shaker (a few simulated seconds each, so the whole set takes well under a
-//! second of CPU in the test profile).
+//! The loop's figures (settle time, overshoot, rms error) and its safety behaviour, each run in
+//! virtual time on the simulated shaker (a few simulated seconds each, so the whole set takes
+//! well under a second of CPU in the test profile).
 
 use super::sim::{SimControlSpec, run_sim_control};
 use super::*;

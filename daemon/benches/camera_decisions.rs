@@ -23,6 +23,9 @@ use shaker_protocols::executor::execute;
 use shaker_protocols::scan::{RigFactory, ScanPlan, load_scan};
 use shaker_protocols::steps::{Limits, Observable};
 
+mod common;
+use common::env_or;
+
 fn thread_cpu_s() -> f64 {
     let mut ts = libc::timespec {
         tv_sec: 0,
@@ -32,10 +35,6 @@ fn thread_cpu_s() -> f64 {
     let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
     assert_eq!(rc, 0, "clock_gettime(CLOCK_THREAD_CPUTIME_ID) failed");
     ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
-}
-
-fn env_or(key: &str, default: &str) -> String {
-    std::env::var(key).unwrap_or_else(|_| default.to_string())
 }
 
 fn list(spec: &str) -> Vec<f64> {

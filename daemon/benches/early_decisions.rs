@@ -50,6 +50,9 @@ use shaker_protocols::rig::Rig;
 use shaker_protocols::scan::{RigFactory, ScanPlan, load_scan};
 use shaker_protocols::steps::{FrontWon, Limits, Observable, Step};
 
+mod common;
+use common::{env_num, env_or, grid, read_lines};
+
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct Line {
     kind: String,
@@ -71,36 +74,6 @@ struct Line {
     positive: bool,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     error: Option<String>,
-}
-
-fn env_or(key: &str, default: &str) -> String {
-    std::env::var(key).unwrap_or_else(|_| default.to_string())
-}
-
-fn env_num<T: std::str::FromStr>(key: &str, default: T) -> T {
-    std::env::var(key)
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
-}
-
-fn grid(spec: &str) -> Vec<f64> {
-    let p: Vec<f64> = spec.split(':').filter_map(|s| s.parse().ok()).collect();
-    if p.len() != 3 || p[2] <= 0.0 || p[1] < p[0] {
-        return Vec::new();
-    }
-    let n = ((p[1] - p[0]) / p[2] + 1e-9).floor() as usize;
-    (0..=n)
-        .map(|i| ((p[0] + i as f64 * p[2]) * 1e4).round() / 1e4)
-        .collect()
-}
-
-fn read_lines(path: &Path) -> Vec<Line> {
-    std::fs::read_to_string(path)
-        .unwrap_or_default()
-        .lines()
-        .filter_map(|l| serde_json::from_str(l).ok())
-        .collect()
 }
 
 /// What the definitions need from the plan.
@@ -212,7 +185,7 @@ fn run_trials(file: &Path, freq_hz: f64, out: &Path) -> Result<(), String> {
     let workers: usize = env_num("EARLY_WORKERS", 1).max(1);
     let seed0: u64 = env_num("EARLY_SEED", 200);
     let key = |kind: &str, rig: usize, a: f64| (kind.to_string(), rig, (a * 1e4).round() as i64);
-    let done: HashSet<_> = read_lines(out)
+    let done: HashSet<_> = read_lines::<Line>(out)
         .iter()
         .filter(|l| l.error.is_none())
         .map(|l| key(&l.kind, l.rig, l.accel_g))
@@ -572,7 +545,7 @@ fn summary(out: &Path, d: &Definitions) {
         .ok()
         .map(|dir| import_sim_layer(Path::new(&dir), &env_or("EARLY_IMPORT_KIND", "a_l"), d));
     let from_file = imported.is_none();
-    let raw = imported.unwrap_or_else(|| read_lines(out));
+    let raw = imported.unwrap_or_else(|| read_lines::<Line>(out));
     let lines: Vec<Line> = raw
         .iter()
         .filter(|l| l.error.is_none() && !l.samples.is_empty())

@@ -41,6 +41,9 @@ use shaker_protocols::search::{
 };
 use shaker_protocols::steps::Limits;
 
+mod common;
+use common::{env_num, env_or, grid, read_lines};
+
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct Line {
     kind: String,
@@ -58,36 +61,6 @@ struct Line {
     wall_s: f64,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     error: Option<String>,
-}
-
-fn env_or(key: &str, default: &str) -> String {
-    std::env::var(key).unwrap_or_else(|_| default.to_string())
-}
-
-fn env_num<T: std::str::FromStr>(key: &str, default: T) -> T {
-    std::env::var(key)
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
-}
-
-fn grid(spec: &str) -> Vec<f64> {
-    let p: Vec<f64> = spec.split(':').filter_map(|s| s.parse().ok()).collect();
-    if p.len() != 3 || p[2] <= 0.0 || p[1] < p[0] {
-        return Vec::new();
-    }
-    let n = ((p[1] - p[0]) / p[2] + 1e-9).floor() as usize;
-    (0..=n)
-        .map(|i| ((p[0] + i as f64 * p[2]) * 1e4).round() / 1e4)
-        .collect()
-}
-
-fn read_lines(path: &Path) -> Vec<Line> {
-    std::fs::read_to_string(path)
-        .unwrap_or_default()
-        .lines()
-        .filter_map(|l| serde_json::from_str(l).ok())
-        .collect()
 }
 
 fn key(kind: &str, rig: usize, rep: usize, a: f64) -> (String, usize, usize, i64) {
@@ -112,7 +85,7 @@ fn run_trials(
     let repeats: usize = env_num("REF_REPEATS", 1);
     let workers: usize = env_num("REF_WORKERS", 1).max(1);
     let seed0: u64 = env_num("REF_SEED", 100);
-    let done: HashSet<_> = read_lines(out)
+    let done: HashSet<_> = read_lines::<Line>(out)
         .iter()
         .filter(|l| l.error.is_none())
         .map(|l| key(&l.kind, l.rig, l.rep, l.accel_g))
@@ -479,7 +452,7 @@ fn main() {
         }
         eprintln!("trials done in {:.0} s wall", t.elapsed().as_secs_f64());
     }
-    let lines: Vec<Line> = read_lines(&out)
+    let lines: Vec<Line> = read_lines::<Line>(&out)
         .into_iter()
         .filter(|l| l.freq_hz == freq_hz)
         .collect();

@@ -6,10 +6,10 @@
 //! is u' = −α u: the approach speed is reversed and scaled by α. The two forms are equal in exact
 //! arithmetic but round differently, and each integrator keeps the form it holds its state in —
 //! the fixed-step and brute-force reference beads lab-frame velocities ([`rebound_velocity`]),
-//! the exact bead and the layer plate-frame speeds ([`rebound_relative`]) — so that a seed gives
-//! the same bits as before the law had one owner. On a locally tilted surface (the layer's
-//! roughness) the normal part of the relative velocity follows the law and the tangential part
-//! is scaled by the tangential restitution ([`tilted_rebound`]).
+//! the exact bead and the layer plate-frame speeds ([`rebound_relative`]) — so that no
+//! integrator converts its state to apply the law (the conversion would round). On a locally
+//! tilted surface (the layer's roughness) the normal part of the relative velocity follows the
+//! law and the tangential part is scaled by the tangential restitution ([`tilted_rebound`]).
 //!
 //! **Chatter.** After an impact with outgoing plate-frame speed u, the bead feels the effective
 //! gravity G(t) = g + a_p(t) in the plate frame, |G'| ≤ J (the plate's jerk bound). On a window

@@ -10,8 +10,8 @@ use aravis::{AcquisitionMode, Auto, Buffer, BufferStatus, PixelFormat, Stream};
 use super::clock::FrameClock;
 use super::config::{GenicamConfig, GenicamConfigError, check_scale};
 use super::error::GenicamError;
+use super::frame::{CameraInfo, GrabbedFrame};
 use super::lighting::{Brightness, check_lighting};
-use super::{CameraInfo, GrabbedFrame};
 use crate::camera::{Camera, Frame};
 
 /// One open connection: the camera, its stream, and whether the camera still answers (a dead

@@ -5,12 +5,13 @@
 //! [`GenicamCamera`], needs the cargo feature `genicam` (and the system library); without it the
 //! same type exists but [`GenicamCamera::open`] says how to build it, so the default build needs
 //! no system library. The configuration ([`config`]), the clock mapping ([`clock`]), the
-//! lighting check ([`lighting`]) and the plate-rim finder ([`rim`]) are plain Rust and always
-//! built.
+//! lighting check ([`lighting`]), the plate-rim finder ([`rim`]) and what a camera hands back
+//! ([`frame`]) are plain Rust and always built.
 
 pub mod clock;
 pub mod config;
 pub mod error;
+pub mod frame;
 pub mod lighting;
 pub mod rim;
 
@@ -28,36 +29,9 @@ pub use config::{
 #[cfg(feature = "genicam")]
 pub use device::GenicamCamera;
 pub use error::GenicamError;
+pub use frame::{CameraInfo, GrabbedFrame};
 pub use lighting::{Brightness, LightingFault, check_lighting};
 pub use rim::{PlateRim, RimError, find_plate_rim};
-
-/// A frame as the camera delivered it, before the lighting and scale checks.
-#[derive(Debug, Clone, PartialEq)]
-pub struct GrabbedFrame {
-    /// Rig time of the frame (s), from its device timestamp.
-    pub t_s: f64,
-    pub width: u32,
-    pub height: u32,
-    /// Row-major Mono8 pixels, `width * height` bytes.
-    pub pixels: Vec<u8>,
-    /// The camera's frame counter.
-    pub frame_id: u64,
-    /// The camera's timestamp (ns on its own clock; 0 if it has none).
-    pub device_ns: u64,
-}
-
-/// What an opened camera reports about itself.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct CameraInfo {
-    pub vendor: String,
-    pub model: String,
-    pub serial: String,
-    /// (x, y, width, height) on the sensor, pixels.
-    pub region: (u32, u32, u32, u32),
-    pub frame_rate_hz: f64,
-    pub exposure_us: Option<f64>,
-    pub gain: Option<f64>,
-}
 
 #[cfg(not(feature = "genicam"))]
 mod unbuilt {

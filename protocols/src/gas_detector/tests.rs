@@ -74,7 +74,7 @@ fn check_against_truth(p: &Pair, label: &str) -> GasRegion {
         p.truth_perimeter,
         100.0 * ep
     );
-    // The bar: within 10 % once A > 20 cm².
+    // The detector's stated accuracy: within 10 % once A > 20 cm².
     assert!(ea.abs() < 0.10, "{label}: area off by {:.1} %", 100.0 * ea);
     assert!(
         ep.abs() < 0.10,

@@ -62,8 +62,7 @@ fn vertical_bounce_on(tilt: f64) -> Layer {
 
 #[test]
 fn flat_plate_keeps_a_vertical_bounce_vertical() {
-    // tilt 0 is the ideal plate: a vertical drop stays vertical for ever (the engine's previous
-    // behaviour, bit for bit).
+    // tilt 0 is the ideal plate: a vertical drop stays vertical for ever, bit for bit.
     let mut layer = vertical_bounce_on(0.0);
     layer.advance(1.0);
     let v = layer.velocity_m_per_s(0);
