@@ -1,6 +1,9 @@
 //! What the measurement benches share: settings from the environment, Γ grids, and the JSON
 //! lines a bench appends its trials to (and resumes from).
 
+// Each bench is its own crate and uses only some of these.
+#![allow(dead_code)]
+
 use std::path::Path;
 
 /// The environment variable `key`, or `default` when it is unset.
