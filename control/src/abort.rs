@@ -17,6 +17,13 @@ pub enum AbortReason {
     LoopCheckNoisy {
         relative_sigma: f64,
     },
+    /// The target stayed so small that a safe check drive (half the target on the most
+    /// sensitive plausible plant) is below the smallest amplitude the drive source makes.
+    LoopCheckBelowDriveFloor {
+        target_g: f64,
+        check_volts: f64,
+        min_drive_volts: f64,
+    },
     NotANumber {
         t_s: f64,
     },
@@ -58,6 +65,7 @@ impl AbortReason {
         match self {
             AbortReason::LoopCheckFailed { .. } => "loop_check_failed",
             AbortReason::LoopCheckNoisy { .. } => "loop_check_noisy",
+            AbortReason::LoopCheckBelowDriveFloor { .. } => "loop_check_below_drive_floor",
             AbortReason::NotANumber { .. } => "not_a_number",
             AbortReason::Saturation { .. } => "saturation",
             AbortReason::StaleSamples { .. } => "stale_samples",
@@ -89,6 +97,14 @@ impl std::fmt::Display for AbortReason {
                 "loop check failed: the accelerometer signal at the check drive is too noisy \
                  (relative sigma {:.1} %); refusing to drive",
                 relative_sigma * 100.0
+            ),
+            AbortReason::LoopCheckBelowDriveFloor {
+                target_g,
+                check_volts,
+                min_drive_volts,
+            } => write!(
+                f,
+                "loop check impossible: a safe check drive for the {target_g:.4} g target is at                  most {check_volts:.4} V, below the drive source's smallest amplitude                  {min_drive_volts:.4} V; refusing to drive"
             ),
             AbortReason::NotANumber { t_s } => {
                 write!(f, "accelerometer sample at t = {t_s:.4} s is not a number")

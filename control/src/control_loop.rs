@@ -23,6 +23,11 @@ pub struct ControlLoop {
     setpoint_g: f64,
     gain: GainFilter,
     check_gains: Vec<(f64, f64)>,
+    /// The smallest nonzero drive the source makes, V (0: none; see [`Self::set_min_drive_volts`]).
+    min_drive_volts: f64,
+    /// The loop check waits, drive off, for a target whose safe check drive the source can make:
+    /// updates since the target last changed (None: not waiting).
+    check_wait: Option<u32>,
     last: Option<Measurement>,
     last_t_s: f64,
     updates: u64,
@@ -47,6 +52,8 @@ impl ControlLoop {
             setpoint_g: 0.0,
             gain: GainFilter::default(),
             check_gains: Vec::new(),
+            min_drive_volts: 0.0,
+            check_wait: None,
             last: None,
             last_t_s: f64::NEG_INFINITY,
             updates: 0,
@@ -114,6 +121,42 @@ impl ControlLoop {
         }
     }
 
+    /// Sets the smallest nonzero amplitude the drive source makes (a generator's floor; the
+    /// driver takes it from the instrument). A loop check drive below it would not be made (or
+    /// would be made larger than asked), so the check waits for a target that allows one.
+    pub fn set_min_drive_volts(&mut self, min_volts: f64) {
+        if min_volts.is_finite() && min_volts >= 0.0 {
+            self.min_drive_volts = min_volts;
+        }
+    }
+
+    /// The loop check's drive for the current target: the configured level, lowered so that even
+    /// the most sensitive plausible plant stays at half the target.
+    fn check_level_volts(&self) -> f64 {
+        let mut check = self.cfg.check_drive_volts;
+        if self.cfg.target_g > 0.0 {
+            check = check.min(0.5 * self.cfg.target_g / self.cfg.plausible_gain_g_per_volt[1]);
+        }
+        check
+    }
+
+    /// Puts the check drive on, or, if the source cannot make it (below its floor), keeps the
+    /// drive off and waits for a larger target: a Γ the source cannot make safely is approached
+    /// from below by not making it.
+    fn arm_check(&mut self) {
+        let check = self.check_level_volts();
+        self.check_gains.clear();
+        if check < self.min_drive_volts {
+            self.drive_volts = 0.0;
+            self.output_on = false;
+            self.check_wait = Some(0);
+        } else {
+            self.drive_volts = check;
+            self.output_on = true;
+            self.check_wait = None;
+        }
+    }
+
     /// Starts the loop check at time `t_s` (the accelerometer clock's current time): the drive
     /// goes to the check level. Allowed when idle or stopped (after a ramp down: every start
     /// checks the loop again); after an abort, [`ControlLoop::reset`] first.
@@ -131,15 +174,8 @@ impl ControlLoop {
         self.limit_count = 0;
         self.abort_reason = None;
         self.state = LoopState::LoopCheck;
-        // Even the most sensitive plausible plant must stay at half the target during the check.
-        let mut check = self.cfg.check_drive_volts;
-        if self.cfg.target_g > 0.0 {
-            check = check.min(0.5 * self.cfg.target_g / self.cfg.plausible_gain_g_per_volt[1]);
-        }
-        self.drive_volts = check;
-        self.output_on = true;
+        self.arm_check();
         self.last_t_s = t_s;
-        self.check_gains.clear();
         Ok(self.output())
     }
 
@@ -160,7 +196,11 @@ impl ControlLoop {
                 return Err(ControlError::NotRunning { state: self.state });
             }
         }
+        let changed = cfg.target_g != self.cfg.target_g;
         self.cfg = cfg;
+        if changed && self.state == LoopState::LoopCheck && self.check_wait.is_some() {
+            self.arm_check();
+        }
         Ok(())
     }
 
@@ -392,6 +432,28 @@ impl ControlLoop {
             .unwrap_or(self.cfg.min_window_s);
         match self.state {
             LoopState::LoopCheck => {
+                if let Some(waited) = self.check_wait.as_mut() {
+                    // Drive off until the target allows a check drive the source makes; a
+                    // target that stays too small is refused.
+                    *waited += 1;
+                    if *waited >= self.cfg.abort_updates {
+                        self.abort(AbortReason::LoopCheckBelowDriveFloor {
+                            target_g: self.cfg.target_g,
+                            check_volts: self.check_level_volts(),
+                            min_drive_volts: self.min_drive_volts,
+                        });
+                    }
+                    return;
+                }
+                tracing::debug!(
+                    t_s = m.t_s,
+                    amplitude_g = m.amplitude_g,
+                    sigma_g = m.sigma_g,
+                    applied_volts = applied,
+                    gain_g_per_volt = m.amplitude_g / applied,
+                    target_g = self.cfg.target_g,
+                    "loop check window"
+                );
                 self.check_gains.push((
                     m.amplitude_g / applied,
                     m.sigma_g / m.amplitude_g.max(1e-300),

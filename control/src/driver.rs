@@ -37,6 +37,9 @@ impl<D: DriveSource, A> DriveSource for Instruments<D, A> {
     fn max_amplitude_volts(&self) -> f64 {
         self.drive.max_amplitude_volts()
     }
+    fn min_amplitude_volts(&self) -> f64 {
+        self.drive.min_amplitude_volts()
+    }
 }
 
 impl<D, A: Accelerometer> Accelerometer for Instruments<D, A> {
@@ -109,6 +112,7 @@ pub fn start<I: DriveSource + Accelerometer>(
     t_s: f64,
 ) -> Result<ControlOutput, ControlError> {
     lp.limit_drive_volts(io.max_amplitude_volts());
+    lp.set_min_drive_volts(io.min_amplitude_volts());
     if lp.config().full_scale_g.is_none() {
         lp.set_full_scale_g(io.full_scale_g())?;
     }

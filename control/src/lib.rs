@@ -15,7 +15,9 @@
 //! averaged), and the drive moves a fraction `convergence` of the way to setpoint/K. Because
 //! the step is a fraction < 1 of the remaining error, the amplitude approaches the set point
 //! monotonically from below and does not overshoot it. Before that, a low-level loop check
-//! (small drive) must find K in a plausible band, else the loop refuses. The setpoint ramps to
+//! (small drive) must find K in a plausible band, else the loop refuses; a check drive below the
+//! drive source's floor (a generator's smallest amplitude) is not made: the drive stays off until
+//! the target allows one. The setpoint ramps to
 //! the target at `ramp_rate_g_per_s`; ramping down ends with the drive at 0 and the output off.
 //! Limits: drive volts, slew, upward step; warning and abort bands on the relative error, each
 //! held for N updates before it counts; abort with drive → 0 on NaN, ADC saturation, stale or

@@ -451,3 +451,133 @@ fn holds_with_blocks_of_any_length() {
         assert!(m.overshoot_pct <= 0.2, "{ctx}");
     }
 }
+
+/// A function generator with a floor, as a 33220A at high impedance (10 mV peak): an amplitude
+/// below it leaves the output off. Its plant gain is 1.36 g/V; the lock-in reads the
+/// accelerometer noise (0.8 mg in its bandwidth) with it.
+struct FloorGenerator {
+    volts: f64,
+    on: bool,
+}
+
+impl FloorGenerator {
+    const FLOOR_V: f64 = 0.01;
+    const GAIN: f64 = 1.36;
+    fn made_volts(&self) -> f64 {
+        if self.on && self.volts >= Self::FLOOR_V {
+            self.volts
+        } else {
+            0.0
+        }
+    }
+    fn reading(&self, t_s: f64) -> DemodReading {
+        DemodReading {
+            t_s,
+            amplitude_g: (Self::GAIN * self.made_volts()).hypot(8e-4),
+            phase_rad: 0.1,
+            thd: None,
+            amplitude_sigma_g: None,
+        }
+    }
+}
+
+impl shaker_drivers::DriveSource for FloorGenerator {
+    type Error = shaker_drivers::error::BasicError;
+    fn set_frequency_hz(&mut self, _: f64) -> Result<(), Self::Error> {
+        Ok(())
+    }
+    fn set_amplitude_volts(&mut self, v: f64) -> Result<(), Self::Error> {
+        self.volts = v;
+        Ok(())
+    }
+    fn set_output(&mut self, on: bool) -> Result<(), Self::Error> {
+        self.on = on;
+        Ok(())
+    }
+    fn max_amplitude_volts(&self) -> f64 {
+        10.0
+    }
+    fn min_amplitude_volts(&self) -> f64 {
+        Self::FLOOR_V
+    }
+}
+
+impl shaker_drivers::Accelerometer for FloorGenerator {
+    type Error = shaker_drivers::error::BasicError;
+    fn read_block(&mut self) -> Result<AccelBlock, Self::Error> {
+        Err(shaker_drivers::error::BasicError::new(
+            shaker_drivers::ErrorKind::Other,
+            "a lock-in: demodulated readings only",
+        ))
+    }
+    fn sample_rate_hz(&self) -> f64 {
+        10_000.0
+    }
+}
+
+/// A protocol's approach from rest at 1 g/s in 0.1 s steps (the first target 0.094 g) on a
+/// generator whose floor is above the safe check drive for that target (0.0047 V): the loop
+/// waits with the drive off until the target allows a check drive the generator makes, then
+/// checks the plant (1.36 g/V, not the noise) and holds 0.85 g, never above it. A target that
+/// stays too small is refused with the reason, the drive off.
+#[test]
+fn the_loop_check_waits_for_a_drive_the_source_can_make() {
+    let cfg = ControlConfig {
+        ramp_rate_g_per_s: 3.0,
+        ..ControlConfig::new(80.0, 0.85 / 9.0)
+    };
+    let mut lp = ControlLoop::new(cfg.clone()).unwrap();
+    let mut generator = FloorGenerator {
+        volts: 0.0,
+        on: false,
+    };
+    let mut out = start(&mut lp, &mut generator, 0.0).unwrap();
+    let mut max_true: f64 = 0.0;
+    for n in 1..=100 {
+        if n < 9 {
+            lp.set_target_g(0.85 * f64::from(n + 1) / 9.0).unwrap();
+        }
+        let r = generator.reading(n as f64 * 0.1);
+        max_true = max_true.max(FloorGenerator::GAIN * generator.made_volts());
+        out = step_demodulated(
+            &mut lp,
+            &mut generator,
+            Ok::<_, shaker_drivers::error::BasicError>(r),
+        )
+        .unwrap();
+        assert!(out.abort_reason.is_none(), "update {n}: {out:?}");
+        assert!(
+            !out.output_on || out.drive_volts >= FloorGenerator::FLOOR_V,
+            "update {n}: {out:?}"
+        );
+    }
+    assert_eq!(out.state, LoopState::Holding, "{out:?}");
+    let k = lp.gain_g_per_volt().unwrap();
+    assert!((k / FloorGenerator::GAIN - 1.0).abs() < 0.01, "gain {k}");
+    assert!(max_true <= 0.85 * 1.002, "{max_true}");
+
+    // A hold at 0.05 g: a safe check drive (0.0025 V) is below the floor for good.
+    let mut lp = ControlLoop::new(ControlConfig::new(80.0, 0.05)).unwrap();
+    let mut generator = FloorGenerator {
+        volts: 0.0,
+        on: false,
+    };
+    let mut out = start(&mut lp, &mut generator, 0.0).unwrap();
+    for n in 1..=3 {
+        let r = generator.reading(n as f64 * 0.1);
+        out = step_demodulated(
+            &mut lp,
+            &mut generator,
+            Ok::<_, shaker_drivers::error::BasicError>(r),
+        )
+        .unwrap();
+        assert_eq!(generator.made_volts(), 0.0);
+    }
+    let reason = out.abort_reason.expect("refused");
+    assert_eq!(reason.code(), "loop_check_below_drive_floor");
+    assert!(
+        reason.to_string().contains("smallest amplitude"),
+        "{reason}"
+    );
+    assert_eq!((out.drive_volts, out.output_on), (0.0, false));
+}

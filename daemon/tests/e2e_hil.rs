@@ -232,9 +232,6 @@ fn times_s(m: &support::Mcap, topic: &str) -> Vec<f64> {
 }
 
 #[test]
-#[ignore = "the scan stops at its first approach: after the 3 s quench settle the control loop's \
-            check at 0.85 g measures 0.08-0.17 g/V on the emulated shaker (band [0.2, 10]) and \
-            aborts; a [steps] quench 2 g 3 s + settle 3 s + set_accel 0.85 g does the same"]
 fn the_scan_file_runs_on_the_instruments_with_frames_over_gige_vision_in_the_recording() {
     let _lo = Loopback::private().unwrap();
     let _camera = FakeGvCamera::start(&[]).unwrap();

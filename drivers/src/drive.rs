@@ -17,6 +17,11 @@ pub trait DriveSource {
     fn set_output(&mut self, on: bool) -> Result<(), Self::Error>;
     /// The largest peak amplitude the source can produce, in volts.
     fn max_amplitude_volts(&self) -> f64;
+    /// The smallest nonzero peak amplitude the source produces, in volts: a function
+    /// generator's floor (below it the output stays off, or is raised to it). 0: no floor.
+    fn min_amplitude_volts(&self) -> f64 {
+        0.0
+    }
 }
 
 impl<T: DriveSource + ?Sized> DriveSource for &mut T {
@@ -32,5 +37,8 @@ impl<T: DriveSource + ?Sized> DriveSource for &mut T {
     }
     fn max_amplitude_volts(&self) -> f64 {
         (**self).max_amplitude_volts()
+    }
+    fn min_amplitude_volts(&self) -> f64 {
+        (**self).min_amplitude_volts()
     }
 }

@@ -69,6 +69,8 @@ pub struct SerialInstruments {
     last_read_retried: bool,
     /// The lock-in's reading behind the last block, in the loop's terms.
     last_reading: Option<DemodReading>,
+    /// When the last drive command (amplitude or output) returned.
+    drive_changed: Option<Instant>,
 }
 
 impl SerialInstruments {
@@ -102,6 +104,7 @@ impl SerialInstruments {
             next_t0_s: None,
             last_read_retried: false,
             last_reading: None,
+            drive_changed: None,
         };
         me.drive_mut().set_output(false)?;
         Ok(me)
@@ -204,14 +207,18 @@ impl DriveSource for SerialInstruments {
     }
 
     fn set_amplitude_volts(&mut self, drive_volts: f64) -> Result<(), InstrumentFault> {
-        match self.drive_mut().set_amplitude_volts(drive_volts) {
+        let r = self.drive_mut().set_amplitude_volts(drive_volts);
+        self.drive_changed = Some(Instant::now());
+        match r {
             Ok(()) => Ok(()),
             Err(e) => Err(self.fail_safe(e)),
         }
     }
 
     fn set_output(&mut self, on: bool) -> Result<(), InstrumentFault> {
-        match self.drive_mut().set_output(on) {
+        let r = self.drive_mut().set_output(on);
+        self.drive_changed = Some(Instant::now());
+        match r {
             Ok(()) => Ok(()),
             Err(e) if on => Err(self.fail_safe(e)),
             // Off failed: keep trying for the retry budget.
@@ -229,6 +236,13 @@ impl DriveSource for SerialInstruments {
         match self.fgen.as_ref() {
             Some(f) => f.max_amplitude_volts(),
             None => self.lockin.max_amplitude_volts(),
+        }
+    }
+
+    fn min_amplitude_volts(&self) -> f64 {
+        match self.fgen.as_ref() {
+            Some(f) => f.min_amplitude_volts(),
+            None => self.lockin.min_amplitude_volts(),
         }
     }
 }
@@ -256,6 +270,19 @@ impl Accelerometer for SerialInstruments {
             std::thread::sleep(due - now);
         }
         self.next_due = Some(due.max(now) + interval);
+        // A reading shows a drive change only once the lock-in's output filter has settled
+        // (its slope and time constant; the SR830 manual's wait after an input step): read no
+        // earlier, or the loop would take the old drive's response for the new drive's and
+        // under-estimate the plant gain on the way up (an overshoot, then an offset that decays
+        // as slowly as the gain filter follows).
+        if let Some(changed) = self.drive_changed {
+            let settle = Duration::from_secs_f64(self.lockin.settle_time_s().clamp(0.0, 60.0));
+            let ready = changed + settle;
+            let now = Instant::now();
+            if ready > now {
+                std::thread::sleep(ready - now);
+            }
+        }
         let retries_before = self.lockin.link().stats().retries;
         let r = self.lockin.read_fundamental();
         self.last_read_retried = self.lockin.link().stats().retries != retries_before;
@@ -263,6 +290,11 @@ impl Accelerometer for SerialInstruments {
             Ok(r) => r,
             Err(e) => return Err(self.fail_safe(e)),
         };
+        tracing::debug!(
+            amplitude_g = r.amplitude_g,
+            since_drive_change_ms = self.drive_changed.map(|t| t.elapsed().as_secs_f64() * 1e3),
+            "lock-in reading"
+        );
         if self.freq_hz > 0.0 && (r.ref_freq_hz - self.freq_hz).abs() > 1e-3 * self.freq_hz {
             let e = SerialError::InvalidReply {
                 device: "SR830".into(),

@@ -502,6 +502,9 @@ impl<S: DriveSource + Accelerometer> DriveSource for GuardedShaker<S> {
     fn max_amplitude_volts(&self) -> f64 {
         self.with_inner(|s| s.max_amplitude_volts()).unwrap_or(0.0)
     }
+    fn min_amplitude_volts(&self) -> f64 {
+        self.with_inner(|s| s.min_amplitude_volts()).unwrap_or(0.0)
+    }
 }
 
 impl<S: DriveSource + Accelerometer> Accelerometer for GuardedShaker<S> {

@@ -464,6 +464,12 @@ impl DriveSource for FunctionGenerator {
     fn max_amplitude_volts(&self) -> f64 {
         self.cfg.max_drive_volts
     }
+
+    /// Half the floor of the amplitude range at the configured load (below it the output is
+    /// switched off, see `set_amplitude_volts`).
+    fn min_amplitude_volts(&self) -> f64 {
+        0.5 * self.amplitude_range_vpp().0
+    }
 }
 
 #[cfg(test)]

@@ -824,6 +824,11 @@ impl DriveSource for Sr830 {
     fn max_amplitude_volts(&self) -> f64 {
         self.cfg.max_drive_volts
     }
+
+    /// The sine output's 4 mV rms minimum (a smaller amplitude is raised to it).
+    fn min_amplitude_volts(&self) -> f64 {
+        SLVL_MIN_VRMS * SQRT_2
+    }
 }
 
 #[cfg(test)]
