@@ -13,14 +13,13 @@
 
 mod support;
 
-use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
-use std::process::{Child, ChildStdin, Command, Stdio};
-use std::sync::mpsc::{Receiver, channel};
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
 use shaker_drivers::genicam::fake_gv::{FakeGvCamera, Loopback};
+use support::emulators::Emulators;
 
 const BIN: &str = env!("CARGO_BIN_EXE_shaker");
 
@@ -36,71 +35,6 @@ fn example(name: &str) -> PathBuf {
         .join("..")
         .join("examples")
         .join(name)
-}
-
-/// `shaker sim instruments`, with a line channel on its stdout.
-struct Emulators {
-    child: Child,
-    stdin: ChildStdin,
-    lines: Receiver<String>,
-    paths: Value,
-}
-
-impl Emulators {
-    fn start(dir: &Path) -> Self {
-        let mut child = Command::new(BIN)
-            .args(["sim", "instruments", "--json", "--seed", "3", "--dir"])
-            .arg(dir.join("dev"))
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(std::fs::File::create(dir.join("emulators.log")).unwrap())
-            .spawn()
-            .unwrap();
-        let stdin = child.stdin.take().unwrap();
-        let stdout = child.stdout.take().unwrap();
-        let (tx, lines) = channel();
-        std::thread::spawn(move || {
-            for l in BufReader::new(stdout).lines() {
-                let Ok(l) = l else { break };
-                if tx.send(l).is_err() {
-                    break;
-                }
-            }
-        });
-        let first = lines.recv_timeout(Duration::from_secs(10)).unwrap();
-        let paths: Value = serde_json::from_str(&first).unwrap();
-        Self {
-            child,
-            stdin,
-            lines,
-            paths,
-        }
-    }
-
-    fn path(&self, name: &str) -> String {
-        self.paths[name].as_str().unwrap().to_string()
-    }
-
-    fn status(&mut self) -> Value {
-        writeln!(self.stdin, "status").unwrap();
-        let line = self.lines.recv_timeout(Duration::from_secs(5)).unwrap();
-        serde_json::from_str(&line).unwrap()
-    }
-}
-
-impl Drop for Emulators {
-    fn drop(&mut self) {
-        let _ = writeln!(self.stdin, "quit");
-        let end = Instant::now() + Duration::from_secs(3);
-        while Instant::now() < end {
-            if let Ok(Some(_)) = self.child.try_wait() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
 }
 
 /// The daemon on the instruments and the camera: examples/hil.toml with this test's paths.
@@ -243,9 +177,9 @@ fn the_scan_file_runs_on_the_instruments_with_frames_over_gige_vision_in_the_rec
     let h = d.wait_ended(&uid, Duration::from_secs(300));
     let wall_s = t0.elapsed().as_secs_f64();
     assert_eq!(h["outcome"], "completed", "{h}\n{}", log(&dir));
-    eprintln!("hil scan: {wall_s:.0} s wall; result {}", h["result"]);
+    eprintln!("hil scan: {wall_s:.0} s wall; results {}", h["results"]);
     // The scan's result, as on the simulated backend: both thresholds at 80 Hz.
-    let f = &h["result"]["results"][0];
+    let f = &h["results"]["results"][0];
     assert_eq!(f["freq_hz"], 80.0, "{h}");
     let n = |k: &str| f[k]["trials"].as_u64().unwrap_or(0);
     assert!(n("a_l") >= 2 && n("a_c") >= 2, "{f}");

@@ -6,13 +6,14 @@
 //! recovered) or with the drive at 0 — checked on the emulated instrument itself — a recorded
 //! reason, and its finished trials kept.
 
-use std::io::{BufRead, BufReader, Write};
+mod support;
+
 use std::path::{Path, PathBuf};
-use std::process::{Child, ChildStdin, Command, Stdio};
-use std::sync::mpsc::{Receiver, channel};
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
+use support::emulators::Emulators;
 
 const BIN: &str = env!("CARGO_BIN_EXE_shaker");
 
@@ -21,88 +22,6 @@ fn temp_dir(tag: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
-}
-
-/// The emulators, with a line channel on their stdout.
-struct Emulators {
-    child: Child,
-    stdin: ChildStdin,
-    lines: Receiver<String>,
-    paths: Value,
-}
-
-impl Emulators {
-    fn start(dir: &Path) -> Self {
-        let mut child = Command::new(BIN)
-            .args(["sim", "instruments", "--json", "--seed", "3", "--dir"])
-            .arg(dir.join("dev"))
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(std::fs::File::create(dir.join("emulators.log")).unwrap())
-            .spawn()
-            .unwrap();
-        let stdin = child.stdin.take().unwrap();
-        let stdout = child.stdout.take().unwrap();
-        let (tx, lines) = channel();
-        std::thread::spawn(move || {
-            for l in BufReader::new(stdout).lines() {
-                let Ok(l) = l else { break };
-                if tx.send(l).is_err() {
-                    break;
-                }
-            }
-        });
-        let first = lines.recv_timeout(Duration::from_secs(10)).unwrap();
-        let paths: Value = serde_json::from_str(&first).unwrap();
-        Self {
-            child,
-            stdin,
-            lines,
-            paths,
-        }
-    }
-
-    fn path(&self, name: &str) -> String {
-        self.paths[name].as_str().unwrap().to_string()
-    }
-
-    fn send(&mut self, cmd: &str) -> Value {
-        writeln!(self.stdin, "{cmd}").unwrap();
-        let line = self.lines.recv_timeout(Duration::from_secs(5)).unwrap();
-        serde_json::from_str(&line).unwrap()
-    }
-
-    fn status(&mut self) -> Value {
-        self.send("status")
-    }
-
-    /// Waits until the plate is driven near `g` (true fundamental), up to `timeout`.
-    fn wait_driven(&mut self, g: f64, timeout: Duration) {
-        let end = Instant::now() + timeout;
-        while Instant::now() < end {
-            let s = self.status();
-            if s["fgen"]["output_on"] == true && s["fundamental_g"].as_f64().unwrap() > 0.9 * g {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(30));
-        }
-        panic!("the plate never reached {g} g");
-    }
-}
-
-impl Drop for Emulators {
-    fn drop(&mut self) {
-        let _ = writeln!(self.stdin, "quit");
-        let end = Instant::now() + Duration::from_secs(3);
-        while Instant::now() < end {
-            if let Ok(Some(_)) = self.child.try_wait() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
 }
 
 struct Daemon {

@@ -10,6 +10,8 @@ use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
 
+pub mod emulators;
+
 pub fn shaker() -> Command {
     Command::new(env!("CARGO_BIN_EXE_shaker"))
 }
