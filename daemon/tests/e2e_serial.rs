@@ -224,9 +224,10 @@ fn daemon_holds_gamma_on_emulated_instruments_and_runs_quench_perturb() {
     let s = emu.status();
     assert_eq!(s["fgen"]["output_on"], false);
 
-    // A short quench/perturb protocol, two trials, each holding 0.9 g for 2 s before its kick
-    // (about 1.5 s of it with the loop in its hold, after the loop check and the ramp).
-    let uid = daemon.submit("quench-perturb", &steps(2, 2.0));
+    // A short quench/perturb protocol, two trials, each holding 0.9 g for 3 s before its kick
+    // (about 1 s of it with the loop in its hold, after the loop check and the approach from
+    // below, which takes ~2 s at one update per ~130 ms: each reading waits for the lock-in).
+    let uid = daemon.submit("quench-perturb", &steps(2, 3.0));
     let entry = daemon.wait_ended(&uid, Duration::from_secs(40));
     assert_eq!(entry["outcome"], "completed", "{entry}\n{}", log(&dir));
     let trials = entry["results"]["trials"].as_array().unwrap();
@@ -337,7 +338,7 @@ fn injected_faults_end_with_drive_off_a_reason_and_no_lost_data() {
     // Spaced 900 ms apart, longer than the worst recovery (3 attempts × 100 ms + draining), so
     // each fault is met within its own retry budget; faults closer together than that are a
     // longer fault (case 5 below).
-    let uid = daemon.submit("recover", &steps(1, 8.0));
+    let uid = daemon.submit("recover", &steps(1, 9.0));
     emu.wait_driven(0.9, Duration::from_secs(10));
     for f in [
         "sr830 garbage 2",
@@ -377,7 +378,7 @@ fn injected_faults_end_with_drive_off_a_reason_and_no_lost_data() {
 
     // 2. The lock-in stuck (no replies for 3 s) in the second trial: the loop cannot measure,
     //    so the drive goes off through the function generator; trial 0 is kept.
-    let uid = daemon.submit("sr830-stuck", &steps(2, 1.0));
+    let uid = daemon.submit("sr830-stuck", &steps(2, 2.5));
     wait_kicks(&mut emu, 2, Duration::from_secs(15));
     // Trial 0 ends 0.3 s after its kick (then drive off); trial 1 starts with its quench.
     std::thread::sleep(Duration::from_millis(800));
@@ -403,7 +404,7 @@ fn injected_faults_end_with_drive_off_a_reason_and_no_lost_data() {
 
     // 3. The function generator stuck for 1.5 s while the loop sets the amplitude: the set
     //    times out, the off is retried until the generator answers again, then confirmed.
-    let uid = daemon.submit("fgen-stuck", &steps(1, 2.0));
+    let uid = daemon.submit("fgen-stuck", &steps(1, 3.5));
     emu.wait_driven(0.9, Duration::from_secs(10));
     emu.send("fgen stuck 1500");
     let e = daemon.wait_ended(&uid, Duration::from_secs(20));
@@ -419,7 +420,7 @@ fn injected_faults_end_with_drive_off_a_reason_and_no_lost_data() {
     // 4. The perturber's interlock opens while Γ is held: the kick is refused, the drive goes
     //    off. (With the interlock already open, opening the instruments fails before anything
     //    moves.)
-    let uid = daemon.submit("interlock", &steps(1, 1.0));
+    let uid = daemon.submit("interlock", &steps(1, 2.5));
     emu.wait_driven(0.9, Duration::from_secs(10));
     emu.send("perturber interlock on");
     let e = daemon.wait_ended(&uid, Duration::from_secs(20));
@@ -431,7 +432,7 @@ fn injected_faults_end_with_drive_off_a_reason_and_no_lost_data() {
 
     // 5. Garbage on more consecutive replies than the retry budget (3 > 1 + 2 retries): the
     //    reading is refused, not believed, and the drive goes off.
-    let uid = daemon.submit("sr830-garbage", &steps(1, 2.0));
+    let uid = daemon.submit("sr830-garbage", &steps(1, 3.5));
     emu.wait_driven(0.9, Duration::from_secs(10));
     emu.send("sr830 garbage 3");
     let e = daemon.wait_ended(&uid, Duration::from_secs(20));
@@ -445,7 +446,7 @@ fn injected_faults_end_with_drive_off_a_reason_and_no_lost_data() {
     assert_drive_off(&mut emu, "lock-in garbage");
 
     // 6. The lock-in unplugged for longer than the reconnect budget: Disconnected, drive off.
-    let uid = daemon.submit("sr830-unplugged", &steps(1, 2.0));
+    let uid = daemon.submit("sr830-unplugged", &steps(1, 3.5));
     emu.wait_driven(0.9, Duration::from_secs(10));
     emu.send("sr830 disconnect 4000");
     let e = daemon.wait_ended(&uid, Duration::from_secs(20));
