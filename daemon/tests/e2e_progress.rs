@@ -262,8 +262,22 @@ fn only_a_scan_resumes_and_a_killed_scan_resumes_from_the_queue() {
     let mut ev = Events::subscribe(&d);
     assert_eq!(d.call("queue_start", Value::Null)["success"], true);
     ev.until(LONG, |e| e["event"] == "control" && e["output_on"] == true);
-    assert_eq!(d.call("re_abort", Value::Null)["success"], true);
-    assert_eq!(d.wait_history(&hold, LONG)["outcome"], "aborted");
+    // Stopped by an e-stop: the request and the stop, as they happened, in the history.
+    assert_eq!(d.call("estop", Value::Null)["success"], true);
+    let h = d.wait_history(&hold, LONG);
+    assert_eq!(h["outcome"], "aborted", "{h}");
+    let safety = h["safety"].as_array().unwrap();
+    assert!(
+        safety[0]["kind"] == "estop_request"
+            && safety[0]["reason"].as_str().unwrap().contains("via unix"),
+        "{h}"
+    );
+    assert!(
+        safety
+            .iter()
+            .any(|n| n["kind"] == "estop" && n["estop"]["drive_zero_after_ms"].is_f64()),
+        "{h}"
+    );
     let out = cli(&d, &["submit", "--resume", &hold]);
     assert!(!out.status.success());
     assert!(

@@ -239,7 +239,9 @@ impl Shared {
             update: None,
             estop: None,
         };
-        self.broadcast(&e);
+        // In the status's safety actions as it happened (the guard adds the time to zero drive
+        // when it acts on it).
+        self.apply(&e);
         let msg = if running.is_some() {
             "e-stop: drive to 0 now; run aborted; queue stopped"
         } else {
