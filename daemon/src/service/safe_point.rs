@@ -40,6 +40,7 @@ impl SafePoint {
     pub fn wait(&self, after_trials: usize) -> Result<(), Stop> {
         if let Some(s) = requested_stop(&self.flags) {
             self.report_recording_failure(&s);
+            self.report_stop(&s);
             return Err(s);
         }
         if self.flags.pause.load(Ordering::SeqCst) {
@@ -60,6 +61,24 @@ impl SafePoint {
             });
         }
         Ok(())
+    }
+
+    /// An abort or e-stop that lands here, between trials (the drive already off), is
+    /// published on `/safety` as the guard does during a trial (`update` is then absent).
+    fn report_stop(&self, stop: &Stop) {
+        let kind = match stop {
+            Stop::Abort(_) => "abort",
+            Stop::Estop => "estop",
+            _ => return,
+        };
+        self.heartbeat.kill_now();
+        self.sink.event(Event::Safety {
+            uid: Some(self.uid.clone()),
+            kind: kind.into(),
+            reason: format!("{} (between trials)", stop.reason()),
+            update: None,
+            estop: None,
+        });
     }
 
     /// A recording that failed between two control updates (the recorder flushes on its own
