@@ -104,7 +104,9 @@ impl std::fmt::Display for AbortReason {
                 min_drive_volts,
             } => write!(
                 f,
-                "loop check impossible: a safe check drive for the {target_g:.4} g target is at                  most {check_volts:.4} V, below the drive source's smallest amplitude                  {min_drive_volts:.4} V; refusing to drive"
+                "loop check impossible: a safe check drive for the {target_g:.4} g target is at \
+                 most {check_volts:.4} V, below the drive source's smallest amplitude \
+                 {min_drive_volts:.4} V; refusing to drive"
             ),
             AbortReason::NotANumber { t_s } => {
                 write!(f, "accelerometer sample at t = {t_s:.4} s is not a number")

@@ -579,5 +579,7 @@ fn the_loop_check_waits_for_a_drive_the_source_can_make() {
         reason.to_string().contains("smallest amplitude"),
         "{reason}"
     );
+    // One sentence for the operator: no run of spaces from a broken line continuation.
+    assert!(!reason.to_string().contains("  "), "{reason}");
     assert_eq!((out.drive_volts, out.output_on), (0.0, false));
 }
