@@ -56,3 +56,50 @@ fn unknown_command_is_a_clear_error_with_nonzero_exit() {
         "stderr does not name the bad command:\n{err}"
     );
 }
+
+/// A `--journal` whose last line was torn by a crash resumes cleanly: the torn trial is run again
+/// and the file holds whole records only (a torn line is dropped, not appended to), so it can be
+/// resumed from again; the thresholds are those of the uninterrupted scan.
+#[test]
+fn a_scan_resumes_from_a_journal_torn_by_a_crash() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let dir = tempfile::tempdir().unwrap();
+    let journal = dir.path().join("trials.jsonl");
+    let scan = |json_out: &str| {
+        let out = shaker()
+            .current_dir(&root)
+            .args(["scan", "examples/smoke-sim.toml", "--backend", "synthetic"])
+            .args(["--seed", "1", "--json", "--journal"])
+            .arg(&journal)
+            .output()
+            .expect("run shaker");
+        assert!(
+            out.status.success(),
+            "{json_out}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        v["results"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|f| (f["a_l"]["estimate"].clone(), f["a_c"]["estimate"].clone()))
+            .collect::<Vec<_>>()
+    };
+    let whole = scan("first run");
+    let text = std::fs::read_to_string(&journal).unwrap();
+    let lines = text.lines().count();
+    assert!(lines >= 2, "{text}");
+    // The crash: the last record is cut mid-line.
+    std::fs::write(&journal, &text[..text.len() - 20]).unwrap();
+    let resumed = scan("resumed run");
+    assert_eq!(resumed, whole);
+    let after = std::fs::read_to_string(&journal).unwrap();
+    assert!(after.ends_with('\n'));
+    for (i, line) in after.lines().enumerate() {
+        serde_json::from_str::<serde_json::Value>(line)
+            .unwrap_or_else(|e| panic!("journal line {}: {e}: {line}", i + 1));
+    }
+    assert_eq!(after.lines().count(), lines);
+    assert_eq!(scan("resumed again"), whole);
+}

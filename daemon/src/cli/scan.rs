@@ -10,7 +10,6 @@
 //! camera's when the camera decided on the simulator) and the paths of the files written to
 //! `--out` (default `results/<scan name>/`).
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::time::Instant;
@@ -28,6 +27,7 @@ use crate::jobs::slurm::SlurmExecutor;
 use shaker_protocols::steps::Limits;
 
 use super::progress::ScanProgress;
+use crate::service::trials_file::{self, TrialsFile};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Backend {
@@ -103,7 +103,7 @@ pub struct ScanTrialArgs {
 
 /// Logs progress to stderr, draws the bar and appends trials to the journal.
 struct CliObserver {
-    journal: Option<Mutex<std::fs::File>>,
+    journal: Option<Mutex<TrialsFile>>,
     error: Mutex<Option<String>>,
     progress: ScanProgress,
 }
@@ -124,13 +124,13 @@ impl ScanObserver for CliObserver {
                     "trial"
                 );
                 if let Some(j) = &self.journal {
-                    let line = serde_json::to_string(t).map(|s| s + "\n");
-                    let res = match (line, j.lock()) {
-                        (Ok(l), Ok(mut f)) => f.write_all(l.as_bytes()).and_then(|()| f.flush()),
-                        _ => Err(std::io::Error::other("journal unavailable")),
+                    let res = match (serde_json::to_value(t), j.lock()) {
+                        (Ok(v), Ok(mut f)) => f.append(&v),
+                        (Err(e), _) => Err(e.to_string()),
+                        (_, Err(_)) => Err("journal unavailable".into()),
                     };
                     if let (Err(err), Ok(mut slot)) = (res, self.error.lock()) {
-                        slot.get_or_insert(err.to_string());
+                        slot.get_or_insert(err);
                     }
                 }
             }
@@ -151,7 +151,7 @@ fn read_journal(path: &Path) -> anyhow::Result<Vec<TrialRecord>> {
     if !path.exists() {
         return Ok(Vec::new());
     }
-    Ok(crate::service::trials_file::read(path)?)
+    Ok(trials_file::read(path)?)
 }
 
 struct Synthetic;
@@ -281,14 +281,18 @@ pub fn run(args: ScanArgs) -> anyhow::Result<()> {
         Some(p) => read_journal(p)?,
         None => Vec::new(),
     };
+    // The journal is rewritten with the trials it holds (a torn last line from a crash is
+    // dropped, not appended to), then appended as the daemon's trial journals are.
     let journal = match &args.journal {
-        Some(p) => Some(Mutex::new(
-            std::fs::OpenOptions::new()
-                .create(true)
-                .append(true)
-                .open(p)
-                .with_context(|| format!("opening journal {}", p.display()))?,
-        )),
+        Some(p) => {
+            let held = finished
+                .iter()
+                .map(serde_json::to_value)
+                .collect::<Result<Vec<_>, _>>()?;
+            Some(Mutex::new(
+                TrialsFile::start(p, &held).map_err(anyhow::Error::msg)?,
+            ))
+        }
         None => None,
     };
     let observer = CliObserver {
