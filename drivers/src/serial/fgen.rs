@@ -22,6 +22,7 @@
 use super::error::{SerialError, check_range, close};
 use super::link::{Link, LinkConfig};
 use super::parse::{self, Identity, ScpiError};
+use super::verify::{Setting, set_verified};
 use crate::drive::DriveSource;
 
 /// The generator's output load, as `OUTP:LOAD` knows it.
@@ -193,6 +194,43 @@ fn parse_word(bytes: &[u8]) -> Result<String, parse::ParseError> {
         .to_ascii_uppercase())
 }
 
+/// Drains the error queue after `command`; the first real error is returned.
+fn check_errors(link: &mut Link, command: &str) -> Result<(), SerialError> {
+    let mut first = None;
+    // The 33220A queue holds 20 errors.
+    for _ in 0..21 {
+        let e = link.query("SYST:ERR?", parse::parse_scpi_error)?;
+        if e.code == 0 {
+            return match first {
+                None => Ok(()),
+                Some(e) => Err(map_scpi(command, e)),
+            };
+        }
+        tracing::warn!(code = e.code, message = %e.message, command, "function generator error");
+        first.get_or_insert(e);
+    }
+    Err(SerialError::InvalidReply {
+        device: DEVICE.into(),
+        command: "SYST:ERR?".into(),
+        reply: String::new(),
+        detail: "error queue never emptied".into(),
+    })
+}
+
+/// `*OPC?`: waits until every command sent so far has been carried out.
+fn operation_complete(link: &mut Link) -> Result<(), SerialError> {
+    let one = link.query("*OPC?", parse::parse_int_reply)?;
+    if one != 1 {
+        return Err(SerialError::InvalidReply {
+            device: DEVICE.into(),
+            command: "*OPC?".into(),
+            reply: one.to_string(),
+            detail: "expected 1".into(),
+        });
+    }
+    Ok(())
+}
+
 impl FunctionGenerator {
     /// Opens the link, puts an RS-232 instrument in remote, checks `*IDN?`, switches the output
     /// off and makes the clean start (see the module docs).
@@ -286,35 +324,20 @@ impl FunctionGenerator {
 
     /// Sends `command`, drains the error queue and checks that `query` replies `expected`.
     fn set_word(&mut self, command: &str, query: &str, expected: &str) -> Result<(), SerialError> {
-        let mut last = String::new();
-        for _ in 0..=self.link.config().retries {
-            self.link.send(command)?;
-            self.check_errors(command)?;
-            last = self.link.query(query, parse_word)?;
-            if last == expected {
-                return Ok(());
-            }
-        }
-        Err(SerialError::InvalidReply {
-            device: DEVICE.into(),
-            command: command.into(),
-            reply: last,
-            detail: format!("setting did not take (`{query}` should say {expected})"),
+        let setting = Setting {
+            command,
+            query,
+            detail: &format!("setting did not take (`{query}` should say {expected})"),
+        };
+        let check = |link: &mut Link| check_errors(link, command);
+        set_verified(&mut self.link, &setting, parse_word, check, |back| {
+            back == expected
         })
     }
 
     /// `*OPC?`: waits until every command sent so far has been carried out.
     pub fn operation_complete(&mut self) -> Result<(), SerialError> {
-        let one = self.link.query("*OPC?", parse::parse_int_reply)?;
-        if one != 1 {
-            return Err(SerialError::InvalidReply {
-                device: DEVICE.into(),
-                command: "*OPC?".into(),
-                reply: one.to_string(),
-                detail: "expected 1".into(),
-            });
-        }
-        Ok(())
+        operation_complete(&mut self.link)
     }
 
     pub fn identity(&self) -> &Identity {
@@ -338,70 +361,44 @@ impl FunctionGenerator {
 
     /// Drains the error queue after `command`; the first real error is returned.
     pub fn check_errors(&mut self, command: &str) -> Result<(), SerialError> {
-        let mut first = None;
-        // The 33220A queue holds 20 errors.
-        for _ in 0..21 {
-            let e = self.link.query("SYST:ERR?", parse::parse_scpi_error)?;
-            if e.code == 0 {
-                return match first {
-                    None => Ok(()),
-                    Some(e) => Err(map_scpi(command, e)),
-                };
-            }
-            tracing::warn!(code = e.code, message = %e.message, command, "function generator error");
-            first.get_or_insert(e);
-        }
-        Err(SerialError::InvalidReply {
-            device: DEVICE.into(),
-            command: "SYST:ERR?".into(),
-            reply: String::new(),
-            detail: "error queue never emptied".into(),
-        })
+        check_errors(&mut self.link, command)
     }
 
     /// Sends `NAME v`, checks the error queue and reads `NAME?` back (bounded retries).
     fn set_verified(&mut self, name: &str, value: f64, tol: f64) -> Result<(), SerialError> {
         let cmd = format!("{name} {value:.6}");
-        let mut last = None;
-        for _ in 0..=self.link.config().retries {
-            self.link.send(&cmd)?;
-            self.check_errors(&cmd)?;
-            let back = self
-                .link
-                .query(&format!("{name}?"), parse::parse_f64_reply)?;
-            if close(back, value, 0.0, tol) {
-                return Ok(());
-            }
-            last = Some(back);
-        }
-        Err(SerialError::InvalidReply {
-            device: DEVICE.into(),
-            command: cmd,
-            reply: format!("{last:?}"),
-            detail: "setting did not take (read back differs)".into(),
-        })
+        let setting = Setting {
+            command: &cmd,
+            query: &format!("{name}?"),
+            detail: "setting did not take (read back differs)",
+        };
+        let check = |link: &mut Link| check_errors(link, &cmd);
+        set_verified(
+            &mut self.link,
+            &setting,
+            parse::parse_f64_reply,
+            check,
+            |&back| close(back, value, 0.0, tol),
+        )
     }
 
+    /// Switches the output on or off and reads `OUTP?` back; after any failure the output's state
+    /// is unknown (`output_confirmed` is `None`), so the next update sends it again.
     fn apply_output(&mut self, on: bool) -> Result<(), SerialError> {
-        let cmd = if on { "OUTP ON" } else { "OUTP OFF" };
-        let mut last = None;
-        for _ in 0..=self.link.config().retries {
-            self.link.send(cmd)?;
-            self.operation_complete()?;
-            let back = self.link.query("OUTP?", parse::parse_int_reply)?;
-            if back == i64::from(on) {
-                self.applied_on = Some(on);
-                return Ok(());
-            }
-            last = Some(back);
-        }
-        self.applied_on = None;
-        Err(SerialError::InvalidReply {
-            device: DEVICE.into(),
-            command: cmd.into(),
-            reply: format!("{last:?}"),
-            detail: "output state did not take".into(),
-        })
+        let setting = Setting {
+            command: if on { "OUTP ON" } else { "OUTP OFF" },
+            query: "OUTP?",
+            detail: "output state did not take",
+        };
+        let took = set_verified(
+            &mut self.link,
+            &setting,
+            parse::parse_int_reply,
+            operation_complete,
+            |&back| back == i64::from(on),
+        );
+        self.applied_on = took.as_ref().ok().map(|()| on);
+        took
     }
 
     fn update_output(&mut self) -> Result<(), SerialError> {

@@ -4,9 +4,10 @@
 //! Each driver sits on a [`link::SerialLink`], which writes one command line, reads one reply line
 //! within a timeout, retries a bounded number of times, validates the reply with a pure parser
 //! from [`parse`] (so garbage or a line that lost bytes is rejected rather than believed), and
-//! reopens the port after a disconnect. Settings are verified by reading them back. All failures
-//! are [`SerialError`]s, which map to the shared [`ErrorKind`](crate::ErrorKind) so the control
-//! loop can react to the kind. The lock-in reading interface the loop uses is [`lockin`].
+//! reopens the port after a disconnect. Settings are verified by reading them back, all through
+//! one loop (`verify::set_verified`). All failures are [`SerialError`]s, which map to the shared
+//! [`ErrorKind`](crate::ErrorKind) so the control loop can react to the kind. The lock-in reading
+//! interface the loop uses is [`lockin`].
 
 pub mod error;
 pub mod fgen;
@@ -15,6 +16,7 @@ pub mod lockin;
 pub mod parse;
 pub mod perturber;
 pub mod sr830;
+mod verify;
 
 pub use error::SerialError;
 pub use fgen::{FunctionGenerator, FunctionGeneratorConfig};

@@ -45,6 +45,7 @@ use super::error::{SerialError, check_range, close};
 use super::link::{Link, LinkConfig};
 use super::lockin::{LockIn, LockInReading};
 use super::parse::{self, Identity, ParseError};
+use super::verify::{Setting, nothing, set_verified};
 use crate::drive::DriveSource;
 
 /// Full-scale sensitivity of `SENS i`, in V rms.
@@ -458,22 +459,14 @@ impl Sr830 {
     }
 
     fn set_verified_offset_expand(&mut self, channel: u8) -> Result<(), SerialError> {
-        let mut last = None;
-        for _ in 0..=self.link.config().retries {
-            self.link.send(&format!("OEXP {channel},0,0"))?;
-            let back = self
-                .link
-                .query(&format!("OEXP? {channel}"), |b| parse::parse_f64_list(b, 2))?;
-            if back[0].abs() < 0.005 && back[1] == 0.0 {
-                return Ok(());
-            }
-            last = Some(back);
-        }
-        Err(SerialError::InvalidReply {
-            device: DEVICE.into(),
-            command: format!("OEXP {channel},0,0"),
-            reply: format!("{last:?}"),
-            detail: "offset/expand did not take (read back differs)".into(),
+        let setting = Setting {
+            command: &format!("OEXP {channel},0,0"),
+            query: &format!("OEXP? {channel}"),
+            detail: "offset/expand did not take (read back differs)",
+        };
+        let parse = |b: &[u8]| parse::parse_f64_list(b, 2);
+        set_verified(&mut self.link, &setting, parse, nothing, |back| {
+            back[0].abs() < 0.005 && back[1] == 0.0
         })
     }
 
@@ -519,20 +512,13 @@ impl Sr830 {
 
     /// Sends `NAME i` and reads `NAME?` back until it says `i` (bounded by the link's retries).
     fn set_verified_index(&mut self, name: &str, index: u8) -> Result<(), SerialError> {
-        let mut last = None;
-        for _ in 0..=self.link.config().retries {
-            self.link.send(&format!("{name} {index}"))?;
-            let back = self.link.query(&format!("{name}?"), parse_u8)?;
-            if back == index {
-                return Ok(());
-            }
-            last = Some(back);
-        }
-        Err(SerialError::InvalidReply {
-            device: DEVICE.into(),
-            command: format!("{name} {index}"),
-            reply: format!("{last:?}"),
-            detail: "setting did not take (read back differs)".into(),
+        let setting = Setting {
+            command: &format!("{name} {index}"),
+            query: &format!("{name}?"),
+            detail: "setting did not take (read back differs)",
+        };
+        set_verified(&mut self.link, &setting, parse_u8, nothing, |&back| {
+            back == index
         })
     }
 
@@ -543,24 +529,18 @@ impl Sr830 {
         value: f64,
         abs_tol: f64,
     ) -> Result<(), SerialError> {
-        let mut last = None;
-        let cmd = format!("{name} {value:.6}");
-        for _ in 0..=self.link.config().retries {
-            self.link.send(&cmd)?;
-            let back = self
-                .link
-                .query(&format!("{name}?"), parse::parse_f64_reply)?;
-            if close(back, value, 0.0, abs_tol) {
-                return Ok(());
-            }
-            last = Some(back);
-        }
-        Err(SerialError::InvalidReply {
-            device: DEVICE.into(),
-            command: cmd,
-            reply: format!("{last:?}"),
-            detail: "setting did not take (read back differs)".into(),
-        })
+        let setting = Setting {
+            command: &format!("{name} {value:.6}"),
+            query: &format!("{name}?"),
+            detail: "setting did not take (read back differs)",
+        };
+        set_verified(
+            &mut self.link,
+            &setting,
+            parse::parse_f64_reply,
+            nothing,
+            |&back| close(back, value, 0.0, abs_tol),
+        )
     }
 
     /// Sets the full-scale sensitivity index; the status bits latched at the old range are
