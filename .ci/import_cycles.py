@@ -19,44 +19,9 @@ import os
 import re
 import sys
 
-
-def strip(src):
-    """Source without comments, string and char literals (so that paths in docs don't count)."""
-    out, i, n = [], 0, len(src)
-    while i < n:
-        c = src[i]
-        if src.startswith("//", i):
-            j = src.find("\n", i)
-            i = n if j < 0 else j
-        elif src.startswith("/*", i):
-            depth, i = 1, i + 2
-            while i < n and depth:
-                if src.startswith("/*", i):
-                    depth, i = depth + 1, i + 2
-                elif src.startswith("*/", i):
-                    depth, i = depth - 1, i + 2
-                else:
-                    i += 1
-        elif c == "r" and re.match(r'r#*"', src[i:i + 10]) and (i == 0 or not (src[i - 1].isalnum() or src[i - 1] == "_")):
-            m = re.match(r'r(#*)"', src[i:])
-            end = '"' + m.group(1)
-            j = src.find(end, i + len(m.group(0)))
-            i = n if j < 0 else j + len(end)
-            out.append('""')
-        elif c == '"':
-            j = i + 1
-            while j < n and src[j] != '"':
-                j += 2 if src[j] == "\\" else 1
-            i = j + 1
-            out.append('""')
-        elif c == "'" and re.match(r"'(\\.|[^\\'])'|'\\u\{[0-9a-fA-F]+\}'|'\\x[0-9a-fA-F]{2}'", src[i:i + 12]):
-            m = re.match(r"'(\\.|[^\\'])'|'\\u\{[0-9a-fA-F]+\}'|'\\x[0-9a-fA-F]{2}'", src[i:])
-            i += len(m.group(0))
-            out.append("' '")
-        else:
-            out.append(c)
-            i += 1
-    return "".join(out)
+# The source reader shared with scripts/module_cycles.py.
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scripts"))
+from rust_source import strip_code  # noqa: E402
 
 
 class Module:
@@ -98,7 +63,7 @@ def module_tree(src_dir):
                 mod.children[name] = child
                 modules.append(child)
                 sub_dir = os.path.join(dir_for_children, name)
-                load(child, strip(open(f, encoding="utf-8").read()), sub_dir)
+                load(child, strip_code(open(f, encoding="utf-8").read()), sub_dir)
             else:
                 depth, j = 1, m.end()
                 while j < len(text) and depth:
@@ -112,7 +77,7 @@ def module_tree(src_dir):
         mod.body = "".join(body)
 
     root_dir = os.path.dirname(root_file)
-    load(root, strip(open(root_file, encoding="utf-8").read()), root_dir)
+    load(root, strip_code(open(root_file, encoding="utf-8").read()), root_dir)
     return root, modules
 
 

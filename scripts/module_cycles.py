@@ -5,8 +5,8 @@
 
 Builds the graph "file A names an item of file B" from every `crate::`, `super::` and `self::`
 path in the crate's code (`use` trees expanded, paths in expressions too; comments and string
-literals skipped; `mod` declarations are not imports), each path resolved to the file of the
-longest module prefix it names. Inline modules (`mod tests { ... }`) belong to their file, so a
+literals skipped, by scripts/rust_source.py; `mod` declarations are not imports), each path
+resolved to the file of the longest module prefix it names. Inline modules (`mod tests { ... }`) belong to their file, so a
 test module's `use super::*` is no edge. Prints every strongly connected component of more than
 one file (an import cycle) and exits with status 1 if there is one.
 """
@@ -14,6 +14,8 @@ one file (an import cycle) and exits with status 1 if there is one.
 import os
 import re
 import sys
+
+from rust_source import strip_code
 
 IDENT = r"[A-Za-z_][A-Za-z0-9_]*"
 PATH_RE = re.compile(r"\b(crate|super|self)((?:::" + IDENT + r")+|::\*|::\{)")
@@ -39,44 +41,6 @@ def module_files(src):
                 continue
             mods[path] = full
     return mods
-
-
-def strip_code(text):
-    """The text with comments and string/char literals blanked (line structure kept)."""
-    out = []
-    i, n = 0, len(text)
-    while i < n:
-        c = text[i]
-        if text.startswith("//", i):
-            j = text.find("\n", i)
-            i = n if j < 0 else j
-        elif text.startswith("/*", i):
-            j = text.find("*/", i + 2)
-            seg = text[i : (n if j < 0 else j + 2)]
-            out.append("".join("\n" if ch == "\n" else " " for ch in seg))
-            i = n if j < 0 else j + 2
-        elif c == "r" and re.match(r'r#*"', text[i:]) and (i == 0 or not text[i - 1].isalnum()):
-            m = re.match(r'r(#*)"', text[i:])
-            end = '"' + m.group(1)
-            j = text.find(end, i + len(m.group(0)))
-            seg = text[i : (n if j < 0 else j + len(end))]
-            out.append("".join("\n" if ch == "\n" else " " for ch in seg))
-            i = n if j < 0 else j + len(end)
-        elif c == '"':
-            j = i + 1
-            while j < n and text[j] != '"':
-                j += 2 if text[j] == "\\" else 1
-            seg = text[i : j + 1]
-            out.append("".join("\n" if ch == "\n" else " " for ch in seg))
-            i = j + 1
-        elif c == "'" and re.match(r"'(\\.|[^\\'])'", text[i:]):
-            m = re.match(r"'(\\.|[^\\'])'", text[i:])
-            out.append(" " * len(m.group(0)))
-            i += len(m.group(0))
-        else:
-            out.append(c)
-            i += 1
-    return "".join(out)
 
 
 def expand_use_tree(tree):
