@@ -1,14 +1,18 @@
 //! Hardware in the loop with a camera (feature `genicam`): `shaker daemon` on `[backend] kind =
-//! "serial"`, pointed at `shaker sim instruments` (emulated SR830 on a pty, 33220A on its LAN
-//! socket, perturber) and at Aravis's own fake GigE Vision camera (`arv-fake-gv-camera-0.8`,
-//! Debian's aravis-tools) on 127.0.0.1, runs `examples/hil-scan.toml` — the same scan file the
-//! simulated backend runs. Each test gets a network namespace of its own (root, as in CI), so its
-//! fake camera owns the GigE Vision port; the emulators and the daemon are started from the test
-//! thread and live in it too.
+//! "serial"` with `[backend.camera] kind = "genicam"` (examples/hil.toml), pointed at `shaker sim
+//! instruments` (emulated SR830 on a pty, 33220A on its LAN socket, perturber) and at a GigE
+//! Vision camera on 127.0.0.1, runs `examples/hil-scan.toml` — the same scan file the simulated
+//! backend runs. Each test gets a network namespace of its own (root, as in CI), so its camera
+//! owns the GigE Vision port; the emulators and the daemon are started from the test thread and
+//! live in it too.
 //!
-//! The fake camera shows a test pattern, not beads: these tests show the lab pipeline (scan on
-//! the instruments, frames over GigE Vision on the instruments' clock into the recording, the
-//! drive off when the camera goes), not the thresholds.
+//! The scan test films physics: `shaker sim instruments --layer SCENE --camera 127.0.0.1` puts
+//! the scan file's bead layer on the emulated plate, shaken by the plant the emulated generator
+//! drives and kicked by the emulated perturber, and serves it through libaravis's fake-camera API
+//! with the rendered layer in the fill callback. The daemon's phase detector decides every trial
+//! on those GigE Vision frames, and the test asks for the band: a_l < a_c at 80 Hz. The fault test
+//! uses Aravis's own fake camera program (`arv-fake-gv-camera-0.8`, Debian's aravis-tools), a test
+//! pattern from a device no one here wrote, and kills it mid-trial.
 #![cfg(feature = "genicam")]
 
 mod support;
@@ -165,28 +169,70 @@ fn times_s(m: &support::Mcap, topic: &str) -> Vec<f64> {
         .unwrap_or_default()
 }
 
+/// The scene examples/hil-scan.toml names (its `[sim] scene`), for the emulated layer.
+fn hil_scene() -> PathBuf {
+    let text = std::fs::read_to_string(example("hil-scan.toml")).unwrap();
+    let v: toml::Value = toml::from_str(&text).unwrap();
+    let rel = v["sim"]["scene"].as_str().unwrap();
+    example(rel)
+}
+
+fn estimate(f: &Value, which: &str) -> (f64, [f64; 2], u64) {
+    let t = &f[which];
+    let ci = t["ci95"].as_array().unwrap();
+    (
+        t["estimate"].as_f64().unwrap(),
+        [ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap()],
+        t["trials"].as_u64().unwrap_or(0),
+    )
+}
+
 #[test]
-fn the_scan_file_runs_on_the_instruments_with_frames_over_gige_vision_in_the_recording() {
+fn the_hil_scan_finds_a_l_below_a_c_from_gige_vision_frames_of_the_emulated_layer() {
     let _lo = Loopback::private().unwrap();
-    let _camera = FakeGvCamera::start(&[]).unwrap();
-    let dir = temp_dir("scan");
-    let mut emu = Emulators::start(&dir);
+    let dir = temp_dir("layer");
+    let scene = hil_scene();
+    let mut emu = Emulators::start_with(
+        &dir,
+        &["--layer", scene.to_str().unwrap(), "--camera", "127.0.0.1"],
+    );
+    assert_eq!(emu.path("camera"), "127.0.0.1");
     let d = Daemon::start(&dir, &emu);
     let t0 = Instant::now();
     let uid = d.submit(&example("hil-scan.toml"), "hil-scan");
     let h = d.wait_ended(&uid, Duration::from_secs(300));
     let wall_s = t0.elapsed().as_secs_f64();
     assert_eq!(h["outcome"], "completed", "{h}\n{}", log(&dir));
-    eprintln!("hil scan: {wall_s:.0} s wall; results {}", h["results"]);
-    // The scan's result, as on the simulated backend: both thresholds at 80 Hz.
+    let st = emu.status();
+    let layer = &st["layer"];
+    eprintln!(
+        "hil scan on the emulated layer: {wall_s:.0} s wall; layer {layer}; results {}",
+        h["results"]
+    );
+    assert!(wall_s <= 300.0, "{wall_s} s");
+    // Both thresholds at 80 Hz, decided by the phase detector on the camera's frames: the
+    // band a_l < a_c, the intervals apart.
     let f = &h["results"]["results"][0];
     assert_eq!(f["freq_hz"], 80.0, "{h}");
-    let n = |k: &str| f[k]["trials"].as_u64().unwrap_or(0);
-    assert!(n("a_l") >= 2 && n("a_c") >= 2, "{f}");
-    // The drive is off on the emulated generator itself.
-    assert_eq!(emu.status()["fgen"]["output_on"], false);
-    // Frames from the camera are in the run's recording, with the phase measurements made
-    // from them; their times are on the instruments' clock, the accelerometer blocks'.
+    let (a_l, ci_l, n_l) = estimate(f, "a_l");
+    let (a_c, ci_c, n_c) = estimate(f, "a_c");
+    assert!(n_l >= 2 && n_c >= 2, "{f}");
+    assert!(
+        a_l < a_c && ci_l[1] <= ci_c[0],
+        "a_l = {a_l} {ci_l:?}, a_c = {a_c} {ci_c:?}: no band"
+    );
+    // The drive is off on the emulated generator; every a_l trial's kick reached the layer, and
+    // the plate's motion did (the generator's drive through the plant).
+    assert_eq!(st["fgen"]["output_on"], false);
+    assert_eq!(layer["kicks"].as_u64(), Some(n_l), "{layer}");
+    assert_eq!(st["kicks"].as_array().map(|k| k.len() as u64), Some(n_l));
+    assert!(
+        layer["plate_changes"].as_u64().unwrap() >= 2 * (n_l + n_c),
+        "{layer}"
+    );
+    assert!(layer["fault"].is_null(), "{layer}");
+    // The frames are the layer's, over GigE Vision, in the run's recording with the phase
+    // measurements made from them, on the instruments' clock (the accelerometer blocks').
     let m = d.recording(&uid);
     let frames = times_s(&m, "/camera/image");
     let phases = times_s(&m, "/camera/phase");
@@ -195,6 +241,10 @@ fn the_scan_file_runs_on_the_instruments_with_frames_over_gige_vision_in_the_rec
         "{} frames, {} phase looks",
         frames.len(),
         phases.len()
+    );
+    assert!(
+        layer["frames"].as_u64().unwrap() >= frames.len() as u64,
+        "{layer}"
     );
     let (_, img) = &m.topics["/camera/image"][0];
     assert_eq!(

@@ -22,9 +22,15 @@ impl Emulators {
     /// Starts the emulators (seed 3) with their links in `dir/dev`; their log is
     /// `dir/emulators.log`.
     pub fn start(dir: &Path) -> Self {
+        Self::start_with(dir, &[])
+    }
+
+    /// As [`Self::start`], with more arguments (`--layer SCENE --camera 127.0.0.1`).
+    pub fn start_with(dir: &Path, extra: &[&str]) -> Self {
         let mut child = Command::new(env!("CARGO_BIN_EXE_shaker"))
             .args(["sim", "instruments", "--json", "--seed", "3", "--dir"])
             .arg(dir.join("dev"))
+            .args(extra)
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(std::fs::File::create(dir.join("emulators.log")).unwrap())

@@ -12,6 +12,7 @@ use shaker_drivers::serial::sr830::{lias, lock_time_s, time_constant_s};
 
 use super::plant::{LinearPlantConfig, Plant};
 use super::state::{FgenState, Sr830State};
+use crate::plate::HarmonicPlate;
 
 /// Which source drives the power amplifier.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -92,6 +93,34 @@ pub struct Bench {
     /// The cable from the generator's SYNC to the SR830's REF IN is plugged in.
     pub reference_cable: bool,
     rng: StdRng,
+    /// The plate motions a bead layer on the plate must take, with their plant times (kept only
+    /// while [`Bench::log_plate`] is on).
+    plate_log: Option<PlateLog>,
+}
+
+/// Changes of the plate's motion, at the plant time each took effect.
+#[derive(Debug, Default)]
+struct PlateLog {
+    /// (frequency, fundamental in g) of the last entry.
+    last: Option<(f64, f64)>,
+    entries: Vec<(f64, HarmonicPlate)>,
+}
+
+/// A plate motion is logged again when its fundamental moves by more than this share of it
+/// (of 0.05 g at least), as the simulated rig resends it to its layer.
+pub const PLATE_LOG_REL: f64 = 2e-3;
+
+/// Peak acceleration of a plate's fundamental, g.
+pub fn fundamental_g(p: &HarmonicPlate) -> f64 {
+    let w = std::f64::consts::TAU * p.freq_hz;
+    p.harmonics
+        .iter()
+        .filter(|h| h.order == 1)
+        .map(|h| h.amplitude_m.abs())
+        .sum::<f64>()
+        * w
+        * w
+        / crate::G
 }
 
 /// A snapshot for `status`.
@@ -127,11 +156,54 @@ impl Bench {
             kicks: Vec::new(),
             perturber_interlock: false,
             reference_cable: true,
+            plate_log: None,
+        }
+    }
+
+    /// Keeps (on) or stops keeping (off) a log of the plate's motion for a bead layer: every
+    /// change of frequency, and every change of the fundamental by more than
+    /// [`PLATE_LOG_REL`], with the plant time it took effect (to the plant's step, ≤ 1 ms).
+    /// Switching it on logs the motion now.
+    pub fn log_plate(&mut self, on: bool) {
+        self.plate_log = on.then(PlateLog::default);
+        self.note_plate();
+    }
+
+    /// The plate motions logged since the last call, oldest first.
+    pub fn take_plate_log(&mut self) -> Vec<(f64, HarmonicPlate)> {
+        self.plate_log
+            .as_mut()
+            .map(|l| std::mem::take(&mut l.entries))
+            .unwrap_or_default()
+    }
+
+    fn note_plate(&mut self) {
+        let Some(log) = self.plate_log.as_mut() else {
+            return;
+        };
+        let p = self.plant.plate();
+        let (f, g) = (p.freq_hz, fundamental_g(&p));
+        let changed = match log.last {
+            None => true,
+            Some((f0, g0)) => {
+                (f - f0).abs() > 1e-9
+                    || (g - g0).abs() > PLATE_LOG_REL * g.max(g0).max(0.05)
+                    || ((g == 0.0) != (g0 == 0.0))
+            }
+        };
+        if changed {
+            log.last = Some((f, g));
+            log.entries.push((self.plant.time_s(), p));
         }
     }
 
     pub fn config(&self) -> &BenchConfig {
         &self.cfg
+    }
+
+    /// The wall-clock instant of plant time 0 (the instruments' clock).
+    pub fn epoch(&self) -> Instant {
+        self.started
     }
 
     /// Peak volts and frequency at the amplifier input, from the wiring.
@@ -151,6 +223,7 @@ impl Bench {
     /// clock.
     pub fn sync(&mut self) {
         self.apply_drive();
+        self.note_plate();
         self.track_reference();
         let target = self.started.elapsed().as_secs_f64();
         let tc = time_constant_s(self.sr830.oflt);
@@ -169,6 +242,7 @@ impl Bench {
             }
             let t = self.plant.time_s();
             self.step_lockin(t, dt);
+            self.note_plate();
         }
         self.track_reference();
     }

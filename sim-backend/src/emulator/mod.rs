@@ -18,13 +18,17 @@
 //! endpoint ([`Faults`]): delayed, garbled or truncated replies, a stuck instrument, a disconnect.
 //! [`EmulatorSet::command`] takes the text commands `shaker sim instruments` reads on stdin.
 //!
+//! A bead layer can ride on the plate ([`layer`]: shaken by the plant's true plate motion,
+//! kicked by the perturber, rendered into camera frames on the instruments' clock).
+//!
 //! Imports run one way: this file (the endpoints and their threads) → the command interpreters
-//! ([`fgen`], [`sr830`], [`prologix`], [`perturber`]) → [`bench`] (the shared bench, its wiring
+//! ([`fgen`], [`sr830`], [`prologix`], [`perturber`]) and the bead [`layer`] → [`bench`] (the shared bench, its wiring
 //! and the lock-in's signal path, the [`Instrument`] trait) → [`state`] (each instrument's
 //! settings and registers) and [`plant`].
 
 pub mod bench;
 pub mod fgen;
+pub mod layer;
 pub mod perturber;
 pub mod plant;
 pub mod prologix;
@@ -47,6 +51,7 @@ pub use bench::{
     Bench, BenchConfig, BenchStatus, DriveWiring, Instrument, Interface, KickRecord, enbw_tau,
 };
 pub use fgen::FgenModel;
+pub use layer::{BenchLayer, LayerStatus};
 pub use plant::{LinearPlant, LinearPlantConfig, Plant};
 pub use state::{FgenState, HIGH_Z, Sr830State};
 
@@ -454,6 +459,17 @@ impl EmulatorSet {
     }
     pub fn status(&self) -> BenchStatus {
         self.bench().status()
+    }
+
+    /// Puts a bead layer on the bench's plate (see [`layer`]): the scene's beads placed at rest
+    /// (seed `seed`), filmed as `camera` says.
+    pub fn start_layer(
+        &self,
+        scene: &crate::layer::Scene,
+        seed: u64,
+        camera: crate::camera::CameraConfig,
+    ) -> std::io::Result<BenchLayer> {
+        BenchLayer::start(self.bench.clone(), scene, seed, camera)
     }
 
     /// Runs one text command (fault injection and inspection), as read by

@@ -4,6 +4,9 @@ use std::f64::consts::PI;
 
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 
+use crate::G;
+use crate::plate::{Harmonic, HarmonicPlate};
+
 /// The shaker as the instruments see it: a drive in, the plate's fundamental acceleration out.
 ///
 /// Emulators call [`Plant::advance`] to keep the plant's virtual time in step with the wall clock.
@@ -15,6 +18,9 @@ pub trait Plant: Send {
     /// The plate acceleration's fundamental: peak amplitude in g and phase against the drive in
     /// radians.
     fn fundamental(&self) -> (f64, f64);
+    /// The plate's vertical motion now, on the plant's clock (what a bead layer on the plate
+    /// feels; no harmonics = still).
+    fn plate(&self) -> HarmonicPlate;
     /// Virtual time in s.
     fn time_s(&self) -> f64;
     /// Scales the plant's gain by `factor` at once (fault injection: an amplifier gain step).
@@ -41,6 +47,9 @@ impl Plant for crate::shaker::SimShaker {
     }
     fn fundamental(&self) -> (f64, f64) {
         (self.true_fundamental_g(), self.true_phase_rad())
+    }
+    fn plate(&self) -> HarmonicPlate {
+        self.true_plate()
     }
     fn time_s(&self) -> f64 {
         crate::shaker::SimShaker::time_s(self)
@@ -139,6 +148,24 @@ impl Plant for LinearPlant {
 
     fn fundamental(&self) -> (f64, f64) {
         (self.amplitude_g, self.response(self.freq_hz).1)
+    }
+
+    fn plate(&self) -> HarmonicPlate {
+        // Acceleration ∝ cos(ωt + φ), so the position is cos(ωt + φ + π) over ω².
+        let w = 2.0 * PI * self.freq_hz;
+        let harmonics = if self.amplitude_g > 0.0 && w > 0.0 {
+            vec![Harmonic {
+                order: 1,
+                amplitude_m: self.amplitude_g * G / (w * w),
+                phase_rad: (self.response(self.freq_hz).1 + PI).rem_euclid(2.0 * PI),
+            }]
+        } else {
+            Vec::new()
+        };
+        HarmonicPlate {
+            freq_hz: self.freq_hz,
+            harmonics,
+        }
     }
 
     fn time_s(&self) -> f64 {

@@ -542,3 +542,79 @@ mod fuzz {
         }
     }
 }
+
+/// scenes/small.toml (~2,000 beads), the hardware-in-the-loop bench's scene.
+fn small_scene() -> crate::layer::Scene {
+    crate::layer::Scene::from_file(concat!(env!("CARGO_MANIFEST_DIR"), "/../scenes/small.toml"))
+        .unwrap()
+}
+
+/// Polls `f` every 20 ms for up to `s` seconds.
+fn within(s: f64, mut f: impl FnMut() -> bool) -> bool {
+    let end = std::time::Instant::now() + Duration::from_secs_f64(s);
+    while std::time::Instant::now() < end {
+        if f() {
+            return true;
+        }
+        sleep(Duration::from_millis(20));
+    }
+    f()
+}
+
+#[test]
+fn the_layer_is_shaken_by_the_generators_drive_kicked_by_the_perturber_and_filmed_on_the_plant_clock()
+ {
+    let set = EmulatorSet::start(&bench_dir(), quiet_bench()).unwrap();
+    let cam = crate::camera::CameraConfig {
+        width_px: 128,
+        height_px: 128,
+        ..Default::default()
+    };
+    let layer = set.start_layer(&small_scene(), 1, cam).unwrap();
+    assert!(within(2.0, || layer.status().time_s > 0.1));
+    let s = layer.status();
+    assert_eq!((s.moving, s.kicks, s.plate_changes), (0, 0, 1), "{s:?}");
+    // The generator drives the plant: 80 Hz, 2.5 V peak → ~2 g on the linear plant.
+    let mut fg = tcp_fgen(&set);
+    fg.set_frequency_hz(80.0).unwrap();
+    fg.set_amplitude_volts(2.5).unwrap();
+    fg.set_output(true).unwrap();
+    let half = small_scene().bead_count() / 2;
+    assert!(
+        within(5.0, || layer.status().moving > half),
+        "{:?}",
+        layer.status()
+    );
+    // Off: the layer cools to rest.
+    fg.set_output(false).unwrap();
+    assert!(
+        within(10.0, || layer.status().moving == 0),
+        "{:?}",
+        layer.status()
+    );
+    assert!(layer.status().plate_changes >= 3, "{:?}", layer.status());
+    // A kick from the perturber reaches the layer at the time the perturber took it.
+    let mut p = SerialPerturber::open(SerialPerturberConfig {
+        link: link(&set, "perturber"),
+        ..Default::default()
+    })
+    .unwrap();
+    p.perturb(PerturbKick {
+        x_cm: 0.0,
+        y_cm: 0.0,
+        speed_m_per_s: 0.5,
+    })
+    .unwrap();
+    let kick_t = set.status().kicks[0].t_s;
+    assert!(within(2.0, || layer.status().kicks == 1
+        && layer.status().time_s > kick_t));
+    // A frame shows the layer as it is now, stamped with the plant time it shows.
+    let mut px = vec![0u8; 128 * 128];
+    let before = layer.clock_s();
+    let t = layer.render(&mut px, 128, 128).unwrap();
+    assert!(t > before - 0.1 && t <= layer.clock_s(), "{t} vs {before}");
+    assert!(px.iter().any(|&v| v > 100), "no bead highlights");
+    assert!(layer.render(&mut px, 64, 64).is_none(), "wrong buffer size");
+    assert_eq!(layer.status().frames, 1);
+    assert!(layer.status().fault.is_none());
+}
