@@ -424,8 +424,9 @@ mod properties {
 }
 
 /// Blocks that do not match the update window (137 samples against 500, and 1200 against 500 so
-/// that one block completes two windows): the loop still holds 0.93 g at 80 Hz within the
-/// issue's bounds; windows that straddle a drive change are discarded, not mixed.
+/// that one block completes two windows): the loop still holds 0.93 g at 80 Hz within its bounds
+/// (rms error ≤ 0.1 %, overshoot ≤ 0.2 %); windows that straddle a drive change are discarded,
+/// not mixed.
 #[test]
 fn holds_with_blocks_of_any_length() {
     for block_len in [137, 1200] {
