@@ -5,21 +5,36 @@
 //! bead layer, filmed by the simulated camera). The JSON has `points`: one object per (f, Γ)
 //! with `freq_hz`, `accel_g`, `beta_cm_per_s`, `beta_err_cm_per_s` (null with `beta_error`
 //! when no β could be fitted) and the area/perimeter `series`.
+//!
+//! `--backend serial --config CFG` runs the file on the instruments of CFG with the camera of
+//! `[backend.camera]`, through the daemon's front-velocity job (`crate::jobs::front`, started as
+//! `shaker scan --backend serial` starts it: [`super::scan::lab`]); the output is the same, with
+//! `scene` null, and the daemon's data dir (`lab-N` under `--out`, default
+//! `results/<name>/`) keeps the run's recording.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
-use shaker_protocols::front_velocity::{load_front_velocity, run_front_velocity, sim_scene};
+use serde_json::Value;
+use shaker_protocols::front_velocity::{
+    FrontPointResult, load_front_velocity, run_front_velocity, sim_scene,
+};
 use shaker_protocols::rig::Rig;
 use shaker_protocols::scan::RigFactory;
 
 use super::progress::PointProgress;
+use crate::jobs::front::FrontProtocol;
+use crate::service::job::Job;
+use crate::service::types::Event;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Backend {
     /// The simulated rig: loop + simulated shaker + bead layer + simulated camera.
     Sim,
+    /// The instruments and camera of `--config` (`[backend] kind = "serial"`), through the
+    /// daemon's job.
+    Serial,
 }
 
 #[derive(Debug, clap::Args)]
@@ -40,11 +55,109 @@ pub struct FrontProtocolArgs {
     /// Draw β ± its error against Γ (one series per frequency) into this SVG.
     #[arg(long)]
     pub plot: Option<PathBuf>,
+    /// The daemon's config file for `--backend serial`: the instruments' links and the camera.
+    #[arg(long, value_name = "CFG")]
+    pub config: Option<PathBuf>,
+    /// `--backend serial`: the daemon's data dir (`lab-N`, with the run's recording) goes under
+    /// this directory (default `results/<name>/`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// One line of the text output per point.
+fn print_points(name: &str, points: &[FrontPointResult]) {
+    println!("{name}: {} points", points.len());
+    for r in points {
+        match (r.beta_cm_per_s, r.beta_err_cm_per_s) {
+            (Some(b), Some(e)) => println!(
+                "  {:6.1} Hz  {:.3} g  β = {b:.4} ± {e:.4} cm/s  ({} points, max A {:.1} cm²)",
+                r.freq_hz, r.accel_g, r.beta_points, r.max_area_cm2
+            ),
+            _ => println!(
+                "  {:6.1} Hz  {:.3} g  no β: {}  (max A {:.1} cm²)",
+                r.freq_hz,
+                r.accel_g,
+                r.beta_error.as_deref().unwrap_or("?"),
+                r.max_area_cm2
+            ),
+        }
+    }
+}
+
+/// `--backend serial`: the file on the instruments of `--config`, through the daemon's job.
+fn run_serial(args: FrontProtocolArgs, wall: Instant) -> anyhow::Result<()> {
+    if args.scene.is_some() {
+        anyhow::bail!(
+            "--scene does not go with --backend serial: the instruments film the real layer"
+        );
+    }
+    let (cfg_path, config) = super::scan::lab::serial_config(args.config.as_deref())?;
+    let text = std::fs::read_to_string(&args.file)
+        .with_context(|| format!("cannot read {}", args.file.display()))?;
+    let name = args.file.display().to_string();
+    // The daemon's own parse and checks, before it is started: nothing moves if they fail.
+    let job = FrontProtocol::parse(&text, &name).map_err(anyhow::Error::msg)?;
+    job.check_limits(&config.safety)
+        .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+    job.check_backend(&config.backend)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", cfg_path.display()))?;
+    let file = &job.file;
+    let parent = args
+        .out
+        .clone()
+        .unwrap_or_else(|| Path::new("results").join(&file.name));
+    let progress = PointProgress::new(file.points.len());
+    let run =
+        super::scan::lab::run_on_instruments(&cfg_path, &args.file, args.seed, &parent, |e| {
+            if let Event::TrialFinished { record, .. } = e
+                && let Ok(r) = serde_json::from_value::<FrontPointResult>(record.clone())
+            {
+                progress.inc();
+                tracing::info!(
+                    freq_hz = r.freq_hz,
+                    accel_g = r.accel_g,
+                    beta_cm_per_s = ?r.beta_cm_per_s,
+                    "front-velocity point done"
+                );
+            }
+        });
+    progress.finish();
+    let run = run?;
+    let results = run.completed()?;
+    let points: Vec<FrontPointResult> = serde_json::from_value(results["points"].clone())
+        .context("the daemon's front-velocity result")?;
+    if let Some(path) = &args.plot {
+        plot::draw(path, &file.name, &points)
+            .with_context(|| format!("drawing {}", path.display()))?;
+    }
+    let recording = run.recording.as_deref().unwrap_or("(none)");
+    if args.json {
+        eprintln!("recording: {recording}");
+        let v = serde_json::json!({
+            "name": file.name,
+            "seed": args.seed,
+            "scene": Value::Null,
+            "points": points,
+            "rig_time_s": results["rig_time_s"],
+            "wall_time_s": wall.elapsed().as_secs_f64(),
+        });
+        super::output::print_json(&v)
+    } else {
+        print_points(&file.name, &points);
+        println!("  wall time {:.1} s", wall.elapsed().as_secs_f64());
+        println!("  wrote {recording}");
+        Ok(())
+    }
 }
 
 pub fn run(args: FrontProtocolArgs) -> anyhow::Result<()> {
     let wall = Instant::now();
-    let Backend::Sim = args.backend;
+    if args.backend == Backend::Serial {
+        return run_serial(args, wall);
+    }
+    if args.config.is_some() || args.out.is_some() {
+        anyhow::bail!("--config and --out go with --backend serial");
+    }
     // Parse with the lab limits first; the rig's own limits are checked again before it moves.
     let lab = shaker_protocols::steps::Limits::lab();
     let file = load_front_velocity(&args.file, &lab)?;
@@ -108,22 +221,7 @@ pub fn run(args: FrontProtocolArgs) -> anyhow::Result<()> {
         });
         super::output::print_json(&v)
     } else {
-        println!("{}: {} points", file.name, points.len());
-        for r in &points {
-            match (r.beta_cm_per_s, r.beta_err_cm_per_s) {
-                (Some(b), Some(e)) => println!(
-                    "  {:6.1} Hz  {:.3} g  β = {b:.4} ± {e:.4} cm/s  ({} points, max A {:.1} cm²)",
-                    r.freq_hz, r.accel_g, r.beta_points, r.max_area_cm2
-                ),
-                _ => println!(
-                    "  {:6.1} Hz  {:.3} g  no β: {}  (max A {:.1} cm²)",
-                    r.freq_hz,
-                    r.accel_g,
-                    r.beta_error.as_deref().unwrap_or("?"),
-                    r.max_area_cm2
-                ),
-            }
-        }
+        print_points(&file.name, &points);
         println!("  wall time {:.1} s", wall.elapsed().as_secs_f64());
         Ok(())
     }

@@ -9,6 +9,12 @@
 //! the scan ends with the table (the ground truth's thresholds and disagreements beside the
 //! camera's when the camera decided on the simulator) and the paths of the files written to
 //! `--out` (default `results/<scan name>/`).
+//!
+//! `--backend serial --config CFG` runs the file on the instruments of CFG (`[backend] kind =
+//! "serial"`, with the camera of `[backend.camera]`) through the daemon's own scan job
+//! ([`lab`]: a `shaker daemon` on a private data dir `lab-N` under the output dir, which keeps
+//! the run's MCAP recording and trial journal); the file and CFG are checked first (limits, the
+//! camera the phase detector needs), and the output is the same as on the simulator.
 
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -23,11 +29,15 @@ use shaker_protocols::scan::{
     TrialSpec, load_scan, run_scan, run_scan_on, run_trial_steps, write_outputs,
 };
 
+use crate::jobs::scan::ScanProtocol;
 use crate::jobs::slurm::SlurmExecutor;
+use crate::service::types::Event;
 use shaker_protocols::steps::Limits;
 
 use super::progress::ScanProgress;
 use crate::service::trials_file::{self, TrialsFile};
+
+pub mod lab;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Backend {
@@ -35,6 +45,18 @@ pub enum Backend {
     Sim,
     /// A psychometric stand-in with known thresholds (no physics).
     Synthetic,
+    /// The instruments of `--config` (`[backend] kind = "serial"`), through the daemon's job.
+    Serial,
+}
+
+impl Backend {
+    fn name(self) -> &'static str {
+        match self {
+            Backend::Sim => "sim",
+            Backend::Synthetic => "synthetic",
+            Backend::Serial => "serial",
+        }
+    }
 }
 
 #[derive(Debug, clap::Args)]
@@ -71,6 +93,10 @@ pub struct ScanArgs {
     /// (or the standing stops: gas, all at rest) decides it.
     #[arg(long)]
     pub no_early_decisions: bool,
+    /// The daemon's config file for `--backend serial`: the instruments' links and the camera
+    /// (`[backend] kind = "serial"`, `[backend.camera]`), the safety limits.
+    #[arg(long, value_name = "CFG")]
+    pub config: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -205,6 +231,7 @@ pub fn run_trial(args: ScanTrialArgs) -> anyhow::Result<()> {
     }
     let spec: TrialSpec = serde_json::from_str(&args.spec).context("--spec")?;
     let rec = match args.backend {
+        Backend::Serial => anyhow::bail!("scan-trial runs on the simulated backends only"),
         Backend::Synthetic => one_trial(&plan, &Synthetic, &spec)?,
         Backend::Sim => {
             let scene = scene_of(&args.file, args.scene.as_ref(), &file)?;
@@ -235,10 +262,7 @@ fn slurm_executor(args: &ScanArgs, file: &ScanFile) -> anyhow::Result<SlurmExecu
         "scan-trial".to_string(),
         scan_file.display().to_string(),
         "--backend".into(),
-        match args.backend {
-            Backend::Sim => "sim".into(),
-            Backend::Synthetic => "synthetic".into(),
-        },
+        args.backend.name().into(),
         "--seed".into(),
         args.seed.to_string(),
     ]);
@@ -270,6 +294,15 @@ fn run_with<F: RigFactory>(
 
 pub fn run(args: ScanArgs) -> anyhow::Result<()> {
     let wall = Instant::now();
+    if args.backend == Backend::Serial {
+        return run_serial(&args, wall);
+    }
+    if args.config.is_some() {
+        anyhow::bail!(
+            "--config is the instruments' config: it goes with --backend serial (the simulated \
+             backends take their scene from the file's [sim] section or --scene)"
+        );
+    }
     // File errors already name file:line and field; limits are checked against the lab's
     // here and against the chosen rig's in run_scan, before anything moves.
     let file = load_scan(&args.file, &Limits::lab())?;
@@ -312,6 +345,7 @@ pub fn run(args: ScanArgs) -> anyhow::Result<()> {
         rig_per_threshold: true,
     };
     let result = match (args.executor, args.backend) {
+        (_, Backend::Serial) => anyhow::bail!("--backend serial runs through the daemon"),
         (Executor::Slurm, _) => {
             let exec = slurm_executor(&args, &file)?;
             crate::jobs::slurm::cancel_on_signal(exec.live_jobs());
@@ -329,28 +363,120 @@ pub fn run(args: ScanArgs) -> anyhow::Result<()> {
     if let Ok(Some(e)) = observer.error.lock().map(|e| e.clone()) {
         anyhow::bail!("journal write failed: {e}");
     }
-    let out = match (&args.out, args.json) {
+    report(&args, &result, wall, Vec::new())
+}
+
+/// The output dir: `--out`, else `results/<scan name>/` unless only JSON is asked for.
+fn out_dir(args: &ScanArgs, name: &str) -> Option<PathBuf> {
+    match (&args.out, args.json) {
         (Some(dir), _) => Some(dir.clone()),
-        (None, false) => Some(Path::new("results").join(&result.name)),
+        (None, false) => Some(Path::new("results").join(name)),
         (None, true) => None,
+    }
+}
+
+/// `--backend serial`: the file on the instruments of `--config`, through the daemon's scan job.
+fn run_serial(args: &ScanArgs, wall: Instant) -> anyhow::Result<()> {
+    let not_here = |flag: &str, why: &str| -> anyhow::Result<()> {
+        anyhow::bail!("{flag} does not go with --backend serial: {why}")
     };
+    if args.journal.is_some() {
+        not_here(
+            "--journal",
+            "the daemon journals every trial in its data dir (runs/<run>.trials.jsonl); resume an \
+             interrupted run there with `shaker submit --resume RUN`",
+        )?;
+    }
+    if args.executor == Executor::Slurm {
+        not_here("--executor slurm", "the trials run on the one rig")?;
+    }
+    if args.scene.is_some() {
+        not_here("--scene", "the instruments film the real layer")?;
+    }
+    if args.workers.is_some() {
+        not_here(
+            "--workers",
+            "the trials run one after another on the one rig",
+        )?;
+    }
+    if args.no_early_decisions {
+        not_here(
+            "--no-early-decisions",
+            "the daemon runs the file as written (set the file's [early] instead)",
+        )?;
+    }
+    let (cfg_path, config) = lab::serial_config(args.config.as_deref())?;
+    // The daemon's own parse and checks, before it is started: nothing moves if they fail.
+    let text = std::fs::read_to_string(&args.file)
+        .with_context(|| format!("cannot read {}", args.file.display()))?;
+    let name = args.file.display().to_string();
+    let job = ScanProtocol::parse(&text, &name).map_err(anyhow::Error::msg)?;
+    job.check(config.safety.max_gamma_g)
+        .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+    job.check_backend(&config.backend)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", cfg_path.display()))?;
+    let out = out_dir(args, &job.plan.name);
+    let parent = out
+        .clone()
+        .unwrap_or_else(|| Path::new("results").join(&job.plan.name));
+    let progress = ScanProgress::new(&job.plan);
+    let run = lab::run_on_instruments(&cfg_path, &args.file, args.seed, &parent, |e| {
+        if let Event::TrialFinished { record, .. } = e
+            && let Ok(t) = serde_json::from_value::<TrialRecord>(record.clone())
+        {
+            tracing::info!(
+                freq_hz = t.freq_hz,
+                kind = ?t.kind,
+                index = t.index,
+                accel_g = ?t.accel_g,
+                positive = t.positive,
+                "trial"
+            );
+            progress.event(&ScanEvent::TrialOutcome(&t));
+        }
+    });
+    progress.finish();
+    let run = run?;
+    let recording = run.recording.clone();
+    let results = run.completed()?;
+    let result: ScanResult =
+        serde_json::from_value(results.clone()).context("the daemon's scan result")?;
+    let written: Vec<PathBuf> = recording.iter().map(PathBuf::from).collect();
+    if args.json {
+        for p in &written {
+            eprintln!("recording: {}", p.display());
+        }
+    }
+    report(args, &result, wall, written)
+}
+
+/// Writes the outputs and prints the table (or the JSON) of a finished scan; `recorded` are
+/// files written elsewhere (the instruments' recording), listed after the outputs.
+fn report(
+    args: &ScanArgs,
+    result: &ScanResult,
+    wall: Instant,
+    recorded: Vec<PathBuf>,
+) -> anyhow::Result<()> {
+    let out = out_dir(args, &result.name);
     let mut written = Vec::new();
     if let Some(dir) = &out {
-        written = write_outputs(&result, dir)
+        written = write_outputs(result, dir)
             .with_context(|| format!("writing results to {}", dir.display()))?;
         for p in &written {
             tracing::info!(path = %p.display(), "wrote");
         }
     }
+    written.extend(recorded);
     if args.json {
-        let mut v = serde_json::to_value(ScanJson::from(&result))?;
+        let mut v = serde_json::to_value(ScanJson::from(result))?;
         if let Some(o) = v.as_object_mut() {
             o.insert("seed".into(), args.seed.into());
             o.insert("wall_time_s".into(), wall.elapsed().as_secs_f64().into());
         }
         super::output::print_json(&v)?;
     } else {
-        print!("{}", table(&result));
+        print!("{}", table(result));
         println!("  wall time {:.1} s", wall.elapsed().as_secs_f64());
         for p in &written {
             println!("  wrote {}", p.display());

@@ -1,11 +1,12 @@
 //! The jobs the daemon runs, one module each: [`hold`] (hold Γ set points), [`steps`] (a step
 //! list on the instrument rig), [`scan`] (a hysteresis scan file; [`scan_progress`] how far it
-//! is), [`script`] (a protocol
-//! script, `.rhai`); [`slurm`] runs a scan's trials as Slurm jobs (`shaker scan --executor
+//! is), [`front`] (a front-velocity file, on the instruments), [`script`] (a protocol script,
+//! `.rhai`); [`slurm`] runs a scan's trials as Slurm jobs (`shaker scan --executor
 //! slurm`). [`parse`] tells them apart by the file's type; [`catalog`] hands the
 //! parser to the service, which sees jobs only as [`Job`]s.
 
 pub mod errors;
+pub mod front;
 pub mod hold;
 pub mod scan;
 pub mod scan_progress;
@@ -19,8 +20,8 @@ use self::errors::toml_error;
 use crate::service::job::{Job, JobCatalog};
 
 /// Parses a protocol file's text into its job: a script by its file name (`.rhai`), a TOML file
-/// by its top-level keys (`[hold]`, `[steps]`, `frequencies_hz` for a scan). Errors name the
-/// file, the line and the field.
+/// by its top-level keys (`[hold]`, `[steps]`, `frequencies_hz` for a scan, `points` for a
+/// front-velocity file). Errors name the file, the line and the field.
 pub fn parse(text: &str, path: Option<&str>) -> Result<Box<dyn Job>, String> {
     let name = path.unwrap_or("<submitted>");
     if script::is_script(path) {
@@ -42,9 +43,12 @@ pub fn parse(text: &str, path: Option<&str>) -> Result<Box<dyn Job>, String> {
     if table.contains_key("frequencies_hz") {
         return scan::ScanProtocol::parse(text, name).map(|p| Box::new(p) as Box<dyn Job>);
     }
+    if table.contains_key("points") {
+        return front::FrontProtocol::parse(text, name).map(|p| Box::new(p) as Box<dyn Job>);
+    }
     Err(format!(
-        "{name}: unknown protocol: expected a scan file (`frequencies_hz`, ...), a [hold] or a \
-         [steps] table, or a script (.rhai) (keys found: {})",
+        "{name}: unknown protocol: expected a scan file (`frequencies_hz`, ...), a front-velocity \
+         file (`points`, ...), a [hold] or a [steps] table, or a script (.rhai) (keys found: {})",
         table.keys().cloned().collect::<Vec<_>>().join(", ")
     ))
 }
@@ -110,5 +114,12 @@ mod tests {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples/band_closing.rhai");
         let script = std::fs::read_to_string(path).unwrap();
         assert_eq!(parse(&script, Some(path)).unwrap().kind(), "script");
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../examples/front-velocity.toml"
+        );
+        let front = std::fs::read_to_string(path).unwrap();
+        let job = parse(&front, Some(path)).unwrap();
+        assert_eq!((job.kind(), job.total_trials()), ("front", Some(2)));
     }
 }

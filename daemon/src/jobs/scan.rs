@@ -159,19 +159,7 @@ impl SerialRigs {
         cfg: &SerialBackendConfig,
         observable: Observable,
     ) -> Result<Self, JobError> {
-        if cfg.camera.is_none() {
-            return Err(JobError::Failed(
-                "a scan on the serial backend needs [backend.camera]: its trials are decided by \
-                 the phase detector on the camera's frames"
-                    .into(),
-            ));
-        }
-        if observable != Observable::PhaseDetector {
-            return Err(JobError::Failed(format!(
-                "observable = {observable:?}: on the instruments a scan sees the layer through \
-                 the camera only (observable = \"phase_detector\")"
-            )));
-        }
+        check_serial_observable(cfg, observable, "scan").map_err(JobError::Failed)?;
         Ok(Self {
             guards: ctx.guard_maker(),
             cfg: cfg.clone(),
@@ -192,9 +180,62 @@ impl SerialRigs {
             self.cfg.update_interval_s,
             self.max_gamma_g,
         )
-        .with_camera(&self.cfg, &self.sink)
-        .map_err(failed)?;
+        .with_camera(&self.cfg, &self.sink)?;
         Ok(Box::new(rig))
+    }
+}
+
+/// Whether the instrument rig of `cfg` can see what a protocol (`what`: "scan", "front-velocity
+/// file") observes: the layer through the camera of `[backend.camera]` and the phase detector,
+/// with a build that has the camera driver. The daemon's jobs refuse with this before anything
+/// is opened; `shaker scan|front --backend serial` before the daemon is started.
+pub fn check_serial_observable(
+    cfg: &SerialBackendConfig,
+    observable: Observable,
+    what: &str,
+) -> Result<(), String> {
+    if observable != Observable::PhaseDetector {
+        return Err(format!(
+            "observable = \"{}\": on the instruments a {what} sees the layer through the camera \
+             only (observable = \"phase_detector\"); the ground truth is the simulator's",
+            observable_name(observable)
+        ));
+    }
+    if cfg.camera.is_none() {
+        return Err(format!(
+            "a {what} on the serial backend needs [backend.camera]: its observable \
+             \"phase_detector\" judges the camera's frames (see docs/camera.md)"
+        ));
+    }
+    if !cfg!(feature = "genicam") {
+        return Err(format!(
+            "a {what} on the serial backend films the plate with the [backend.camera] GenICam \
+             camera, and this shaker is built without it: rebuild with `--features genicam` \
+             (needs Debian's libaravis-dev)"
+        ));
+    }
+    Ok(())
+}
+
+/// An observable as scan files spell it.
+fn observable_name(o: Observable) -> &'static str {
+    match o {
+        Observable::GroundTruth => "ground_truth",
+        Observable::PhaseDetector => "phase_detector",
+    }
+}
+
+impl ScanProtocol {
+    /// Whether this scan can run on `backend` (the instrument rig needs the camera): checked by
+    /// the job before anything moves and by `shaker scan --backend serial` before it starts the
+    /// daemon.
+    pub fn check_backend(&self, backend: &BackendConfig) -> Result<(), String> {
+        match backend {
+            BackendConfig::Serial(cfg) => {
+                check_serial_observable(cfg, self.plan.observable, "scan")
+            }
+            BackendConfig::Sim(_) => Ok(()),
+        }
     }
 }
 

@@ -51,7 +51,8 @@ impl StepsProtocol {
             cfg.update_interval_s,
             ctx.config.safety.max_gamma_g,
         )
-        .with_camera(&cfg, &ctx.sink)?;
+        .with_camera(&cfg, &ctx.sink)
+        .map_err(|e| JobError::Failed(e.to_string()))?;
         let start = ctx.finished().len();
         for trial in start..self.trials {
             if let Err(e) = ctx.safe_point() {

@@ -758,18 +758,36 @@ impl<I: LabInstruments> CameraRig for SerialRig<I> {
 }
 
 impl SerialRig<SerialInstruments> {
-    /// Opens `[backend.camera]`, if configured, on the instruments' clock; frames and phase
-    /// measurements go to `sink` (the run's recording). The drive is off while it opens.
-    pub fn with_camera(mut self, cfg: &SerialBackendConfig, sink: &Sink) -> Result<Self, JobError> {
+    /// Opens `[backend.camera]`, if configured, on the instruments' clock, and checks one frame
+    /// (it comes, and the lighting and scale can be judged); frames and phase measurements go to
+    /// `sink` (the run's recording). The drive is off while it opens.
+    pub fn with_camera(mut self, cfg: &SerialBackendConfig, sink: &Sink) -> Result<Self, RigError> {
         let Some(cam_cfg) = &cfg.camera else {
             return Ok(self);
         };
+        let failed = |kind: ErrorKind, message: String| RigError::Instrument { kind, message };
         let epoch = self
             .sh
             .with_inner(|s| s.epoch())
-            .map_err(|e| JobError::Failed(format!("opening the camera: {e}")))?;
-        let cam = LabCamera::open(cam_cfg, epoch)
-            .map_err(|e| JobError::Failed(format!("opening the camera: {e}")))?;
+            .map_err(|e| failed(e.kind, format!("opening the camera: {}", e.message)))?;
+        let mut cam = LabCamera::open(cam_cfg, epoch).map_err(|e| {
+            failed(
+                e.kind(),
+                format!("opening the camera: {e}; the drive is off"),
+            )
+        })?;
+        // One checked frame before the drive can come on: a camera that delivers nothing, or
+        // frames that cannot be judged (lights off, saturated), stops the run before it shakes
+        // the plate for trials it could not decide.
+        match cam.capture() {
+            Ok(f) => sink.record(RecItem::Frame(f)),
+            Err(e) => {
+                return Err(failed(
+                    e.kind(),
+                    format!("camera check before the drive comes on: {e}; the drive is off"),
+                ));
+            }
+        }
         tracing::info!(camera = %cam.info_json(), "camera open");
         let offset_s = self.started.saturating_duration_since(epoch).as_secs_f64();
         self.camera = Some(RigCamera {
