@@ -432,8 +432,8 @@ mod on_the_instruments {
 #[test]
 fn the_readmes_lab_rig_steps_are_what_the_code_parses() {
     use clap::Parser;
-    let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../README.md"))
-        .unwrap();
+    let readme =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../README.md")).unwrap();
     let start = readme.find("## A lab rig").expect("the section");
     let end = start + readme[start..].find("\n## ").unwrap();
     let section = &readme[start..end];
@@ -442,15 +442,19 @@ fn the_readmes_lab_rig_steps_are_what_the_code_parses() {
         .split("```toml\n")
         .skip(1)
         .map(|b| {
-            b.split("```").next().unwrap().lines().map(str::trim_start).collect::<Vec<_>>().join("\n")
+            b.split("```")
+                .next()
+                .unwrap()
+                .lines()
+                .map(str::trim_start)
+                .collect::<Vec<_>>()
+                .join("\n")
         })
         .collect();
     assert_eq!(blocks.len(), 2, "{section}");
-    let cfg = shaker_daemon::service::config::Config::from_toml_str(
-        &blocks[0],
-        Path::new("shaker.toml"),
-    )
-    .unwrap();
+    let cfg =
+        shaker_daemon::service::config::Config::from_toml_str(&blocks[0], Path::new("shaker.toml"))
+            .unwrap();
     let shaker_daemon::service::config::BackendConfig::Serial(serial) = &cfg.backend else {
         panic!("not the serial backend")
     };
@@ -485,7 +489,8 @@ fn the_readmes_lab_rig_steps_are_what_the_code_parses() {
     assert!(
         commands
             .iter()
-            .any(|c| c == "shaker scan examples/hysteresis.toml --backend serial --config shaker.toml"),
+            .any(|c| c
+                == "shaker scan examples/hysteresis.toml --backend serial --config shaker.toml"),
         "{commands:?}"
     );
     assert!(commands.len() >= 8, "{commands:?}");
