@@ -14,8 +14,6 @@ mod support;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use serde_json::Value;
-
 const BIN: &str = env!("CARGO_BIN_EXE_shaker");
 
 fn example(name: &str) -> PathBuf {
@@ -163,6 +161,7 @@ fn serial_runs_are_refused_without_a_serial_config_or_a_camera() {
 #[cfg(feature = "genicam")]
 mod on_the_instruments {
     use super::*;
+    use serde_json::Value;
     use std::process::Stdio;
     use std::time::{Duration, Instant};
 
