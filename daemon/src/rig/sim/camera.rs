@@ -20,7 +20,8 @@ impl<L: SimLayer, P: SimPlant> CameraRig for SimRig<L, P> {
                 .map_err(|e| RigError::Simulation(format!("camera on the simulated layer: {e}")))?;
             self.camera = Some(cam);
         }
-        let t = self.shaker.time_s();
+        // The rig's clock: the layer stands at the asked time, the shaker may be ahead.
+        let t = self.t_s;
         let (pos, d) = (self.layer.positions_m(), self.layer.bead_diameter_m());
         match self.camera.as_mut() {
             Some(cam) => Ok(cam.render(t, pos, d)),

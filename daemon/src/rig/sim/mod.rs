@@ -4,6 +4,14 @@
 //! ramps the setpoint up from below; after every control update (one demodulation window, ~50
 //! ms) the layer is advanced to the shaker's clock and, when the true fundamental has moved by
 //! more than [`PLATE_RESEND_REL`], handed the shaker's true plate motion (harmonics included).
+//!
+//! **The rig's clock is the time asked for, not the loop's.** The loop reads whole windows, so
+//! its shaker ends an advance at the first window end at or after the asked time; the rig's
+//! clock, the layer and the camera stop at the asked time itself (the shaker then runs ahead
+//! by less than one window, and the next advance starts by letting the layer catch up on it).
+//! A camera filming every 1/15 s gets its frames 1/15 s apart, not 0.1 s apart at the ends of
+//! 50 ms windows. The layer takes the plate motion of an update when the update is made, at
+//! most one window before its own clock reaches it (the motion changes by < 0.2 % per resend).
 //! Switching off is abrupt: drive 0 V, output off.
 //!
 //! **A loop starts at [`SimRigConfig::loop_start_g`], not at the ramp's first step.** The loop
@@ -58,6 +66,7 @@ use std::sync::Arc;
 
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use shaker_control::{ControlConfig, ControlLoop, LoopState, driver};
+use shaker_drivers::Frame;
 use shaker_protocols::gas_detector::{PhaseConfig, PhaseDetector};
 use shaker_protocols::rig::{Observation, Rig, RigError, TrueState};
 use shaker_protocols::steps::{Limits, Observable, PerturbKick, Quench};
@@ -120,6 +129,8 @@ pub struct SimRig<L: SimLayer, P: SimPlant = SimShaker> {
     layer: L,
     /// shaker time − layer time.
     offset_s: f64,
+    /// The rig's clock (the time asked for): ≤ the shaker's, by less than one loop window.
+    t_s: f64,
     rng: StdRng,
     freq_hz: f64,
     accel_g: f64,
@@ -201,6 +212,7 @@ impl<L: SimLayer, P: SimPlant> SimRig<L, P> {
         driver::make_safe(&mut shaker).map_err(interlock)?;
         let layer = make_layer(seed);
         let offset_s = shaker.time_s() - layer.time_s();
+        let t_s = shaker.time_s();
         Ok(Self {
             rng: StdRng::seed_from_u64(seed ^ 0x5eed_0f7a_1a15),
             cfg,
@@ -213,6 +225,7 @@ impl<L: SimLayer, P: SimPlant> SimRig<L, P> {
             next_snapshot: 0,
             layer,
             offset_s,
+            t_s,
             freq_hz: 80.0,
             accel_g: 0.0,
             plate_g_sent: 0.0,
@@ -305,6 +318,67 @@ impl<L: SimLayer, P: SimPlant> Drop for SimRig<L, P> {
 }
 
 impl<L: SimLayer, P: SimPlant> SimRig<L, P> {
+    /// The phase detector's observation and the crystal (as `observe_crystal` through the
+    /// camera gives it) from the same two frames: what the daemon records on `/camera/phase`
+    /// when a protocol watches the layer through the camera.
+    pub fn observe_phase_and_crystal(
+        &mut self,
+    ) -> Result<(Observation, CrystalObservation), RigError> {
+        let (a, b) = self.film_pair()?;
+        Ok((self.phase_of(&a, &b)?, self.crystal_of(&a, &b)?))
+    }
+
+    /// Two frames one frame interval apart, as the lab's detector sees the layer.
+    fn film_pair(&mut self) -> Result<(Frame, Frame), RigError> {
+        let a = self.capture_frame()?;
+        self.advance(1.0 / self.frame_rate_hz())?;
+        let b = self.capture_frame()?;
+        Ok((a, b))
+    }
+
+    /// The phase detector on a frame pair.
+    fn phase_of(&self, a: &Frame, b: &Frame) -> Result<Observation, RigError> {
+        let r_mm = self.plate_radius_mm();
+        let det = PhaseDetector::new(PhaseConfig {
+            plate_radius_mm: Some(r_mm),
+            frame_size_px: Some([self.cfg.camera.width_px, self.cfg.camera.height_px]),
+            ..PhaseConfig::default()
+        })
+        .map_err(|e| RigError::Simulation(e.to_string()))?;
+        let g = det
+            .detect(a, b)
+            .map_err(|e| RigError::Simulation(e.to_string()))?;
+        let plate_cm2 = std::f64::consts::PI * (r_mm / 10.0).powi(2);
+        Ok(Observation {
+            t_s: b.t_s,
+            // The share of beads that moved (what the truth counts), and the gas region's
+            // share of the plate (what "turned to gas" means).
+            moving_fraction: g.moving_fraction,
+            gas_area_cm2: Some(g.area_cm2),
+            all_asleep: g.area_cm2 == 0.0,
+            // A camera cannot know that nothing will start by itself.
+            settled: false,
+            gas_cover_fraction: Some((g.area_cm2 / plate_cm2).min(1.0)),
+            // The simulator's knowledge at the later frame, recorded beside.
+            truth: Some(self.true_state()),
+        })
+    }
+
+    /// The crystal in a frame pair: bead centres found in both, at rest = found again within
+    /// `rest_d` diameters, ψ6 and regions of the later frame's centres.
+    fn crystal_of(&self, a: &Frame, b: &Frame) -> Result<CrystalObservation, RigError> {
+        let cfg = CrystalConfig::default();
+        let finder = CentreFinder::new(CentreConfig {
+            bead_diameter_mm: self.layer.bead_diameter_m() * 1e3,
+            plate_radius_mm: Some(self.plate_radius_mm()),
+            ..CentreConfig::default()
+        })
+        .map_err(|e| RigError::Simulation(e.to_string()))?;
+        let (sum, _) = crystal_from_frames(&finder, a, b, &cfg)
+            .map_err(|e| RigError::Simulation(e.to_string()))?;
+        Ok(CrystalObservation::from_summary(b.t_s, &sum))
+    }
+
     /// The simulator's own reading of the layer now: its awake flags.
     fn true_state(&self) -> TrueState {
         let n = self.layer.len().max(1);
@@ -324,7 +398,7 @@ impl<L: SimLayer, P: SimPlant> Rig for SimRig<L, P> {
     }
 
     fn time_s(&self) -> f64 {
-        self.shaker.time_s()
+        self.t_s
     }
 
     fn commanded_accel_g(&self) -> f64 {
@@ -374,17 +448,22 @@ impl<L: SimLayer, P: SimPlant> Rig for SimRig<L, P> {
             self.start_loop(self.accel_g)?;
         }
         self.request_changed = false;
-        let until = self.shaker.time_s() + dt_s;
+        let until = self.t_s + dt_s;
         let Some(lp) = self.lp.as_mut() else {
-            // Drive off: in one piece, or in pieces of the hook's interval.
+            // Drive off: in one piece, or in pieces of the hook's interval (the shaker may be
+            // ahead of the rig's clock by the rest of a window: it idles only past that).
             let piece = self.hook.as_ref().map_or(dt_s, |(every, _)| *every);
             let mut left = dt_s;
             while left > 1e-12 {
                 let step = left.min(piece);
                 left -= step;
-                self.shaker.advance(step);
-                let target = self.shaker.time_s() - self.offset_s;
-                let dt = target - self.layer.time_s();
+                let t = (self.t_s + step).min(until);
+                let behind = t - self.shaker.time_s();
+                if behind > 0.0 {
+                    self.shaker.advance(behind);
+                }
+                self.t_s = t;
+                let dt = t - self.offset_s - self.layer.time_s();
                 self.shaker.world_begin();
                 self.layer.advance(dt);
                 self.shaker.world_end();
@@ -393,7 +472,7 @@ impl<L: SimLayer, P: SimPlant> Rig for SimRig<L, P> {
                     return Err(RigError::Simulation(f));
                 }
                 if let Some((_, h)) = self.hook.as_mut() {
-                    h(&self.layer, self.shaker.time_s(), false);
+                    h(&self.layer, t, false);
                 }
             }
             return Ok(());
@@ -402,25 +481,38 @@ impl<L: SimLayer, P: SimPlant> Rig for SimRig<L, P> {
         let offset = self.offset_s;
         let sent = &mut self.plate_g_sent;
         let hook = &mut self.hook;
-        let res = driver::run_for(lp, &mut self.shaker, until, |out, _lp, sim| {
-            sim.loop_updated(out);
-            // The layer catches up on the plate it was given, then takes the new one.
-            let dt = sim.time_s() - offset - layer.time_s();
+        // The layer catches up to `t` (never past the asked time) on the plate it was given.
+        let catch_up = |layer: &mut L, sim: &mut P, t: f64| {
+            let dt = t.min(until) - offset - layer.time_s();
             if dt > 0.0 {
                 sim.world_begin();
                 layer.advance(dt);
                 sim.world_end();
             }
-            if let Some((_, h)) = hook.as_mut() {
-                h(layer, sim.time_s(), false);
-            }
-            let plate = sim.true_plate();
-            let g = fundamental_g(&plate);
-            if (g - *sent).abs() > PLATE_RESEND_REL * g.max(0.05) {
-                layer.set_plate_motion(shifted(plate, offset));
-                *sent = g;
-            }
-        });
+        };
+        let res = if self.shaker.time_s() < until - 1e-9 {
+            driver::run_for(lp, &mut self.shaker, until, |out, _lp, sim| {
+                sim.loop_updated(out);
+                // The layer catches up on the plate it was given, then takes the new one.
+                let t = sim.time_s();
+                catch_up(layer, sim, t);
+                if let Some((_, h)) = hook.as_mut() {
+                    h(layer, t.min(until), false);
+                }
+                let plate = sim.true_plate();
+                let g = fundamental_g(&plate);
+                if (g - *sent).abs() > PLATE_RESEND_REL * g.max(0.05) {
+                    layer.set_plate_motion(shifted(plate, offset));
+                    *sent = g;
+                }
+            })
+            .map(|_| ())
+        } else {
+            // The shaker is already past the asked time (the last window ran ahead).
+            catch_up(layer, &mut self.shaker, until);
+            Ok(())
+        };
+        self.t_s = until;
         let state = lp.state();
         let reason = lp.abort_reason().map(|r| r.to_string());
         if let Some(f) = self.layer.fault() {
@@ -463,7 +555,7 @@ impl<L: SimLayer, P: SimPlant> Rig for SimRig<L, P> {
             Observable::GroundTruth => {
                 let t = self.true_state();
                 Ok(Observation {
-                    t_s: self.shaker.time_s(),
+                    t_s: self.t_s,
                     moving_fraction: t.moving_fraction,
                     gas_area_cm2: None,
                     all_asleep: t.all_asleep,
@@ -473,63 +565,26 @@ impl<L: SimLayer, P: SimPlant> Rig for SimRig<L, P> {
                 })
             }
             Observable::PhaseDetector => {
-                // Two frames one frame interval apart, as the lab's detector sees the layer.
-                let a = self.capture_frame()?;
-                self.advance(1.0 / self.frame_rate_hz())?;
-                let b = self.capture_frame()?;
-                let r_mm = self.plate_radius_mm();
-                let det = PhaseDetector::new(PhaseConfig {
-                    plate_radius_mm: Some(r_mm),
-                    frame_size_px: Some([self.cfg.camera.width_px, self.cfg.camera.height_px]),
-                    ..PhaseConfig::default()
-                })
-                .map_err(|e| RigError::Simulation(e.to_string()))?;
-                let g = det
-                    .detect(&a, &b)
-                    .map_err(|e| RigError::Simulation(e.to_string()))?;
-                let plate_cm2 = std::f64::consts::PI * (r_mm / 10.0).powi(2);
-                Ok(Observation {
-                    t_s: b.t_s,
-                    // The share of beads that moved (what the truth counts), and the gas
-                    // region's share of the plate (what "turned to gas" means).
-                    moving_fraction: g.moving_fraction,
-                    gas_area_cm2: Some(g.area_cm2),
-                    all_asleep: g.area_cm2 == 0.0,
-                    // A camera cannot know that nothing will start by itself.
-                    settled: false,
-                    gas_cover_fraction: Some((g.area_cm2 / plate_cm2).min(1.0)),
-                    // The simulator's knowledge at the later frame, recorded beside.
-                    truth: Some(self.true_state()),
-                })
+                let (a, b) = self.film_pair()?;
+                self.phase_of(&a, &b)
             }
         }
     }
 
     fn observe_crystal(&mut self, what: Observable) -> Result<CrystalObservation, RigError> {
-        let cfg = CrystalConfig::default();
-        let d = self.layer.bead_diameter_m();
-        let dt = 1.0 / self.frame_rate_hz();
         match what {
             Observable::GroundTruth => {
                 // Two looks one frame interval apart: at rest = moved < rest_d diameters.
+                let cfg = CrystalConfig::default();
+                let d = self.layer.bead_diameter_m();
                 let before = self.layer.positions_m().to_vec();
-                self.advance(dt)?;
+                self.advance(1.0 / self.frame_rate_hz())?;
                 let (sum, _) = crystal_from_truth(&before, self.layer.positions_m(), d, &cfg);
-                Ok(CrystalObservation::from_summary(self.shaker.time_s(), &sum))
+                Ok(CrystalObservation::from_summary(self.t_s, &sum))
             }
             Observable::PhaseDetector => {
-                let a = self.capture_frame()?;
-                self.advance(dt)?;
-                let b = self.capture_frame()?;
-                let finder = CentreFinder::new(CentreConfig {
-                    bead_diameter_mm: d * 1e3,
-                    plate_radius_mm: Some(self.plate_radius_mm()),
-                    ..CentreConfig::default()
-                })
-                .map_err(|e| RigError::Simulation(e.to_string()))?;
-                let (sum, _) = crystal_from_frames(&finder, &a, &b, &cfg)
-                    .map_err(|e| RigError::Simulation(e.to_string()))?;
-                Ok(CrystalObservation::from_summary(b.t_s, &sum))
+                let (a, b) = self.film_pair()?;
+                self.crystal_of(&a, &b)
             }
         }
     }
@@ -556,9 +611,10 @@ impl<L: SimLayer, P: SimPlant> Rig for SimRig<L, P> {
         self.layer = layer;
         // Lab time passes as for a real quench (drive off meanwhile: the shaker idles).
         self.shaker.advance(q.duration_s + 5.0);
-        self.offset_s = self.shaker.time_s() - self.layer.time_s();
+        self.t_s = self.shaker.time_s();
+        self.offset_s = self.t_s - self.layer.time_s();
         if let Some((_, h)) = self.hook.as_mut() {
-            h(&self.layer, self.shaker.time_s(), true);
+            h(&self.layer, self.t_s, true);
         }
         let idle = self.rng.random_range(0.0..1.0);
         self.advance(idle)

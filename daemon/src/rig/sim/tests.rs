@@ -19,6 +19,8 @@ struct Toy {
     max_seen_g: f64,
     /// The toy "stalls" (reports a fault) past this time.
     fault_at_s: f64,
+    /// Bead centres for the camera (none: the toy cannot be filmed).
+    pos: Vec<[f64; 3]>,
 }
 
 impl Toy {
@@ -30,7 +32,19 @@ impl Toy {
             accel_g: 0.0,
             max_seen_g: 0.0,
             fault_at_s: f64::INFINITY,
+            pos: Vec::new(),
         }
+    }
+
+    /// A toy with a ring of resting beads on a 1 cm plate, for the camera.
+    fn filmable() -> Self {
+        let pos = (0..12)
+            .map(|k| {
+                let phi = k as f64 * std::f64::consts::TAU / 12.0;
+                [5e-3 * phi.cos(), 5e-3 * phi.sin(), 0.8e-3]
+            })
+            .collect();
+        Self { pos, ..Self::new() }
     }
 }
 
@@ -73,6 +87,12 @@ impl SimLayer for Toy {
     }
     fn bead_diameter_m(&self) -> f64 {
         1.59e-3
+    }
+    fn positions_m(&self) -> &[[f64; 3]] {
+        &self.pos
+    }
+    fn plate_radius_m(&self) -> f64 {
+        if self.pos.is_empty() { 0.0 } else { 0.01 }
     }
     fn fault(&self) -> Option<String> {
         (self.t > self.fault_at_s).then(|| format!("toy stalled at {} s", self.t))
@@ -305,5 +325,91 @@ window_s = 10.0
         // holds Γ to ≪ 0.01 g, so the searches land within their 0.01 g intervals.
         assert!((r.a_l.estimate - 0.9).abs() < 0.01, "{r:?}");
         assert!((r.a_c.estimate - 1.0).abs() < 0.01, "{r:?}");
+    }
+}
+
+/// The rig stops where it is asked to (to one accelerometer sample), not at the end of the
+/// loop's next 50 ms demodulation window, and the loop holds Γ while it is advanced in pieces
+/// that do not divide the window. At 15 frames/s a window-bound rig stepped 0.1 s per frame.
+#[test]
+fn the_rig_stops_at_the_asked_time_not_at_the_next_window() {
+    use shaker_drivers::Accelerometer;
+    for (f, fps) in [(40.0, 15.0), (80.0, 6.0), (80.0, 12.0)] {
+        let mut r = rig();
+        r.quench(&Quench::paper(f)).unwrap();
+        r.set_accel_from_below(f, 0.93, 0.5).unwrap();
+        r.advance(2.0).unwrap();
+        let sample_s = 1.0 / r.plant().sample_rate_hz();
+        let t0 = r.time_s();
+        let n = 45;
+        for i in 1..=n {
+            let before = r.time_s();
+            r.advance(1.0 / fps).unwrap();
+            let step = r.time_s() - before;
+            // One frame interval, rounded to a sample.
+            assert!(
+                (step - 1.0 / fps).abs() <= 0.5 * sample_s + 1e-9,
+                "{f} Hz, {fps} frames/s, frame {i}: the rig advanced {step} s"
+            );
+            // The layer (what the camera films) stands at the rig's clock; the shaker is at
+            // most one 50 ms window ahead.
+            let layer_at = r.layer().t + r.offset_s;
+            assert!((layer_at - r.time_s()).abs() < 1e-9, "layer at {layer_at}");
+            let ahead = r.plant().time_s() - r.time_s();
+            assert!(
+                (-1e-9..0.05 + 1e-9).contains(&ahead),
+                "shaker {ahead} s ahead"
+            );
+        }
+        // No drift over the run beyond the per-frame rounding.
+        let total = r.time_s() - t0;
+        assert!(
+            (total - n as f64 / fps).abs() <= n as f64 * 0.5 * sample_s + 1e-9,
+            "{total}"
+        );
+        let g = r.true_fundamental_g();
+        assert!(
+            (g - 0.93).abs() < 0.01 * 0.93,
+            "{f} Hz: Γ = {g} after odd-sized steps"
+        );
+    }
+}
+
+/// The front-velocity protocol films at the frame rate its point asks for: every frame pairs
+/// with the one before (none refused as "a frame missing in between") and the frames are one
+/// frame interval apart. A toy layer of a few beads on a 1 cm plate stands in for the layer.
+#[test]
+fn the_front_velocity_protocol_films_at_the_asked_frame_rate() {
+    use shaker_protocols::front_velocity::{measure_point, parse_front_velocity};
+    let text = r#"
+name = "timing"
+points = [
+  { freq_hz = 40.0, accel_g = 0.93, frame_rate_hz = 15.0 },
+  { freq_hz = 80.0, accel_g = 0.93, frame_rate_hz = 6.0 },
+]
+observe_s = 3.0
+perturb = { x_cm = 0.0, y_cm = 0.0, speed_m_per_s = 0.3 }
+"#;
+    let file = parse_front_velocity(
+        text,
+        std::path::Path::new("t.toml"),
+        &SimRigConfig::default().limits,
+    )
+    .unwrap();
+    let mut r = SimRig::new(|_| Toy::filmable(), SimRigConfig::default(), 7).unwrap();
+    for p in &file.points {
+        let res = measure_point(&mut r, &file, p).unwrap();
+        let fps = p.frame_rate_hz.unwrap();
+        let frames = (file.observe_s * fps).round() as usize + 1;
+        assert_eq!(res.frames_skipped, 0, "{} Hz: {res:?}", p.freq_hz);
+        assert_eq!(res.pairs_measured, frames - 1, "{} Hz", p.freq_hz);
+        for w in res.series.windows(2) {
+            let dt = w[1].t_s - w[0].t_s;
+            assert!(
+                (dt - 1.0 / fps).abs() < 1e-3,
+                "{} Hz at {fps} frames/s: frames {dt} s apart",
+                p.freq_hz
+            );
+        }
     }
 }
