@@ -272,6 +272,10 @@ pub struct ScanFile {
     pub front: Option<FrontSettings>,
     #[serde(default)]
     pub slurm: Option<SlurmSettings>,
+    /// The crystal's freezing and evaporation points at every frequency (Fig. 4's open
+    /// symbols); absent = not measured.
+    #[serde(default)]
+    pub crystal: Option<crate::crystal::points::CrystalPointSettings>,
 }
 
 fn default_name() -> String {

@@ -11,6 +11,10 @@
 //! there until every look at a level sees none (the crystal has melted); the point lies between
 //! that level and the one below. Each is repeated `repeats` times from a fresh gas; the
 //! reported interval spans every repeat's bracket, the estimate is the mean of their midpoints.
+//!
+//! A scan file asks for them with a `[crystal]` table (these settings, plus `points`: which of
+//! the two; absent = neither): the scan then runs [`crystal_points`] at every frequency after
+//! its thresholds (`crate::scan::run`), and Fig. 4 draws them as open symbols.
 
 use serde::{Deserialize, Serialize};
 
@@ -37,6 +41,8 @@ pub struct CrystalPointSettings {
     pub crystal_fraction: f64,
     pub repeats: usize,
     pub observable: Observable,
+    /// Which points a scan measures at each frequency (both unless listed).
+    pub points: Vec<CrystalPointKind>,
 }
 
 impl Default for CrystalPointSettings {
@@ -53,6 +59,7 @@ impl Default for CrystalPointSettings {
             crystal_fraction: 0.02,
             repeats: 2,
             observable: Observable::GroundTruth,
+            points: vec![CrystalPointKind::Freezing, CrystalPointKind::Evaporation],
         }
     }
 }
@@ -88,6 +95,11 @@ impl CrystalPointSettings {
         if self.looks == 0 || self.repeats == 0 {
             return Err("crystal point settings: looks and repeats must be ≥ 1".into());
         }
+        if self.points.is_empty() {
+            return Err(
+                "crystal point settings: `points` lists none (freezing, evaporation)".into(),
+            );
+        }
         Ok(())
     }
 
@@ -120,6 +132,33 @@ pub struct CrystalPoint {
     pub brackets_g: Vec<Option<[f64; 2]>>,
     /// Largest crystal fraction any look saw.
     pub max_crystal_fraction: f64,
+    /// Why there is no estimate (no repeat found the point in the range searched).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+}
+
+impl CrystalPointKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Freezing => "freezing",
+            Self::Evaporation => "evaporation",
+        }
+    }
+}
+
+/// The points `s.points` asks for at `freq_hz`, in that order (each leaves the drive off).
+pub fn crystal_points<R: Rig + ?Sized>(
+    rig: &mut R,
+    freq_hz: f64,
+    s: &CrystalPointSettings,
+) -> Result<Vec<CrystalPoint>, RigError> {
+    s.points
+        .iter()
+        .map(|k| match k {
+            CrystalPointKind::Freezing => freezing_point(rig, freq_hz, s),
+            CrystalPointKind::Evaporation => evaporation_point(rig, freq_hz, s),
+        })
+        .collect()
 }
 
 fn looks_at<R: Rig + ?Sized>(
@@ -185,6 +224,7 @@ pub fn freezing_point<R: Rig + ?Sized>(
         freq_hz,
         brackets,
         max_seen,
+        s,
     ))
 }
 
@@ -226,6 +266,7 @@ pub fn evaporation_point<R: Rig + ?Sized>(
         freq_hz,
         brackets,
         max_seen,
+        s,
     ))
 }
 
@@ -234,6 +275,7 @@ fn summarise(
     freq_hz: f64,
     brackets: Vec<Option<[f64; 2]>>,
     max_crystal_fraction: f64,
+    s: &CrystalPointSettings,
 ) -> CrystalPoint {
     let found: Vec<[f64; 2]> = brackets.iter().flatten().copied().collect();
     let estimate_g = (!found.is_empty())
@@ -244,6 +286,20 @@ fn summarise(
             found.iter().map(|b| b[1]).fold(f64::NEG_INFINITY, f64::max),
         ]
     });
+    let reason = estimate_g.is_none().then(|| match kind {
+        CrystalPointKind::Freezing => format!(
+            "no crystal (fraction ≥ {}) formed and persisted stepping down from {} to {} g (largest fraction seen {:.3})",
+            s.crystal_fraction, s.from_g, s.to_g, max_crystal_fraction
+        ),
+        CrystalPointKind::Evaporation if max_crystal_fraction < s.crystal_fraction => format!(
+            "no crystal to melt: none formed stepping down from {} to {} g (largest fraction seen {:.3})",
+            s.from_g, s.to_g, max_crystal_fraction
+        ),
+        CrystalPointKind::Evaporation => format!(
+            "the crystal did not melt stepping up to {} g",
+            s.melt_g
+        ),
+    });
     CrystalPoint {
         kind,
         freq_hz,
@@ -251,35 +307,55 @@ fn summarise(
         interval_g,
         brackets_g: brackets,
         max_crystal_fraction,
+        reason,
     }
 }
 
+/// A rig with a hysteretic crystal of known freezing and evaporation points, for tests of the
+/// protocols and of the scan that calls them: any rig (`inner`) with a crystal laid over it.
 #[cfg(test)]
-mod tests {
+pub(crate) mod fixture {
     use super::*;
     use crate::crystal::CrystalObservation;
     use crate::rig::Observation;
-    use crate::steps::{Limits, PerturbKick};
+    use crate::steps::{Limits, PerturbKick, Quench};
 
-    /// A layer with a hysteretic crystal: from the gas it freezes below `freeze_g` (after
-    /// `delay_s` there), and a crystal melts above `evaporate_g`.
-    struct CrystalRig {
-        t_s: f64,
-        f: f64,
-        g: f64,
-        freeze_g: f64,
-        evaporate_g: f64,
-        delay_s: f64,
+    /// A layer that, from the gas, freezes below `freeze_g` (after `delay_s` there) into a
+    /// crystal holding 30 % of the beads, which melts above `evaporate_g`.
+    pub(crate) struct CrystalRig<R: Rig = Bare> {
+        pub inner: R,
+        pub freeze_g: f64,
+        pub evaporate_g: f64,
+        pub delay_s: f64,
         below_since: Option<f64>,
         crystal: bool,
     }
 
-    impl CrystalRig {
-        fn new(freeze_g: f64, evaporate_g: f64) -> Self {
+    /// A rig that only keeps the drive and the clock.
+    #[derive(Default)]
+    pub(crate) struct Bare {
+        t_s: f64,
+        f: f64,
+        g: f64,
+    }
+
+    impl CrystalRig<Bare> {
+        pub(crate) fn new(freeze_g: f64, evaporate_g: f64) -> Self {
+            Self::over(
+                Bare {
+                    f: 80.0,
+                    ..Bare::default()
+                },
+                freeze_g,
+                evaporate_g,
+            )
+        }
+    }
+
+    impl<R: Rig> CrystalRig<R> {
+        pub(crate) fn over(inner: R, freeze_g: f64, evaporate_g: f64) -> Self {
             Self {
-                t_s: 0.0,
-                f: 80.0,
-                g: 0.0,
+                inner,
                 freeze_g,
                 evaporate_g,
                 delay_s: 3.0,
@@ -287,9 +363,20 @@ mod tests {
                 crystal: false,
             }
         }
+
+        fn drive_changed(&mut self, g: f64) {
+            if g > self.evaporate_g {
+                self.crystal = false;
+            }
+            if g >= self.freeze_g {
+                self.below_since = None;
+            } else if self.below_since.is_none() {
+                self.below_since = Some(self.inner.time_s());
+            }
+        }
     }
 
-    impl Rig for CrystalRig {
+    impl Rig for Bare {
         fn limits(&self) -> Limits {
             Limits::lab()
         }
@@ -305,24 +392,10 @@ mod tests {
         fn set_drive(&mut self, f: f64, g: f64) -> Result<(), RigError> {
             self.f = f;
             self.g = g;
-            if g > self.evaporate_g {
-                self.crystal = false;
-            }
-            if g >= self.freeze_g {
-                self.below_since = None;
-            } else if self.below_since.is_none() {
-                self.below_since = Some(self.t_s);
-            }
             Ok(())
         }
         fn advance(&mut self, dt: f64) -> Result<(), RigError> {
             self.t_s += dt;
-            if let Some(t0) = self.below_since
-                && self.g > 0.0
-                && self.t_s - t0 >= self.delay_s
-            {
-                self.crystal = true;
-            }
             Ok(())
         }
         fn perturb(&mut self, _k: &PerturbKick) -> Result<(), RigError> {
@@ -339,15 +412,67 @@ mod tests {
                 truth: None,
             })
         }
+    }
+
+    impl<R: Rig> Rig for CrystalRig<R> {
+        fn limits(&self) -> Limits {
+            self.inner.limits()
+        }
+        fn time_s(&self) -> f64 {
+            self.inner.time_s()
+        }
+        fn commanded_accel_g(&self) -> f64 {
+            self.inner.commanded_accel_g()
+        }
+        fn commanded_freq_hz(&self) -> f64 {
+            self.inner.commanded_freq_hz()
+        }
+        fn set_drive(&mut self, f: f64, g: f64) -> Result<(), RigError> {
+            self.inner.set_drive(f, g)?;
+            self.drive_changed(g);
+            Ok(())
+        }
+        fn advance(&mut self, dt: f64) -> Result<(), RigError> {
+            self.inner.advance(dt)?;
+            if let Some(t0) = self.below_since
+                && self.inner.commanded_accel_g() > 0.0
+                && self.inner.time_s() - t0 >= self.delay_s
+            {
+                self.crystal = true;
+            }
+            Ok(())
+        }
+        fn perturb(&mut self, k: &PerturbKick) -> Result<(), RigError> {
+            self.inner.perturb(k)
+        }
+        fn observe(&mut self, w: Observable) -> Result<Observation, RigError> {
+            self.inner.observe(w)
+        }
         fn observe_crystal(&mut self, _w: Observable) -> Result<CrystalObservation, RigError> {
             self.advance(0.5)?;
             Ok(CrystalObservation {
-                t_s: self.t_s,
+                t_s: self.inner.time_s(),
                 crystal_fraction: if self.crystal { 0.3 } else { 0.0 },
                 ..Default::default()
             })
         }
+        fn ramp_step_s(&self) -> f64 {
+            self.inner.ramp_step_s()
+        }
+        fn quench(&mut self, q: &Quench) -> Result<(), RigError> {
+            // Shaken above the evaporation point: whatever crystal there was has melted.
+            self.inner.quench(q)?;
+            self.crystal = false;
+            self.below_since = None;
+            Ok(())
+        }
     }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::fixture::CrystalRig;
+    use super::*;
 
     #[test]
     fn the_freezing_point_brackets_the_layers_own() {
@@ -383,7 +508,10 @@ mod tests {
         let f = freezing_point(&mut rig, 80.0, &s).unwrap();
         assert_eq!(f.estimate_g, None);
         assert_eq!(f.brackets_g, vec![None]);
+        let why = f.reason.unwrap_or_default();
+        assert!(why.contains("no crystal") && why.contains("0.7 g"), "{why}");
         let e = evaporation_point(&mut rig, 80.0, &s).unwrap();
         assert_eq!(e.estimate_g, None);
+        assert!(e.reason.unwrap_or_default().contains("no crystal to melt"));
     }
 }

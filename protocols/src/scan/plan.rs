@@ -10,6 +10,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::crystal::points::CrystalPointSettings;
 use crate::file::{
     ACSettings, ALSettings, ApproachSettings, FileError, FirstGuessSettings, Method,
     QuenchSettings, ScanFile, SearchSettings, line_of, parse_scan, span_of,
@@ -58,6 +59,9 @@ pub struct ScanPlan {
     pub a_c: ACSettings,
     pub search: SearchSettings,
     pub first_guess: Option<FirstGuessSettings>,
+    /// Freezing/evaporation points per frequency, after the thresholds (None: not measured).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub crystal: Option<CrystalPointSettings>,
 }
 
 /// How long the down-ramp holds the gas before ramping, s.
@@ -97,6 +101,9 @@ impl ScanPlan {
         if s.trials_per_round == 0 {
             return Err(plan_err("search.trials_per_round", "must be ≥ 1"));
         }
+        if let Some(c) = &f.crystal {
+            c.validate().map_err(|m| plan_err("crystal", m))?;
+        }
         Ok(Self {
             name: f.name.clone(),
             frequencies_hz: f.frequencies_hz.clone(),
@@ -109,6 +116,7 @@ impl ScanPlan {
             a_c: f.a_c,
             search: f.search.clone(),
             first_guess: f.first_guess,
+            crystal: f.crystal.clone(),
         })
     }
 
@@ -238,6 +246,20 @@ impl ScanPlan {
                     field: Some(field_for(i, kind, &e)),
                     message: e.to_string(),
                 })?;
+            }
+            if let Some(c) = &self.crystal {
+                // The crystal protocols go no higher than the gas they make at `melt_g`, and
+                // ramp no faster than they bring it there.
+                let steps = [
+                    Step::SetAccel {
+                        freq_hz: f,
+                        accel_g: c.melt_g,
+                        approach_rate_g_per_s: c.rate_g_per_s.max(0.5),
+                    },
+                    Step::DriveOff,
+                ];
+                let ctx = format!("{f} Hz crystal points: ");
+                check_steps(&steps, &lim, &ctx).map_err(|e| plan_err("crystal", e.to_string()))?;
             }
         }
         Ok(())
@@ -445,5 +467,31 @@ range_g = [0.80, 1.05]
             assert_eq!(s.search.method, method, "{name}");
             ScanPlan::from_file(&s).unwrap();
         }
+    }
+
+    /// The `[crystal]` block commented out in examples/hysteresis.toml parses, once
+    /// uncommented, to these defaults: the example documents what a bare `[crystal]` does.
+    #[test]
+    fn the_example_documents_the_crystal_table_and_its_defaults() {
+        let p =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/hysteresis.toml");
+        let text = std::fs::read_to_string(&p).unwrap();
+        let at = text
+            .find("# [crystal]")
+            .expect("the example shows the [crystal] table");
+        let block: String = text[at..]
+            .lines()
+            .take_while(|l| l.starts_with("# "))
+            .map(|l| format!("{}\n", &l[2..]))
+            .collect();
+        let file = parse_scan(&format!("{}\n{block}", &text[..at]), &p).unwrap();
+        assert_eq!(
+            file.crystal,
+            Some(crate::crystal::points::CrystalPointSettings::default()),
+            "{block}"
+        );
+        // Absent: not measured.
+        let plain = parse_scan(&text, &p).unwrap();
+        assert_eq!(plain.crystal, None);
     }
 }

@@ -4,6 +4,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::crystal::points::{CrystalPoint, CrystalPointKind};
 use crate::search::ThresholdEstimate;
 use crate::truth_check::TruthComparison;
 
@@ -32,6 +33,10 @@ pub struct FrequencyResult {
     /// The same for a_c.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub a_c_truth: Option<TruthComparison>,
+    /// The crystal's freezing and evaporation points (the scan file's `[crystal]`; empty when
+    /// not asked for), each with its interval, or the reason it has none.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub crystal_points: Vec<CrystalPoint>,
 }
 
 /// The scan's result: one entry per frequency (ascending) and f_t.
@@ -98,6 +103,10 @@ pub fn phase_diagram_svg(result: &ScanResult, title: &str) -> Result<String, Str
             for e in [&r.a_l, &r.a_c] {
                 g0 = g0.min(e.ci95[0]);
                 g1 = g1.max(e.ci95[1]);
+            }
+            for [lo, hi] in r.crystal_points.iter().filter_map(|p| p.interval_g) {
+                g0 = g0.min(lo);
+                g1 = g1.max(hi);
             }
         }
         if !g0.is_finite() {
@@ -168,6 +177,71 @@ pub fn phase_diagram_svg(result: &ScanResult, title: &str) -> Result<String, Str
                     )
                     .map_err(|e| e.to_string())?;
             }
+        }
+        // The crystal's points as open symbols (the paper's): freezing ○, evaporation △, each
+        // with its interval; a point asked for and not found is named under the legend.
+        let mut missing = Vec::new();
+        for (kind, color, label) in [
+            (
+                CrystalPointKind::Freezing,
+                GREEN.mix(0.9),
+                "crystal freezing",
+            ),
+            (
+                CrystalPointKind::Evaporation,
+                MAGENTA.mix(0.9),
+                "crystal evaporation",
+            ),
+        ] {
+            let pts: Vec<(f64, f64, [f64; 2])> = result
+                .results
+                .iter()
+                .flat_map(|r| r.crystal_points.iter())
+                .filter(|p| p.kind == kind)
+                .filter_map(|p| match (p.estimate_g, p.interval_g) {
+                    (Some(g), Some(iv)) => Some((p.freq_hz, g, iv)),
+                    _ => {
+                        missing.push(format!(
+                            "{} Hz, no {} point: {}",
+                            p.freq_hz,
+                            kind.name(),
+                            p.reason.as_deref().unwrap_or("not found")
+                        ));
+                        None
+                    }
+                })
+                .collect();
+            if pts.is_empty() {
+                continue;
+            }
+            chart
+                .draw_series(
+                    pts.iter()
+                        .map(|p| ErrorBar::new_vertical(p.0, p.2[0], p.1, p.2[1], color, 8)),
+                )
+                .map_err(|e| e.to_string())?;
+            let stroke = color.stroke_width(2);
+            if kind == CrystalPointKind::Freezing {
+                chart
+                    .draw_series(pts.iter().map(|p| Circle::new((p.0, p.1), 6, stroke)))
+                    .map_err(|e| e.to_string())?
+                    .label(label)
+                    .legend(move |(x, y)| Circle::new((x + 9, y), 5, stroke));
+            } else {
+                chart
+                    .draw_series(
+                        pts.iter()
+                            .map(|p| TriangleMarker::new((p.0, p.1), 7, stroke)),
+                    )
+                    .map_err(|e| e.to_string())?
+                    .label(label)
+                    .legend(move |(x, y)| TriangleMarker::new((x + 9, y), 6, stroke));
+            }
+        }
+        for (k, line) in missing.iter().enumerate() {
+            let style = ("sans-serif", 12).into_font().color(&BLACK);
+            root.draw(&Text::new(line.clone(), (70, 440 - 14 * k as i32), style))
+                .map_err(|e| e.to_string())?;
         }
         if let Some(ft) = result.f_t_hz {
             chart
@@ -254,6 +328,7 @@ mod tests {
             rig_time_s: 0.0,
             a_l_truth: None,
             a_c_truth: None,
+            crystal_points: Vec::new(),
         };
         let r = vec![
             fr(80.0, 0.88, 0.94),

@@ -14,6 +14,12 @@
 //! round's trials run at once, each on a rig of its own ([`RigFactory::make_slot`]), or, with
 //! [`run_scan_on`], wherever a [`TrialExecutor`] runs them (a Slurm cluster).
 //!
+//! With a `[crystal]` table, [`run_scan`] then measures the crystal's freezing and evaporation
+//! points at every frequency ([`crate::crystal::points::crystal_points`]), each frequency on a
+//! rig of its own ([`CRYSTAL_SLOT`]), on the same worker threads; they are not journaled (a
+//! resumed scan measures them again). A cluster executor runs trials only, so [`run_scan_on`]
+//! refuses a plan that asks for them.
+//!
 //! This file schedules the units of work (each frequency, or each threshold of each frequency)
 //! on the worker threads and gathers their results; `threshold.rs` drives one search,
 //! [`super::local`] and [`super::remote`] run its trials.
@@ -23,12 +29,19 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use super::lane::LaneMaker;
 use super::local::{LocalLanes, RigFactory};
+use super::observer::SafePoint;
 use super::observer::{ScanEvent, ScanObserver};
+use super::plan::PlanError;
 use super::plan::{ScanPlan, TrialKind};
 use super::remote::{RemoteLanes, TrialExecutor};
 use super::report::{ScanResult, transition_frequency};
 use super::threshold::{UnitResult, Worker, frequency_result};
 use super::trial::{ScanError, TrialRecord, first_error};
+use crate::crystal::points::{CrystalPoint, CrystalPointSettings, crystal_points};
+
+/// The factory slot of the rig that measures a frequency's crystal points (a seed of its own,
+/// apart from the searches' slots).
+pub const CRYSTAL_SLOT: usize = 1 << 20;
 
 /// Options of [`run_scan`].
 #[derive(Debug, Clone, Default)]
@@ -62,7 +75,79 @@ pub fn run_scan<F: RigFactory, O: ScanObserver + ?Sized>(
         observer,
         stop: &stop,
     };
-    run_units(plan, &lanes, observer, options, &stop)
+    let mut result = run_units(plan, &lanes, observer, options, &stop)?;
+    if let Some(c) = &plan.crystal {
+        let points = run_crystal_points(plan, c, factory, observer, options, &stop)?;
+        // The results are in ascending frequency, the points in the plan's order.
+        for (&f, p) in plan.frequencies_hz.iter().zip(points) {
+            if let Some(r) = result.results.iter_mut().find(|r| r.freq_hz == f) {
+                r.crystal_points = p;
+            }
+        }
+    }
+    observer.event(&ScanEvent::Result(&result));
+    Ok(result)
+}
+
+/// The crystal points of every frequency (in the plan's order), one rig per frequency.
+fn run_crystal_points<F: RigFactory, O: ScanObserver + ?Sized>(
+    plan: &ScanPlan,
+    settings: &CrystalPointSettings,
+    factory: &F,
+    observer: &O,
+    options: &ScanOptions,
+    stop: &AtomicBool,
+) -> Result<Vec<Vec<CrystalPoint>>, ScanError> {
+    let n = plan.frequencies_hz.len();
+    let next = AtomicUsize::new(0);
+    type Slot = Option<Result<Vec<CrystalPoint>, ScanError>>;
+    let slots: Mutex<Vec<Slot>> = Mutex::new((0..n).map(|_| None).collect());
+    let work = || {
+        loop {
+            let i = next.fetch_add(1, Ordering::SeqCst);
+            if i >= n || stop.load(Ordering::SeqCst) {
+                break;
+            }
+            let f = plan.frequencies_hz[i];
+            let r = if observer.safe_point() == SafePoint::Stop {
+                Err(ScanError::Stopped)
+            } else {
+                factory
+                    .make_slot(f, CRYSTAL_SLOT)
+                    .and_then(|mut rig| crystal_points(&mut rig, f, settings))
+                    .map_err(|source| ScanError::Rig { freq_hz: f, source })
+            };
+            if r.is_err() {
+                stop.store(true, Ordering::SeqCst);
+            }
+            if let Ok(mut s) = slots.lock() {
+                s[i] = Some(r);
+            }
+        }
+    };
+    let workers = options.workers.clamp(1, n.max(1));
+    if workers == 1 {
+        work();
+    } else {
+        std::thread::scope(|s| {
+            for _ in 0..workers {
+                s.spawn(work);
+            }
+        });
+    }
+    let mut out = Vec::with_capacity(n);
+    let mut errors = Vec::new();
+    for slot in slots.into_inner().unwrap_or_default() {
+        match slot {
+            Some(Ok(p)) => out.push(p),
+            Some(Err(e)) => errors.push(e),
+            None => errors.push(ScanError::Stopped),
+        }
+    }
+    match first_error(errors) {
+        Some(e) => Err(e),
+        None => Ok(out),
+    }
 }
 
 /// Runs a scan whose trials `executor` runs (a cluster): the same searches, rounds and journal
@@ -74,6 +159,14 @@ pub fn run_scan_on<E: TrialExecutor + ?Sized, O: ScanObserver + ?Sized>(
     options: &ScanOptions,
 ) -> Result<ScanResult, ScanError> {
     plan.check(&executor.limits()).map_err(ScanError::Refused)?;
+    if plan.crystal.is_some() {
+        return Err(ScanError::Refused(PlanError {
+            field: Some("crystal".into()),
+            message: "the crystal's points run on rigs made here (`shaker scan` without a \
+                      cluster executor); a trial executor runs search trials only"
+                .into(),
+        }));
+    }
     let stop = AtomicBool::new(false);
     let lanes = RemoteLanes {
         plan,
@@ -81,7 +174,9 @@ pub fn run_scan_on<E: TrialExecutor + ?Sized, O: ScanObserver + ?Sized>(
         observer,
         stop: &stop,
     };
-    run_units(plan, &&lanes, observer, options, &stop)
+    let result = run_units(plan, &&lanes, observer, options, &stop)?;
+    observer.event(&ScanEvent::Result(&result));
+    Ok(result)
 }
 
 fn run_units<M: LaneMaker, O: ScanObserver + ?Sized>(
@@ -173,13 +268,11 @@ fn run_units<M: LaneMaker, O: ScanObserver + ?Sized>(
         return Err(ScanError::Stopped);
     }
     results.sort_by(|a, b| a.freq_hz.total_cmp(&b.freq_hz));
-    let result = ScanResult {
+    Ok(ScanResult {
         name: plan.name.clone(),
         f_t_hz: transition_frequency(&results),
         results,
-    };
-    observer.event(&ScanEvent::Result(&result));
-    Ok(result)
+    })
 }
 
 #[cfg(test)]
@@ -484,6 +577,119 @@ range_g = [0.80, 1.05]
         let msg = e.to_string();
         assert!(msg.contains("step 1 (quench)"), "{msg}");
         assert!(msg.contains("field `quench.accel_g`"), "{msg}");
+    }
+
+    /// A scan asking for the crystal's points measures them per frequency on the rig with a
+    /// known hysteretic crystal (`crystal::points::fixture`, laid over the synthetic rig):
+    /// freezing at 0.853 + 0.0005 (f − 80) g, evaporation 0.05 g higher, except at 140 Hz,
+    /// where the crystal forms only at 0.60 g, below the range searched. The JSON carries each
+    /// point with its interval (or the reason it has none) and Fig. 4 draws them.
+    #[test]
+    fn a_scan_measures_the_crystal_points_per_frequency() {
+        use crate::crystal::points::CrystalPointKind;
+        use crate::crystal::points::fixture::CrystalRig;
+        struct WithCrystal;
+        let freeze = |f: f64| {
+            if f == 140.0 {
+                0.60
+            } else {
+                0.853 + 0.0005 * (f - 80.0)
+            }
+        };
+        impl RigFactory for WithCrystal {
+            type Rig = CrystalRig<PsychometricRig>;
+            fn limits(&self) -> Limits {
+                Limits::lab()
+            }
+            fn make(&self, f: f64) -> Result<Self::Rig, RigError> {
+                self.make_slot(f, 0)
+            }
+            fn rigs_per_search(&self) -> usize {
+                usize::MAX
+            }
+            fn make_slot(&self, f: f64, slot: usize) -> Result<Self::Rig, RigError> {
+                let g = if f == 140.0 {
+                    0.60
+                } else {
+                    0.853 + 0.0005 * (f - 80.0)
+                };
+                let inner = PsychometricRig::paper_like(f as u64 + 1000 * slot as u64);
+                Ok(CrystalRig::over(inner, g, g + 0.05))
+            }
+        }
+        let text = format!("{SCAN}\n[crystal]\nrepeats = 1\n");
+        let plan = ScanPlan::from_file(&parse_scan(&text, Path::new("s.toml")).unwrap()).unwrap();
+        let opts = ScanOptions {
+            workers: 2,
+            ..Default::default()
+        };
+        let r = run_scan(&plan, &WithCrystal, &Quiet, &opts).unwrap();
+        for x in &r.results {
+            let f = x.freq_hz;
+            assert_eq!(x.crystal_points.len(), 2, "{f} Hz: {x:?}");
+            let fr = &x.crystal_points[0];
+            let ev = &x.crystal_points[1];
+            assert_eq!(
+                (fr.kind, ev.kind),
+                (CrystalPointKind::Freezing, CrystalPointKind::Evaporation)
+            );
+            assert!(fr.freq_hz == f && ev.freq_hz == f);
+            if f == 140.0 {
+                assert_eq!(fr.estimate_g, None);
+                assert!(
+                    fr.reason.as_deref().unwrap_or("").contains("no crystal"),
+                    "{fr:?}"
+                );
+                assert!(ev.reason.is_some());
+                continue;
+            }
+            // The 0.01 g step brackets each point: freezing in [level, level + 0.01] below the
+            // layer's own, evaporation in [level − 0.01, level] above it.
+            let [lo, hi] = fr.interval_g.unwrap();
+            assert!(
+                lo < freeze(f) && freeze(f) <= hi + 1e-9 && hi - lo < 0.0101,
+                "{f} Hz {fr:?}"
+            );
+            let [lo, hi] = ev.interval_g.unwrap();
+            let e = freeze(f) + 0.05;
+            assert!(
+                lo <= e + 1e-9 && e < hi && hi - lo < 0.0101,
+                "{f} Hz {ev:?}"
+            );
+        }
+        // The thresholds are those of the scan without crystal points (same rigs' draws).
+        let plain = run_scan(&plan_from(SCAN), &WithCrystal, &Quiet, &opts).unwrap();
+        for (a, b) in r.results.iter().zip(&plain.results) {
+            assert_eq!((&a.a_l, &a.a_c), (&b.a_l, &b.a_c));
+            assert!(b.crystal_points.is_empty());
+        }
+        let json = serde_json::to_value(ScanJson::from(&r)).unwrap();
+        let p = &json["results"][0]["crystal_points"][0];
+        assert_eq!(p["kind"], "freezing");
+        assert_eq!(p["interval_g"].as_array().unwrap().len(), 2);
+        assert!(json["results"][3]["crystal_points"][0]["reason"].is_string());
+        assert!(
+            serde_json::to_value(ScanJson::from(&plain)).unwrap()["results"][0]
+                .get("crystal_points")
+                .is_none()
+        );
+        let svg = phase_diagram_svg(&r, "crystal").unwrap();
+        assert!(svg.contains("crystal freezing") && svg.contains("crystal evaporation"));
+        assert!(
+            svg.contains("140 Hz, no freezing point"),
+            "the reason is written"
+        );
+        // A cluster executor cannot run them: refused before anything moves.
+        let ex = FreshRigPerTrial {
+            rounds: AtomicUsize::new(0),
+        };
+        let e = run_scan_on(&plan, &ex, &Quiet, &opts).unwrap_err();
+        assert!(e.to_string().contains("crystal"), "{e}");
+        assert_eq!(ex.rounds.load(Ordering::SeqCst), 0);
+    }
+
+    fn plan_from(text: &str) -> ScanPlan {
+        ScanPlan::from_file(&parse_scan(text, Path::new("s.toml")).unwrap()).unwrap()
     }
 
     #[test]

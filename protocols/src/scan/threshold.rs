@@ -205,5 +205,6 @@ pub(super) fn frequency_result(
         rig_time_s: a_c.rig_time_s + a_l.rig_time_s,
         a_l_truth: a_l.truth.clone(),
         a_c_truth: a_c.truth.clone(),
+        crystal_points: Vec::new(),
     }
 }
