@@ -17,9 +17,35 @@ use shaker_drivers::{Camera, Error as _, ErrorKind, Frame};
 use shaker_protocols::gas_detector::{GasRegion, PhaseConfig, PhaseDetector};
 use shaker_protocols::rig::{Observation, RigError};
 
+/// Where the rig's frames come from: the GenICam camera (or, in tests, a scripted source).
+pub trait FrameSource: Send {
+    /// The next checked frame (complete, Mono8, lit, at a plausible scale), or why not.
+    fn capture(&mut self) -> Result<Frame, GenicamError>;
+    /// Why the camera is disconnected, if it is.
+    fn lost(&self) -> Option<&str> {
+        None
+    }
+    /// What the camera reported when it was opened (vendor, model, region, rate).
+    fn info_json(&self) -> serde_json::Value {
+        serde_json::Value::Null
+    }
+}
+
+impl FrameSource for GenicamCamera {
+    fn capture(&mut self) -> Result<Frame, GenicamError> {
+        Camera::capture(self)
+    }
+    fn lost(&self) -> Option<&str> {
+        GenicamCamera::lost(self)
+    }
+    fn info_json(&self) -> serde_json::Value {
+        serde_json::to_value(self.info()).unwrap_or(serde_json::Value::Null)
+    }
+}
+
 /// The opened camera and what the phase detector needs to know about its frames.
 pub struct LabCamera {
-    cam: GenicamCamera,
+    cam: Box<dyn FrameSource>,
     frame_rate_hz: f64,
     plate_radius_mm: f64,
     /// Frames delivered so far.
@@ -33,13 +59,26 @@ impl LabCamera {
     pub fn open(cfg: &CameraBackendConfig, epoch: Instant) -> Result<Self, GenicamError> {
         let CameraBackendConfig::Genicam(g) = cfg;
         let cam = GenicamCamera::open_with_clock(g, FrameClock::new(epoch))?;
-        Ok(Self {
+        Ok(Self::from_source(
+            Box::new(cam),
+            g.frame_rate_hz,
+            g.plate_diameter_mm / 2.0,
+        ))
+    }
+
+    /// Frames from `cam` at `frame_rate_hz`, of a plate of radius `plate_radius_mm`.
+    pub fn from_source(
+        cam: Box<dyn FrameSource>,
+        frame_rate_hz: f64,
+        plate_radius_mm: f64,
+    ) -> Self {
+        Self {
             cam,
-            frame_rate_hz: g.frame_rate_hz,
-            plate_radius_mm: g.plate_diameter_mm / 2.0,
+            frame_rate_hz,
+            plate_radius_mm,
             frames: 0,
             missed: 0,
-        })
+        }
     }
 
     /// The next checked frame; one missed frame is replaced by the next.
@@ -72,7 +111,7 @@ impl LabCamera {
 
     /// What the camera reported when it was opened (vendor, model, region, rate).
     pub fn info_json(&self) -> serde_json::Value {
-        serde_json::to_value(self.cam.info()).unwrap_or(serde_json::Value::Null)
+        self.cam.info_json()
     }
 }
 

@@ -19,6 +19,8 @@ pub mod setpoint;
 pub mod sim;
 
 #[cfg(test)]
+mod camera_fault_tests;
+#[cfg(test)]
 mod same_law_tests;
 
 use crate::service::config::BackendConfig;

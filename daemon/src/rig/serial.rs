@@ -759,9 +759,9 @@ impl<I: LabInstruments> CameraRig for SerialRig<I> {
 
 impl SerialRig<SerialInstruments> {
     /// Opens `[backend.camera]`, if configured, on the instruments' clock, and checks one frame
-    /// (it comes, and the lighting and scale can be judged); frames and phase measurements go to
-    /// `sink` (the run's recording). The drive is off while it opens.
-    pub fn with_camera(mut self, cfg: &SerialBackendConfig, sink: &Sink) -> Result<Self, RigError> {
+    /// ([`SerialRig::with_lab_camera`]); frames and phase measurements go to `sink` (the run's
+    /// recording). The drive is off while it opens.
+    pub fn with_camera(self, cfg: &SerialBackendConfig, sink: &Sink) -> Result<Self, RigError> {
         let Some(cam_cfg) = &cfg.camera else {
             return Ok(self);
         };
@@ -770,22 +770,36 @@ impl SerialRig<SerialInstruments> {
             .sh
             .with_inner(|s| s.epoch())
             .map_err(|e| failed(e.kind, format!("opening the camera: {}", e.message)))?;
-        let mut cam = LabCamera::open(cam_cfg, epoch).map_err(|e| {
+        let cam = LabCamera::open(cam_cfg, epoch).map_err(|e| {
             failed(
                 e.kind(),
                 format!("opening the camera: {e}; the drive is off"),
             )
         })?;
-        // One checked frame before the drive can come on: a camera that delivers nothing, or
-        // frames that cannot be judged (lights off, saturated), stops the run before it shakes
-        // the plate for trials it could not decide.
+        self.with_lab_camera(cam, sink, epoch)
+    }
+}
+
+impl<I: LabInstruments> SerialRig<I> {
+    /// Films the plate with `cam`, whose frames count from `epoch` (the instruments' clock
+    /// zero), and checks one frame before the drive can come on: a camera that delivers nothing,
+    /// or frames that cannot be judged (lights off, saturated), stops the run before it shakes
+    /// the plate for trials it could not decide. That frame is recorded like every other.
+    pub fn with_lab_camera(
+        mut self,
+        mut cam: LabCamera,
+        sink: &Sink,
+        epoch: Instant,
+    ) -> Result<Self, RigError> {
         match cam.capture() {
             Ok(f) => sink.record(RecItem::Frame(f)),
             Err(e) => {
-                return Err(failed(
-                    e.kind(),
-                    format!("camera check before the drive comes on: {e}; the drive is off"),
-                ));
+                return Err(RigError::Instrument {
+                    kind: e.kind(),
+                    message: format!(
+                        "camera check before the drive comes on: {e}; the drive is off"
+                    ),
+                });
             }
         }
         tracing::info!(camera = %cam.info_json(), "camera open");
