@@ -10,6 +10,12 @@
 //! scaled to the plate by the protocol), with t counted from the kick; its error is the
 //! least-squares standard error on log A against log t (neighbouring frames are correlated,
 //! so it is a lower bound).
+//!
+//! Inputs from several seeds (`shaker front --seed S` of the same file) are repeats: points at
+//! the same (f, Γ) form a group whose exponent, β and fit-range crossing time are reported as
+//! mean, sd and standard error over the repeats (the spread that the least-squares errors do
+//! not see), share a colour in the figures, and give the slowdown between two frequencies at
+//! the same Γ (ratios of the mean crossing times and of the mean β).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -70,15 +76,150 @@ pub struct FrequencyGrowth {
     /// Weighted mean power-law exponent over the points and the points' spread (sd).
     pub exponent_mean: Option<f64>,
     pub exponent_sd: Option<f64>,
+    /// Plain mean of every point's exponent, with its sd and standard error (the spread over
+    /// Γ and repeats, not the least-squares errors).
+    pub exponent_spread: Option<Spread>,
     /// Slope of the exponent against Γ (per g) with its error: 0 if it does not depend on a.
+    /// Every point weighs the same and the error comes from the scatter about the line
+    /// ([`ordinary_fit`]): the exponents' least-squares errors are lower bounds, and the
+    /// spread between repeats at one Γ is several times larger.
     pub exponent_vs_accel: Option<LinearFit>,
     pub a_l_g: Option<f64>,
+}
+
+/// Mean, sample sd and standard error of the mean of the values present (`n` of them).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Spread {
+    pub mean: f64,
+    /// NaN (null in JSON) with one value.
+    pub sd: f64,
+    pub sem: f64,
+    pub n: usize,
+}
+
+impl Spread {
+    pub fn of(values: impl IntoIterator<Item = f64>) -> Option<Spread> {
+        let v: Vec<f64> = values.into_iter().filter(|x| x.is_finite()).collect();
+        if v.is_empty() {
+            return None;
+        }
+        let k = v.len() as f64;
+        let mean = v.iter().sum::<f64>() / k;
+        let sd = if v.len() > 1 {
+            (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (k - 1.0)).sqrt()
+        } else {
+            f64::NAN
+        };
+        Some(Spread {
+            mean,
+            sd,
+            sem: sd / k.sqrt(),
+            n: v.len(),
+        })
+    }
+}
+
+/// The repeats at one (f, Γ) (one per input file that has the point).
+#[derive(Debug, Clone, Serialize)]
+pub struct GroupGrowth {
+    pub freq_hz: f64,
+    pub accel_g: f64,
+    pub repeats: usize,
+    /// Over the repeats whose front gave the value.
+    pub exponent: Option<Spread>,
+    pub beta_cm_per_s: Option<Spread>,
+    pub fit_range_crossing_s: Option<Spread>,
+}
+
+/// Growth at `freq_hi_hz` against `freq_lo_hz` at the same Γ: how many times longer the area
+/// takes to cross the fit range, and how many times smaller β is (errors from the standard
+/// errors of the means, first order).
+#[derive(Debug, Clone, Serialize)]
+pub struct Slowdown {
+    pub accel_g: f64,
+    pub freq_lo_hz: f64,
+    pub freq_hi_hz: f64,
+    pub crossing_ratio: Option<f64>,
+    pub crossing_ratio_err: Option<f64>,
+    pub beta_ratio: Option<f64>,
+    pub beta_ratio_err: Option<f64>,
 }
 
 #[derive(Debug, Clone, Serialize)]
 pub struct GrowthReport {
     pub points: Vec<PointGrowth>,
+    /// The points grouped by (f, Γ), in order of frequency then Γ.
+    pub groups: Vec<GroupGrowth>,
     pub frequencies: Vec<FrequencyGrowth>,
+    pub slowdowns: Vec<Slowdown>,
+}
+
+/// a/b with the first-order error of the ratio from the standard errors (0 where one is NaN).
+fn ratio(a: Spread, b: Spread) -> (f64, f64) {
+    let r = a.mean / b.mean;
+    let rel = |s: Spread| {
+        if s.sem.is_finite() {
+            s.sem / s.mean
+        } else {
+            0.0
+        }
+    };
+    (r, r.abs() * (rel(a).powi(2) + rel(b).powi(2)).sqrt())
+}
+
+fn same(a: f64, b: f64) -> bool {
+    (a - b).abs() < 1e-9
+}
+
+fn groups_of(points: &[PointGrowth]) -> Vec<GroupGrowth> {
+    let mut keys: Vec<(f64, f64)> = points.iter().map(|p| (p.freq_hz, p.accel_g)).collect();
+    keys.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    keys.dedup_by(|a, b| same(a.0, b.0) && same(a.1, b.1));
+    keys.into_iter()
+        .map(|(f, g)| {
+            let at: Vec<&PointGrowth> = points
+                .iter()
+                .filter(|p| same(p.freq_hz, f) && same(p.accel_g, g))
+                .collect();
+            GroupGrowth {
+                freq_hz: f,
+                accel_g: g,
+                repeats: at.len(),
+                exponent: Spread::of(at.iter().filter_map(|p| Some(p.growth_law?.exponent))),
+                beta_cm_per_s: Spread::of(at.iter().filter_map(|p| p.beta_cm_per_s)),
+                fit_range_crossing_s: Spread::of(at.iter().filter_map(|p| p.fit_range_crossing_s)),
+            }
+        })
+        .collect()
+}
+
+fn slowdowns_of(groups: &[GroupGrowth]) -> Vec<Slowdown> {
+    let mut out = Vec::new();
+    for lo in groups {
+        for hi in groups {
+            if !(same(lo.accel_g, hi.accel_g) && hi.freq_hz > lo.freq_hz) {
+                continue;
+            }
+            let c = lo
+                .fit_range_crossing_s
+                .zip(hi.fit_range_crossing_s)
+                .map(|(l, h)| ratio(h, l));
+            let b = lo
+                .beta_cm_per_s
+                .zip(hi.beta_cm_per_s)
+                .map(|(l, h)| ratio(l, h));
+            out.push(Slowdown {
+                accel_g: lo.accel_g,
+                freq_lo_hz: lo.freq_hz,
+                freq_hi_hz: hi.freq_hz,
+                crossing_ratio: c.map(|x| x.0),
+                crossing_ratio_err: c.map(|x| x.1),
+                beta_ratio: b.map(|x| x.0),
+                beta_ratio_err: b.map(|x| x.1),
+            });
+        }
+    }
+    out
 }
 
 /// Weighted least squares y = a + b x (weights 1/σ²); errors scaled by √χ²/dof when that is
@@ -125,6 +266,21 @@ pub fn linear_fit(x: &[f64], y: &[f64], sigma: &[f64]) -> Option<LinearFit> {
         points: n,
         chi2_per_dof: chi2_dof,
     })
+}
+
+/// Ordinary least squares y = a + b x (equal weights), errors from the residual scatter.
+pub fn ordinary_fit(x: &[f64], y: &[f64]) -> Option<LinearFit> {
+    if x.len() < 3 {
+        return linear_fit(x, y, &vec![1.0; x.len()]);
+    }
+    let first = linear_fit(x, y, &vec![1.0; x.len()])?;
+    // σ = the residual rms makes χ²/dof = 1: the errors are those of the scatter.
+    let rms = first.chi2_per_dof.sqrt();
+    if rms > 0.0 {
+        linear_fit(x, y, &vec![rms; x.len()])
+    } else {
+        Some(first)
+    }
 }
 
 fn crossing_time(p: &FrontPointResult, lo: f64, hi: f64) -> Option<f64> {
@@ -194,24 +350,28 @@ pub fn analyse(points: &[FrontPointResult], a_l: &BTreeMap<u64, f64>) -> GrowthR
                 };
                 (Some(m), Some(sd))
             };
-            let exponent_vs_accel = linear_fit(
+            let exponent_vs_accel = ordinary_fit(
                 &laws.iter().map(|(a, _)| *a).collect::<Vec<_>>(),
                 &laws.iter().map(|(_, g)| g.exponent).collect::<Vec<_>>(),
-                &laws.iter().map(|(_, g)| g.exponent_err).collect::<Vec<_>>(),
             );
             FrequencyGrowth {
                 freq_hz: f,
                 beta_fit,
                 exponent_mean,
                 exponent_sd,
+                exponent_spread: Spread::of(laws.iter().map(|(_, g)| g.exponent)),
                 exponent_vs_accel,
                 a_l_g: a_l.get(&(f.round() as u64)).copied(),
             }
         })
         .collect();
+    let groups = groups_of(&out);
+    let slowdowns = slowdowns_of(&groups);
     GrowthReport {
         points: out,
+        groups,
         frequencies,
+        slowdowns,
     }
 }
 
@@ -252,7 +412,7 @@ pub fn run(args: GrowthArgs) -> anyhow::Result<()> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         let p = |name: &str| dir.join(format!("{}-{name}.svg", args.prefix));
         plot::area(&p("area"), &points, &report)?;
-        plot::rate(&p("dadt-vs-p"), &points)?;
+        plot::rate(&p("dadt-vs-p"), &points, &report)?;
         plot::beta(&p("beta"), &report)?;
     }
     if args.json {
@@ -269,7 +429,48 @@ pub fn run(args: GrowthArgs) -> anyhow::Result<()> {
                 p.growth_law.map(|g| g.exponent_err)
             );
         }
+        let show = |s: &Option<Spread>| match s {
+            Some(s) if s.n > 1 => format!("{:.3} ± {:.3} (sd {:.3}, {})", s.mean, s.sem, s.sd, s.n),
+            Some(s) => format!("{:.3} (1)", s.mean),
+            None => "-".into(),
+        };
+        if report.groups.iter().any(|g| g.repeats > 1) {
+            for g in &report.groups {
+                println!(
+                    "{:5.0} Hz {:.3} g  {} repeats  n {}  β {}  crossing {} s",
+                    g.freq_hz,
+                    g.accel_g,
+                    g.repeats,
+                    show(&g.exponent),
+                    show(&g.beta_cm_per_s),
+                    show(&g.fit_range_crossing_s)
+                );
+            }
+        }
+        for d in &report.slowdowns {
+            let r = |v: Option<f64>, e: Option<f64>| match (v, e) {
+                (Some(v), Some(e)) => format!("{v:.2} ± {e:.2}"),
+                _ => "-".into(),
+            };
+            println!(
+                "{:.3} g, {:.0} → {:.0} Hz: crossing time × {}, β ÷ {}",
+                d.accel_g,
+                d.freq_lo_hz,
+                d.freq_hi_hz,
+                r(d.crossing_ratio, d.crossing_ratio_err),
+                r(d.beta_ratio, d.beta_ratio_err)
+            );
+        }
         for f in &report.frequencies {
+            println!(
+                "{:5.0} Hz: exponent over all points {}; against Γ {}",
+                f.freq_hz,
+                show(&f.exponent_spread),
+                f.exponent_vs_accel
+                    .as_ref()
+                    .map(|e| format!("{:.2} ± {:.2} per g", e.slope, e.slope_err))
+                    .unwrap_or_else(|| "-".into())
+            );
             if let Some(b) = &f.beta_fit {
                 println!(
                     "{:5.0} Hz: β = {:.3}(Γ − {:.4} ± {:.4} g) cm/s per g; a_l {:?}; exponent {:?} (sd {:?})",
@@ -294,7 +495,7 @@ mod plot {
     use shaker_protocols::front_velocity::FrontPointResult;
 
     fn colour(i: usize) -> RGBColor {
-        const C: [RGBColor; 8] = [
+        const C: [RGBColor; 10] = [
             RGBColor(31, 119, 180),
             RGBColor(255, 127, 14),
             RGBColor(44, 160, 44),
@@ -302,9 +503,25 @@ mod plot {
             RGBColor(148, 103, 189),
             RGBColor(140, 86, 75),
             RGBColor(227, 119, 194),
+            RGBColor(127, 127, 127),
+            RGBColor(188, 189, 34),
             RGBColor(23, 190, 207),
         ];
         C[i % C.len()]
+    }
+
+    /// The index of the point's (f, Γ) group: its colour, and whether it is the group's first
+    /// point (which carries the legend entry).
+    fn group_of(rep: &GrowthReport, p: &FrontPointResult, i: usize) -> (usize, bool) {
+        let k = rep
+            .groups
+            .iter()
+            .position(|g| super::same(g.freq_hz, p.freq_hz) && super::same(g.accel_g, p.accel_g))
+            .unwrap_or(0);
+        let first = rep.points[..i]
+            .iter()
+            .all(|q| !(super::same(q.freq_hz, p.freq_hz) && super::same(q.accel_g, p.accel_g)));
+        (k, first)
     }
 
     /// Fig. 5: A(t) log–log, one colour per (f, Γ), the power-law fit over the fit range.
@@ -330,16 +547,22 @@ mod plot {
             .y_desc("A (cm²)")
             .draw()?;
         for (i, (p, g)) in pts.iter().zip(&rep.points).enumerate() {
-            let col = colour(i);
-            let label = match g.growth_law {
-                Some(l) => format!(
+            let (k, first) = group_of(rep, p, i);
+            let col = colour(k);
+            let group = &rep.groups[k];
+            let label = match (group.exponent, g.growth_law) {
+                (Some(n), _) if group.repeats > 1 => format!(
+                    "{} Hz, {} g: n = {:.2} ± {:.2} (sd {:.2}, {} of {} runs)",
+                    p.freq_hz, p.accel_g, n.mean, n.sem, n.sd, n.n, group.repeats
+                ),
+                (_, Some(l)) => format!(
                     "{} Hz, {} g: n = {:.2} ± {:.2}",
                     p.freq_hz, p.accel_g, l.exponent, l.exponent_err
                 ),
-                None => format!("{} Hz, {} g", p.freq_hz, p.accel_g),
+                _ => format!("{} Hz, {} g", p.freq_hz, p.accel_g),
             };
             let marker = if p.freq_hz < 60.0 { 0 } else { 1 };
-            c.draw_series(
+            let anno = c.draw_series(
                 p.series
                     .iter()
                     .filter(|s| s.area_cm2 > 0.5 && s.t_s > 0.2)
@@ -350,9 +573,16 @@ mod plot {
                             TriangleMarker::new((s.t_s, s.area_cm2), 3, col.filled()).into_dyn()
                         }
                     }),
-            )?
-            .label(label)
-            .legend(move |(x, y)| Circle::new((x, y), 3, col.filled()));
+            )?;
+            if first {
+                anno.label(label).legend(move |(x, y)| {
+                    if marker == 0 {
+                        Circle::new((x, y), 3, col.filled()).into_dyn()
+                    } else {
+                        TriangleMarker::new((x, y), 4, col.filled()).into_dyn()
+                    }
+                });
+            }
             if let Some(l) = g.growth_law {
                 let [lo, hi] = g.fit_range_cm2;
                 let (t0, t1) = (
@@ -379,7 +609,7 @@ mod plot {
     }
 
     /// Fig. 6: smoothed dA/dt against P, fitted points filled, the β lines.
-    pub fn rate(path: &Path, pts: &[FrontPointResult]) -> anyhow::Result<()> {
+    pub fn rate(path: &Path, pts: &[FrontPointResult], rep: &GrowthReport) -> anyhow::Result<()> {
         let root = SVGBackend::new(path, (720, 520)).into_drawing_area();
         root.fill(&WHITE)?;
         let fits: Vec<_> = pts
@@ -418,20 +648,36 @@ mod plot {
             .draw()?;
         for (i, (p, f)) in pts.iter().zip(&fits).enumerate() {
             let Some(f) = f else { continue };
-            let col = colour(i);
-            c.draw_series(f.points.iter().map(|q| {
+            let (k, _) = group_of(rep, p, i);
+            let col = colour(k);
+            let group = &rep.groups[k];
+            // The legend entry goes with the group's first point that has a fit.
+            let first = pts[..i].iter().zip(&fits[..i]).all(|(q, g)| {
+                g.is_none()
+                    || !(super::same(q.freq_hz, p.freq_hz) && super::same(q.accel_g, p.accel_g))
+            });
+            let anno = c.draw_series(f.points.iter().map(|q| {
                 let style = if q.fitted {
                     col.filled()
                 } else {
                     col.stroke_width(1)
                 };
                 Circle::new((q.perimeter_cm, q.dadt_cm2_per_s), 3, style)
-            }))?
-            .label(format!(
-                "{} Hz, {} g: β = {:.3} ± {:.3} cm/s",
-                p.freq_hz, p.accel_g, f.beta_cm_per_s, f.beta_err_cm_per_s
-            ))
-            .legend(move |(x, y)| Circle::new((x, y), 3, col.filled()));
+            }))?;
+            if first {
+                let label = match group.beta_cm_per_s {
+                    Some(b) if group.repeats > 1 => format!(
+                        "{} Hz, {} g: β = {:.3} ± {:.3} cm/s (sd {:.3}, {} of {} runs)",
+                        p.freq_hz, p.accel_g, b.mean, b.sem, b.sd, b.n, group.repeats
+                    ),
+                    _ => format!(
+                        "{} Hz, {} g: β = {:.3} ± {:.3} cm/s",
+                        p.freq_hz, p.accel_g, f.beta_cm_per_s, f.beta_err_cm_per_s
+                    ),
+                };
+                anno.label(label)
+                    .legend(move |(x, y)| Circle::new((x, y), 3, col.filled()));
+            }
             let pm = f
                 .points
                 .iter()
@@ -562,6 +808,85 @@ mod plot {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn point(f: f64, g: f64, beta: Option<f64>, n: Option<f64>, cross: Option<f64>) -> PointGrowth {
+        PointGrowth {
+            freq_hz: f,
+            accel_g: g,
+            beta_cm_per_s: beta,
+            beta_err_cm_per_s: beta.map(|b| 0.1 * b),
+            growth_law: n.map(|n| GrowthLaw {
+                exponent: n,
+                exponent_err: 0.05,
+                prefactor_cm2: 1.0,
+                t0_s: 0.0,
+                points_used: 10,
+            }),
+            fit_range_crossing_s: cross,
+            fit_range_cm2: [5.5, 44.0],
+        }
+    }
+
+    /// Repeats at one (f, Γ) are grouped with their mean, sd and standard error; a front that
+    /// died counts as a repeat without values; the slowdown between two frequencies at the same
+    /// Γ is the ratio of the means.
+    #[test]
+    fn repeats_are_grouped_and_give_the_slowdown_at_the_same_gamma() {
+        let pts = vec![
+            point(40.0, 0.94, Some(3.0), Some(1.2), Some(0.9)),
+            point(80.0, 0.94, Some(0.6), Some(1.0), Some(3.6)),
+            point(40.0, 0.94, Some(2.0), Some(1.4), Some(1.1)),
+            point(80.0, 0.94, Some(0.4), Some(0.8), Some(4.4)),
+            point(80.0, 0.94, None, None, None),
+            point(40.0, 0.78, Some(1.0), Some(1.0), Some(3.0)),
+        ];
+        let g = groups_of(&pts);
+        assert_eq!(g.len(), 3);
+        assert_eq!((g[0].freq_hz, g[0].accel_g, g[0].repeats), (40.0, 0.78, 1));
+        let g40 = &g[1];
+        assert_eq!((g40.freq_hz, g40.accel_g, g40.repeats), (40.0, 0.94, 2));
+        let n = g40.exponent.unwrap();
+        // 1.2 and 1.4: sd √0.02, standard error 0.1.
+        assert!((n.mean - 1.3).abs() < 1e-12, "{n:?}");
+        assert!((n.sd - 0.02f64.sqrt()).abs() < 1e-12, "{n:?}");
+        assert!((n.sem - 0.1).abs() < 1e-9, "{n:?}");
+        let g80 = &g[2];
+        assert_eq!(g80.repeats, 3);
+        assert_eq!(g80.beta_cm_per_s.unwrap().n, 2);
+        assert!(g[0].exponent.unwrap().sd.is_nan());
+        let d = slowdowns_of(&g);
+        assert_eq!(d.len(), 1);
+        let d = &d[0];
+        assert_eq!((d.freq_lo_hz, d.freq_hi_hz, d.accel_g), (40.0, 80.0, 0.94));
+        // Crossing 4.0 s against 1.0 s; β 2.5 against 0.5.
+        assert!((d.crossing_ratio.unwrap() - 4.0).abs() < 1e-9);
+        assert!((d.beta_ratio.unwrap() - 5.0).abs() < 1e-9);
+        // (sem/mean)² summed: crossing 0.1/1.0 and 0.4/4.0 → 4 · √0.02.
+        assert!((d.crossing_ratio_err.unwrap() - 4.0 * 0.02f64.sqrt()).abs() < 1e-9);
+    }
+
+    /// Equal weights, errors from the scatter: the textbook slope error
+    /// s / √Σ(x − x̄)² with s² = Σ r² / (n − 2).
+    #[test]
+    fn the_ordinary_fit_takes_its_errors_from_the_scatter() {
+        let x = [0.74, 0.78, 0.82, 0.86, 0.90];
+        let r = [0.1, -0.2, 0.15, -0.05, 0.0];
+        let y: Vec<f64> = x.iter().zip(r).map(|(a, e)| 1.0 + 2.0 * a + e).collect();
+        let f = ordinary_fit(&x, &y).unwrap();
+        let xm = x.iter().sum::<f64>() / 5.0;
+        let sxx: f64 = x.iter().map(|a| (a - xm).powi(2)).sum();
+        let b = x.iter().zip(&y).map(|(a, v)| (a - xm) * v).sum::<f64>() / sxx;
+        let a = y.iter().sum::<f64>() / 5.0 - b * xm;
+        let s2 = x
+            .iter()
+            .zip(&y)
+            .map(|(u, v)| (v - a - b * u).powi(2))
+            .sum::<f64>()
+            / 3.0;
+        assert!((f.slope - b).abs() < 1e-9, "{f:?}");
+        assert!((f.slope_err - (s2 / sxx).sqrt()).abs() < 1e-9, "{f:?}");
+        assert!((f.chi2_per_dof - 1.0).abs() < 1e-9);
+    }
 
     #[test]
     fn the_linear_fit_recovers_a_line_and_its_zero() {

@@ -11,6 +11,8 @@
 //! there until every look at a level sees none (the crystal has melted); the point lies between
 //! that level and the one below. Each is repeated `repeats` times from a fresh gas; the
 //! reported interval spans every repeat's bracket, the estimate is the mean of their midpoints.
+//! Asked for both, [`crystal_points`] measures them on the same descents (each repeat's freezing
+//! bracket, then the up-steps from that crystal): the same brackets in half the rig time.
 //!
 //! A scan file asks for them with a `[crystal]` table (these settings, plus `points`: which of
 //! the two; absent = neither): the scan then runs [`crystal_points`] at every frequency after
@@ -146,12 +148,25 @@ impl CrystalPointKind {
     }
 }
 
-/// The points `s.points` asks for at `freq_hz`, in that order (each leaves the drive off).
+/// The points `s.points` asks for at `freq_hz`, in that order (the drive is off at the end).
+/// Asked for both, each repeat measures both on the same descent ([`freezing_and_evaporation`]).
 pub fn crystal_points<R: Rig + ?Sized>(
     rig: &mut R,
     freq_hz: f64,
     s: &CrystalPointSettings,
 ) -> Result<Vec<CrystalPoint>, RigError> {
+    let wants = |k| s.points.contains(&k);
+    if wants(CrystalPointKind::Freezing) && wants(CrystalPointKind::Evaporation) {
+        let (f, e) = freezing_and_evaporation(rig, freq_hz, s)?;
+        return Ok(s
+            .points
+            .iter()
+            .map(|k| match k {
+                CrystalPointKind::Freezing => f.clone(),
+                CrystalPointKind::Evaporation => e.clone(),
+            })
+            .collect());
+    }
     s.points
         .iter()
         .map(|k| match k {
@@ -159,6 +174,49 @@ pub fn crystal_points<R: Rig + ?Sized>(
             CrystalPointKind::Evaporation => evaporation_point(rig, freq_hz, s),
         })
         .collect()
+}
+
+/// One repeat's bracket [lower, upper] (g), `None` where the repeat never saw the event.
+type Bracket = Option<[f64; 2]>;
+
+/// Both points from the same descents: each repeat makes the gas and steps down until a
+/// crystal forms and persists (the freezing bracket), then steps up from that crystal until it
+/// has gone (the evaporation bracket) — what [`freezing_point`] and [`evaporation_point`]
+/// measure, in half the ramps. The drive is off at the end.
+pub fn freezing_and_evaporation<R: Rig + ?Sized>(
+    rig: &mut R,
+    freq_hz: f64,
+    s: &CrystalPointSettings,
+) -> Result<(CrystalPoint, CrystalPoint), RigError> {
+    s.validate().map_err(RigError::Simulation)?;
+    // The freezing point's largest fraction is the descents'; the evaporation's, everything.
+    let (mut seen_down, mut seen_up) = (0.0f64, 0.0f64);
+    let (mut frozen, mut melted) = (Vec::new(), Vec::new());
+    for _ in 0..s.repeats {
+        let r = (|| -> Result<(Bracket, Bracket), RigError> {
+            let Some((lo, hi)) = freeze_once(rig, freq_hz, s, &mut seen_down)? else {
+                return Ok((None, None));
+            };
+            Ok((
+                Some([lo, hi]),
+                melt_once(rig, freq_hz, s, lo, &mut seen_up)?,
+            ))
+        })();
+        let off = rig.drive_off();
+        let (f, e) = r?;
+        off?;
+        frozen.push(f);
+        melted.push(e);
+    }
+    let f = summarise(CrystalPointKind::Freezing, freq_hz, frozen, seen_down, s);
+    let e = summarise(
+        CrystalPointKind::Evaporation,
+        freq_hz,
+        melted,
+        seen_down.max(seen_up),
+        s,
+    );
+    Ok((f, e))
 }
 
 fn looks_at<R: Rig + ?Sized>(
@@ -203,6 +261,30 @@ fn freeze_once<R: Rig + ?Sized>(
     Ok(None)
 }
 
+/// From a crystal made at `frozen_at`, steps up until every look at a level sees none; returns
+/// that level and the one below (`None` if it never melted up to `melt_g`).
+fn melt_once<R: Rig + ?Sized>(
+    rig: &mut R,
+    freq_hz: f64,
+    s: &CrystalPointSettings,
+    frozen_at: f64,
+    max_seen: &mut f64,
+) -> Result<Option<[f64; 2]>, RigError> {
+    let mut below = frozen_at;
+    let mut level = frozen_at + s.step_g;
+    while level <= s.melt_g + 1e-9 {
+        rig.ramp(freq_hz, level, s.rate_g_per_s, None, s.observable)?;
+        rig.advance(s.hold_s)?;
+        let (_, none) = looks_at(rig, s, max_seen)?;
+        if none {
+            return Ok(Some([below, level]));
+        }
+        below = level;
+        level += s.step_g;
+    }
+    Ok(None)
+}
+
 /// The freezing point at `freq_hz`. The drive is off at the end.
 pub fn freezing_point<R: Rig + ?Sized>(
     rig: &mut R,
@@ -242,19 +324,7 @@ pub fn evaporation_point<R: Rig + ?Sized>(
             let Some((frozen_at, _)) = freeze_once(rig, freq_hz, s, &mut max_seen)? else {
                 return Ok(None);
             };
-            let mut below = frozen_at;
-            let mut level = frozen_at + s.step_g;
-            while level <= s.melt_g + 1e-9 {
-                rig.ramp(freq_hz, level, s.rate_g_per_s, None, s.observable)?;
-                rig.advance(s.hold_s)?;
-                let (_, none) = looks_at(rig, s, &mut max_seen)?;
-                if none {
-                    return Ok(Some([below, level]));
-                }
-                below = level;
-                level += s.step_g;
-            }
-            Ok(None)
+            melt_once(rig, freq_hz, s, frozen_at, &mut max_seen)
         })();
         let off = rig.drive_off();
         let r = r?;
@@ -496,6 +566,52 @@ mod tests {
         let p = evaporation_point(&mut rig, 80.0, &s).unwrap();
         let [lo, hi] = p.interval_g.unwrap();
         assert!(lo <= 0.905 && hi > 0.905 && hi - lo < 0.0101, "{p:?}");
+    }
+
+    /// Asked for both points, the protocol measures them on the same descents: the brackets
+    /// of the two protocols run apart, in about half the rig time.
+    #[test]
+    fn both_points_come_from_the_same_descents() {
+        let s = CrystalPointSettings::default();
+        let mut apart = CrystalRig::new(0.853, 0.905);
+        let f = freezing_point(&mut apart, 80.0, &s).unwrap();
+        let e = evaporation_point(&mut apart, 80.0, &s).unwrap();
+        let mut rig = CrystalRig::new(0.853, 0.905);
+        let both = crystal_points(&mut rig, 80.0, &s).unwrap();
+        assert_eq!(both.len(), 2);
+        assert_eq!(both[0].kind, CrystalPointKind::Freezing);
+        assert_eq!(both[0].brackets_g, f.brackets_g);
+        assert_eq!(both[1].kind, CrystalPointKind::Evaporation);
+        assert_eq!(both[1].brackets_g, e.brackets_g);
+        assert_eq!(both[1].estimate_g, e.estimate_g);
+        assert!(
+            rig.time_s() < 0.6 * apart.time_s(),
+            "{} s against {} s",
+            rig.time_s(),
+            apart.time_s()
+        );
+        assert_eq!(rig.commanded_accel_g(), 0.0, "drive off at the end");
+        // Neither formed: both say why.
+        let mut never = CrystalRig::new(0.0, 2.0);
+        let s1 = CrystalPointSettings {
+            repeats: 1,
+            ..CrystalPointSettings::default()
+        };
+        let both = crystal_points(&mut never, 80.0, &s1).unwrap();
+        assert!(
+            both[0]
+                .reason
+                .as_deref()
+                .unwrap_or("")
+                .contains("no crystal")
+        );
+        assert!(
+            both[1]
+                .reason
+                .as_deref()
+                .unwrap_or("")
+                .contains("no crystal to melt")
+        );
     }
 
     #[test]

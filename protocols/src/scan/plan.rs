@@ -469,6 +469,29 @@ range_g = [0.80, 1.05]
         }
     }
 
+    /// examples/hysteresis-crystal.toml is the shipped scan at three of its frequencies with the
+    /// `[crystal]` table at its defaults (the scan that draws Fig. 4 with its open symbols).
+    #[test]
+    fn the_crystal_example_is_the_scan_with_the_default_crystal_table() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
+        let with = load_scan(&dir.join("hysteresis-crystal.toml"), &Limits::lab()).unwrap();
+        let plain = load_scan(&dir.join("hysteresis.toml"), &Limits::lab()).unwrap();
+        assert_eq!(
+            with.crystal,
+            Some(crate::crystal::points::CrystalPointSettings::default())
+        );
+        assert_eq!(with.frequencies_hz, vec![40.0, 80.0, 120.0]);
+        assert!(
+            with.frequencies_hz
+                .iter()
+                .all(|f| plain.frequencies_hz.contains(f))
+        );
+        assert_eq!(with.a_l, plain.a_l);
+        assert_eq!(with.a_c, plain.a_c);
+        assert_eq!(with.search, plain.search);
+        ScanPlan::from_file(&with).unwrap();
+    }
+
     /// The `[crystal]` block commented out in examples/hysteresis.toml parses, once
     /// uncommented, to these defaults: the example documents what a bare `[crystal]` does.
     #[test]
