@@ -17,8 +17,9 @@ use shaker_protocols::steps::{Limits, Observable};
 
 use super::errors::rig_job_error;
 use super::scan::check_serial_observable;
+use crate::rig::instruments::serial_shaker;
 use crate::rig::limits::daemon_limits;
-use crate::rig::serial::{SerialRig, loop_settings, serial_shaker};
+use crate::rig::serial::{SerialRig, loop_settings};
 use crate::service::config::{BackendConfig, SafetyConfig};
 use crate::service::job::Job;
 use crate::service::run_ctx::{JobError, RunCtx};

@@ -8,7 +8,8 @@ use shaker_control::ControlConfig;
 use shaker_drivers::{Accelerometer, DriveSource};
 
 use super::errors::toml_error;
-use crate::rig::serial::{loop_settings, serial_shaker};
+use crate::rig::instruments::serial_shaker;
+use crate::rig::serial::loop_settings;
 use crate::rig::setpoint::{LawError, SetpointLaw};
 use crate::rig::sim::guarded::GuardedSimShakers;
 use crate::service::config::{BackendConfig, SafetyConfig};

@@ -19,8 +19,9 @@ use shaker_protocols::steps::{Limits, Observable, Step};
 
 use super::errors::rig_job_error;
 use super::scan_progress::{ExpectedTrials, kind_name};
+use crate::rig::instruments::serial_shaker;
 use crate::rig::limits::daemon_limits;
-use crate::rig::serial::{SerialRig, loop_settings, serial_shaker};
+use crate::rig::serial::{SerialRig, loop_settings};
 use crate::rig::sim::backend::{BackendRig, SimRigs};
 use crate::service::config::{BackendConfig, SafetyConfig};
 use crate::service::job::Job;

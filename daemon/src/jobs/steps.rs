@@ -7,8 +7,9 @@ use serde_json::{Value, json};
 use shaker_protocols::executor;
 use shaker_protocols::steps::{self, Step};
 
+use crate::rig::instruments::serial_shaker;
 use crate::rig::limits::daemon_limits;
-use crate::rig::serial::{SerialRig, loop_settings, serial_shaker};
+use crate::rig::serial::{SerialRig, loop_settings};
 use crate::service::config::{BackendConfig, SafetyConfig};
 use crate::service::job::Job;
 use crate::service::run_ctx::{JobError, RunCtx};

@@ -18,8 +18,9 @@ use shaker_drivers::{AccelBlock, Accelerometer, DriveSource, ErrorKind, Frame, P
 use shaker_protocols::rig::{Rig, RigError};
 use shaker_protocols::steps::Observable;
 
+use crate::rig::instruments::LabInstruments;
 use crate::rig::lab_camera::{FrameSource, LabCamera};
-use crate::rig::serial::{LabInstruments, SerialRig};
+use crate::rig::serial::SerialRig;
 use crate::rig::setpoint::LockInReadings;
 use crate::service::guard::{GuardLimits, GuardedShaker, RunFlags, Target};
 use crate::service::sink::{RecItem, RecMsg, Sink};

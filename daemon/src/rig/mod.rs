@@ -3,8 +3,9 @@
 //! A rig implements [`shaker_protocols::rig::Rig`]. [`sim`] holds the simulated rigs: the
 //! constant-amplitude loop (`shaker_control`) drives the simulated shaker in virtual time and
 //! the shaker's true plate motion drives the bead layer; in the daemon the same rig runs on the
-//! guarded simulated shaker. [`serial`] is the instrument rig (SR830 lock-in, function
-//! generator, perturber over serial ports). [`setpoint`] is the loop on a guarded shaker as the
+//! guarded simulated shaker. [`serial`] is the instrument rig on [`instruments`] (SR830
+//! lock-in, function generator, perturber over serial ports, joined into one drive source,
+//! accelerometer and perturber) and [`lab_camera`] (its GenICam camera). [`setpoint`] is the loop on a guarded shaker as the
 //! jobs hold Γ with it.
 //!
 //! What every rig shares: [`limits`] (the daemon's limits, a drive outside them refused
@@ -12,6 +13,7 @@
 //! error), and [`switch_drive_off`] (the drive forced off at daemon start).
 
 pub mod errors;
+pub mod instruments;
 pub mod lab_camera;
 pub mod limits;
 pub mod serial;
@@ -30,6 +32,6 @@ use crate::service::config::BackendConfig;
 pub fn switch_drive_off(backend: &BackendConfig) -> Result<(), String> {
     match backend {
         BackendConfig::Sim(_) => Ok(()),
-        BackendConfig::Serial(s) => serial::force_drive_off(s),
+        BackendConfig::Serial(s) => instruments::force_drive_off(s),
     }
 }

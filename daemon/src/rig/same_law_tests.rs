@@ -19,7 +19,8 @@ use shaker_drivers::{AccelBlock, Accelerometer, DriveSource, ErrorKind, PerturbK
 use shaker_protocols::rig::Rig;
 use shaker_sim::shaker::{ShakerParams, SimShaker};
 
-use crate::rig::serial::{LabInstruments, SerialRig};
+use crate::rig::instruments::LabInstruments;
+use crate::rig::serial::SerialRig;
 use crate::rig::setpoint::{LockInReadings, SetpointLaw};
 use crate::service::guard::{GuardLimits, GuardedShaker, RunFlags, Target};
 use crate::service::sink::{RecMsg, Sink};
