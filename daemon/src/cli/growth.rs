@@ -585,9 +585,12 @@ mod plot {
             }
             if let Some(l) = g.growth_law {
                 let [lo, hi] = g.fit_range_cm2;
+                // The fit range's span in t, within the filmed time (a slow front's line
+                // would run on past its last frame).
+                let t_last = p.series.last().map_or(f64::INFINITY, |s| s.t_s);
                 let (t0, t1) = (
                     (lo / l.prefactor_cm2).powf(1.0 / l.exponent),
-                    (hi / l.prefactor_cm2).powf(1.0 / l.exponent),
+                    (hi / l.prefactor_cm2).powf(1.0 / l.exponent).min(t_last),
                 );
                 c.draw_series(LineSeries::new(
                     (0..20).map(|k| {

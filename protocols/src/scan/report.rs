@@ -90,8 +90,18 @@ pub fn phase_diagram_svg(result: &ScanResult, title: &str) -> Result<String, Str
     use plotters::prelude::*;
     let mut svg = String::new();
     {
-        let root = SVGBackend::with_string(&mut svg, (720, 480)).into_drawing_area();
+        // A strip under the plot names each crystal point asked for and not found (two lines
+        // each: which, and why).
+        let missing_n = result
+            .results
+            .iter()
+            .flat_map(|r| r.crystal_points.iter())
+            .filter(|p| p.estimate_g.is_none())
+            .count() as u32;
+        let root =
+            SVGBackend::with_string(&mut svg, (720, 480 + 30 * missing_n)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let (plot, notes) = root.split_vertically(480);
         let fs: Vec<f64> = result.results.iter().map(|r| r.freq_hz).collect();
         let (f0, f1) = fs
             .iter()
@@ -114,7 +124,7 @@ pub fn phase_diagram_svg(result: &ScanResult, title: &str) -> Result<String, Str
         }
         let pad_f = ((f1 - f0) * 0.08).max(5.0);
         let pad_g = ((g1 - g0) * 0.15).max(0.02);
-        let mut chart = ChartBuilder::on(&root)
+        let mut chart = ChartBuilder::on(&plot)
             .caption(title, ("sans-serif", 20))
             .margin(12)
             .x_label_area_size(40)
@@ -179,7 +189,7 @@ pub fn phase_diagram_svg(result: &ScanResult, title: &str) -> Result<String, Str
             }
         }
         // The crystal's points as open symbols (the paper's): freezing ○, evaporation △, each
-        // with its interval; a point asked for and not found is named under the legend.
+        // with its interval; a point asked for and not found is named under the plot.
         let mut missing = Vec::new();
         for (kind, color, label) in [
             (
@@ -201,11 +211,9 @@ pub fn phase_diagram_svg(result: &ScanResult, title: &str) -> Result<String, Str
                 .filter_map(|p| match (p.estimate_g, p.interval_g) {
                     (Some(g), Some(iv)) => Some((p.freq_hz, g, iv)),
                     _ => {
-                        missing.push(format!(
-                            "{} Hz, no {} point: {}",
-                            p.freq_hz,
-                            kind.name(),
-                            p.reason.as_deref().unwrap_or("not found")
+                        missing.push((
+                            format!("{} Hz, no {} point:", p.freq_hz, kind.name()),
+                            p.reason.as_deref().unwrap_or("not found").to_string(),
                         ));
                         None
                     }
@@ -238,9 +246,15 @@ pub fn phase_diagram_svg(result: &ScanResult, title: &str) -> Result<String, Str
                     .legend(move |(x, y)| TriangleMarker::new((x + 9, y), 6, stroke));
             }
         }
-        for (k, line) in missing.iter().enumerate() {
-            let style = ("sans-serif", 12).into_font().color(&BLACK);
-            root.draw(&Text::new(line.clone(), (70, 440 - 14 * k as i32), style))
+        for (k, (which, why)) in missing.iter().enumerate() {
+            let y = 2 + 30 * k as i32;
+            let head = ("sans-serif", 12).into_font().color(&BLACK);
+            let body = ("sans-serif", 11).into_font().color(&BLACK);
+            notes
+                .draw(&Text::new(which.clone(), (70, y), head))
+                .map_err(|e| e.to_string())?;
+            notes
+                .draw(&Text::new(why.clone(), (84, y + 14), body))
                 .map_err(|e| e.to_string())?;
         }
         if let Some(ft) = result.f_t_hz {
@@ -259,7 +273,8 @@ pub fn phase_diagram_svg(result: &ScanResult, title: &str) -> Result<String, Str
             .configure_series_labels()
             .background_style(WHITE.mix(0.8))
             .border_style(BLACK)
-            .position(SeriesLabelPosition::UpperRight)
+            // a_l rises with f: the lower right is where no threshold is.
+            .position(SeriesLabelPosition::LowerRight)
             .draw()
             .map_err(|e| e.to_string())?;
         root.present().map_err(|e| e.to_string())?;

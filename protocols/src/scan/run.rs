@@ -679,6 +679,19 @@ range_g = [0.80, 1.05]
             svg.contains("140 Hz, no freezing point"),
             "the reason is written"
         );
+        // Under the plot, not over its axis: a 30 px strip per missing point.
+        let missing = r
+            .results
+            .iter()
+            .flat_map(|x| x.crystal_points.iter())
+            .filter(|p| p.estimate_g.is_none())
+            .count();
+        assert!(missing > 0);
+        assert!(
+            svg.contains(&format!("height=\"{}\"", 480 + 30 * missing)),
+            "{}",
+            &svg[..200]
+        );
         // A cluster executor cannot run them: refused before anything moves.
         let ex = FreshRigPerTrial {
             rounds: AtomicUsize::new(0),
