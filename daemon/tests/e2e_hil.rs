@@ -187,17 +187,24 @@ fn estimate(f: &Value, which: &str) -> (f64, [f64; 2], u64) {
     )
 }
 
+/// The emulators with examples/hil-scan.toml's scene on their plate and the camera filming it on
+/// 127.0.0.1 (the caller holds a private loopback), and the daemon pointed at them.
+fn layer_bench(dir: &Path) -> (Emulators, Daemon) {
+    let scene = hil_scene();
+    let emu = Emulators::start_with(
+        dir,
+        &["--layer", scene.to_str().unwrap(), "--camera", "127.0.0.1"],
+    );
+    assert_eq!(emu.path("camera"), "127.0.0.1");
+    let d = Daemon::start(dir, &emu);
+    (emu, d)
+}
+
 #[test]
 fn the_hil_scan_finds_a_l_below_a_c_from_gige_vision_frames_of_the_emulated_layer() {
     let _lo = Loopback::private().unwrap();
     let dir = temp_dir("layer");
-    let scene = hil_scene();
-    let mut emu = Emulators::start_with(
-        &dir,
-        &["--layer", scene.to_str().unwrap(), "--camera", "127.0.0.1"],
-    );
-    assert_eq!(emu.path("camera"), "127.0.0.1");
-    let d = Daemon::start(&dir, &emu);
+    let (mut emu, d) = layer_bench(&dir);
     let t0 = Instant::now();
     let uid = d.submit(&example("hil-scan.toml"), "hil-scan");
     let h = d.wait_ended(&uid, Duration::from_secs(300));
@@ -259,6 +266,33 @@ fn the_hil_scan_finds_a_l_below_a_c_from_gige_vision_frames_of_the_emulated_laye
         "frames outside the accelerometer's span [{a0}, {a1}]: {:?}",
         &frames[..frames.len().min(5)]
     );
+}
+
+/// The longer run of docs/benchmarks.md ("Hardware in the loop"): examples/hil-scan-long.toml
+/// on the emulated layer until each 95 % interval is at most 0.02 g. The benchmark compares it
+/// with `shaker scan examples/hil-scan-long.toml --backend sim --seed 3` (the emulators' seed).
+#[test]
+#[ignore = "minutes of real time, and the layer must keep up in full gas (docs/benchmarks.md)"]
+fn the_long_hil_scan_narrows_both_intervals_to_0_02_g() {
+    let _lo = Loopback::private().unwrap();
+    let dir = temp_dir("long");
+    let (mut emu, d) = layer_bench(&dir);
+    let t0 = Instant::now();
+    let uid = d.submit(&example("hil-scan-long.toml"), "hil-scan-long");
+    let h = d.wait_ended(&uid, Duration::from_secs(3600));
+    let wall_s = t0.elapsed().as_secs_f64();
+    assert_eq!(h["outcome"], "completed", "{h}\n{}", log(&dir));
+    let st = emu.status();
+    let f = &h["results"]["results"][0];
+    for which in ["a_l", "a_c"] {
+        let (a, ci, n) = estimate(f, which);
+        eprintln!(
+            "long hil scan: {which} = {a:.4} g [{:.4}, {:.4}] in {n} trials, converged {}; trials {}",
+            ci[0], ci[1], f[which]["converged"], f[which]["trial_log"]
+        );
+        assert!(ci[1] - ci[0] <= 0.02 + 1e-9, "{which}: {ci:?}");
+    }
+    eprintln!("long hil scan: {wall_s:.0} s wall; layer {}", st["layer"]);
 }
 
 #[test]

@@ -26,7 +26,7 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::{self, JoinHandle};
 use std::time::{Duration, Instant};
 
-use super::bench::{Bench, KickRecord};
+use super::bench::{Bench, KickRecord, fundamental_g};
 use crate::camera::{CameraConfig, SimCamera};
 use crate::layer::{Layer, Scene};
 use crate::plate::HarmonicPlate;
@@ -52,6 +52,7 @@ struct View {
     fault: Option<String>,
     cpu_s: f64,
     advanced_s: f64,
+    plate_g: f64,
 }
 
 struct Shared {
@@ -72,6 +73,8 @@ pub struct LayerStatus {
     /// Perturber kicks and plate-motion changes the layer took.
     pub kicks: usize,
     pub plate_changes: usize,
+    /// Peak acceleration of the fundamental of the plate motion the layer has now, g.
+    pub plate_g: f64,
     /// Frames rendered.
     pub frames: u64,
     /// Compute time per second of layer time since the start (the engine's real-time factor:
@@ -183,6 +186,7 @@ impl BenchLayer {
             moving: v.moving,
             kicks: v.kicks,
             plate_changes: v.plate_changes,
+            plate_g: v.plate_g,
             frames: lock(&self.cam).frames,
             cpu_per_layer_s: if v.advanced_s > 0.0 {
                 v.cpu_s / v.advanced_s
@@ -269,6 +273,7 @@ fn run(
 ) {
     let mut queue: VecDeque<(f64, Event)> = VecDeque::new();
     let (mut kicks, mut plate_changes) = (0usize, 0usize);
+    let mut plate_g = 0.0;
     let (mut cpu_s, mut advanced_s) = (0.0f64, 0.0f64);
     while !stop.load(Ordering::Relaxed) {
         let plant_s = {
@@ -305,6 +310,7 @@ fn run(
             }
             match e {
                 Event::Plate(p) => {
+                    plate_g = fundamental_g(&p);
                     layer.set_plate_motion(p);
                     plate_changes += 1;
                 }
@@ -328,6 +334,7 @@ fn run(
             v.plant_s = plant_s;
             v.kicks = kicks;
             v.plate_changes = plate_changes;
+            v.plate_g = plate_g;
             v.fault = layer.stall().map(|e| e.to_string());
             v.cpu_s = cpu_s;
             v.advanced_s = advanced_s;

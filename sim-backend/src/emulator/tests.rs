@@ -585,6 +585,16 @@ fn the_layer_is_shaken_by_the_generators_drive_kicked_by_the_perturber_and_filme
         "{:?}",
         layer.status()
     );
+    // The layer's plate is the plant's: its fundamental is what the lock-in would read.
+    assert!(
+        within(1.0, || {
+            let g = set.status().fundamental_g;
+            g > 1.0 && (layer.status().plate_g / g - 1.0).abs() < 3e-3
+        }),
+        "{:?} vs {} g",
+        layer.status(),
+        set.status().fundamental_g
+    );
     // Off: the layer cools to rest.
     fg.set_output(false).unwrap();
     assert!(
