@@ -66,7 +66,9 @@ impl Daemon {
         let child = Command::new(BIN)
             .args(["daemon", "--config"])
             .arg(&cfg)
-            .env("RUST_LOG", "warn")
+            // The instrument rig's info lines: the camera opened, how long each approach waited
+            // for the loop to hold Γ.
+            .env("RUST_LOG", "warn,shaker_daemon::rig::serial=info")
             .stdout(Stdio::null())
             .stderr(std::fs::File::create(dir.join("daemon.log")).unwrap())
             .spawn()
@@ -268,15 +270,38 @@ fn the_hil_scan_finds_a_l_below_a_c_from_gige_vision_frames_of_the_emulated_laye
     );
 }
 
+/// Puts every thread of the emulators ahead of the daemon and of anything else on the machine
+/// (real-time round-robin scheduling, `chrt -r -p 1`; the tests run as root): they stand for the
+/// physical rig, which does not wait for a CPU. A melt of scenes/small.toml near 1 g costs the
+/// layer engine up to ~1 CPU-second per second of layer time (docs/benchmarks.md), so on a loaded
+/// machine the layer would otherwise fall behind the clock and the daemon refuse its frames.
+/// Threads the emulators start later inherit the policy.
+fn emulators_first(emu: &Emulators) {
+    let tasks = std::fs::read_dir(format!("/proc/{}/task", emu.pid())).unwrap();
+    for t in tasks.flatten() {
+        let tid = t.file_name().to_string_lossy().into_owned();
+        let ok = Command::new("chrt")
+            .args(["-r", "-p", "1", &tid])
+            .stdout(Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success());
+        assert!(ok, "chrt -r -p 1 {tid}");
+    }
+}
+
 /// The longer run of docs/benchmarks.md ("Hardware in the loop"): examples/hil-scan-long.toml
 /// on the emulated layer until each 95 % interval is at most 0.02 g. The benchmark compares it
 /// with `shaker scan examples/hil-scan-long.toml --backend sim --seed 3` (the emulators' seed).
+/// It runs longer than nextest's slow-test limit (10 min): `cargo test -p shaker-daemon
+/// --features genicam --test e2e_hil -- --ignored --exact
+/// the_long_hil_scan_narrows_both_intervals_to_0_02_g --nocapture`, as root.
 #[test]
-#[ignore = "minutes of real time, and the layer must keep up in full gas (docs/benchmarks.md)"]
+#[ignore = "tens of minutes of real time, the emulators at real-time priority (docs/benchmarks.md)"]
 fn the_long_hil_scan_narrows_both_intervals_to_0_02_g() {
     let _lo = Loopback::private().unwrap();
     let dir = temp_dir("long");
     let (mut emu, d) = layer_bench(&dir);
+    emulators_first(&emu);
     let t0 = Instant::now();
     let uid = d.submit(&example("hil-scan-long.toml"), "hil-scan-long");
     let h = d.wait_ended(&uid, Duration::from_secs(3600));

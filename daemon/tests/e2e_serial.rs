@@ -224,9 +224,10 @@ fn daemon_holds_gamma_on_emulated_instruments_and_runs_quench_perturb() {
     let s = emu.status();
     assert_eq!(s["fgen"]["output_on"], false);
 
-    // A short quench/perturb protocol, two trials, each holding 0.9 g for 3 s before its kick
-    // (about 1 s of it with the loop in its hold, after the loop check and the approach from
-    // below, which takes ~2 s at one update per ~130 ms: each reading waits for the lock-in).
+    // A short quench/perturb protocol, two trials, each holding 0.9 g for 3 s before its kick:
+    // the set_accel step returns once the loop holds 0.9 g (after the loop check and the
+    // approach from below, ~1.2-1.5 s past the ramp's end at one update per ~130 ms: each
+    // reading waits for the lock-in), and the quench counts its 0.8 s from when it holds 2 g.
     let uid = daemon.submit("quench-perturb", &steps(2, 3.0));
     let entry = daemon.wait_ended(&uid, Duration::from_secs(40));
     assert_eq!(entry["outcome"], "completed", "{entry}\n{}", log(&dir));

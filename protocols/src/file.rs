@@ -44,7 +44,9 @@ impl Default for QuenchSettings {
     }
 }
 
-/// How Γ is reached (from below) and how long it is held before the trial proper starts.
+/// How Γ is reached (from below) and how long it is held before the trial proper starts: the
+/// approach ends when the loop holds Γ ([`crate::rig::Rig::set_accel_from_below`]), `settle_s`
+/// counts from there.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ApproachSettings {

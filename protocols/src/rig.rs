@@ -12,6 +12,10 @@ use shaker_drivers::ErrorKind;
 
 use crate::steps::{LimitError, Limits, Observable, PerturbKick, Quench, RampWatch};
 
+/// Longest wait for the loop to hold Γ at the end of an approach from below, s (rig time): the
+/// instruments' loop gets there in ~2 s, the simulator's in a few 50 ms windows.
+pub const AT_TARGET_MAX_S: f64 = 10.0;
+
 /// Why a rig refused or failed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum RigError {
@@ -157,7 +161,11 @@ pub trait Rig {
     }
 
     /// Brings Γ to `accel_g` from below: from the current Γ if it is lower (at the same
-    /// frequency), else from 0, ramping at `rate_g_per_s`.
+    /// frequency), else from 0, ramping at `rate_g_per_s`, and returns once the plate is at Γ
+    /// ([`Rig::hold_until_at_target`], at most [`AT_TARGET_MAX_S`] after the ramp). What comes
+    /// next — a trial's observation window, the wait before a perturbation — then starts with
+    /// the plate at Γ on every rig, however long its loop takes to get there (one lock-in
+    /// reading per ~0.13 s on the instruments, one 50 ms window on the simulator).
     fn set_accel_from_below(
         &mut self,
         freq_hz: f64,
@@ -175,6 +183,16 @@ pub trait Rig {
             None,
             Observable::GroundTruth,
         )?;
+        self.hold_until_at_target(AT_TARGET_MAX_S)
+    }
+
+    /// Holds the drive until the feedback loop holds Γ at the commanded target — its setpoint
+    /// there and the measured amplitude inside its settle band (`settle_band_pct`, the loop's
+    /// `Holding` state) — for at most `max_s` of rig time; a loop that does not get there in
+    /// that time is a fault (drive off, the error says how far it was). A rig without a loop
+    /// (a stand-in whose layer answers the commanded Γ) is at the target at once, and so is
+    /// any rig with the drive off.
+    fn hold_until_at_target(&mut self, _max_s: f64) -> Result<(), RigError> {
         Ok(())
     }
 
@@ -263,6 +281,9 @@ impl<R: Rig + ?Sized> Rig for Box<R> {
         what: Observable,
     ) -> Result<Option<f64>, RigError> {
         (**self).ramp(freq_hz, to_g, rate_g_per_s, watch, what)
+    }
+    fn hold_until_at_target(&mut self, max_s: f64) -> Result<(), RigError> {
+        (**self).hold_until_at_target(max_s)
     }
 }
 

@@ -150,7 +150,9 @@ pub enum Step {
     /// See [`Quench`].
     Quench(Quench),
     /// Bring Γ to `accel_g` at `freq_hz`, always approached from below (from a lower Γ at
-    /// `approach_rate_g_per_s`), so that the layer never sees an overshoot.
+    /// `approach_rate_g_per_s`), so that the layer never sees an overshoot; done once the loop
+    /// holds Γ there ([`crate::rig::Rig::set_accel_from_below`]), so the next step starts with
+    /// the plate at Γ.
     SetAccel {
         freq_hz: f64,
         accel_g: f64,

@@ -1,11 +1,12 @@
 //! Camera faults mid-trial on the instrument rig, with the drive on: lights off (black frames),
-//! saturation, missed frames, a frame in another pixel format and a scale that no longer fits the
-//! frame, as the camera driver reports them (`GenicamError::Dark`, `Saturated`, `Timeout`,
-//! `FramePixelFormat`, `Config`), delivered by a scripted frame source to the rig's own camera
-//! path ([`LabCamera`] → the rig's looks). The fake GigE Vision camera cannot be made to do these
-//! while the rig acquires from it (docs/reliability.md), so the driver's detection is its own
-//! tests' and the rig's reaction is shown here: the drive switched off first (on the instruments
-//! themselves), the error naming the camera and the fault, the frames before it recorded.
+//! saturation, missed frames, a frame in another pixel format, a scale that no longer fits the
+//! frame (`GenicamError::Dark`, `Saturated`, `Timeout`, `FramePixelFormat`, `Config`, as the
+//! camera driver reports them) and pictures that lag the clock, delivered by a scripted frame
+//! source to the rig's own camera path ([`LabCamera`] → the rig's looks). The fake GigE Vision
+//! camera cannot be made to do these while the rig acquires from it (docs/reliability.md), so the
+//! driver's detection is its own tests' and the rig's reaction is shown here: the drive switched
+//! off first (on the instruments themselves), the error naming the camera and the fault, the
+//! frames before it recorded.
 
 use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
@@ -122,17 +123,21 @@ impl LabInstruments for Plant {
 struct Scripted {
     epoch: Instant,
     next: Arc<Mutex<VecDeque<GenicamError>>>,
+    /// How far behind the clock the pictures are, s (a camera showing the past).
+    lag_s: Arc<Mutex<f64>>,
 }
 
 impl FrameSource for Scripted {
     fn capture(&mut self) -> Result<Frame, GenicamError> {
-        std::thread::sleep(Duration::from_millis(5));
+        // Frames at once (as from the queue), or, showing the past, at the camera's 10 frames/s.
+        let lagging = *self.lag_s.lock().unwrap() > 0.0;
+        std::thread::sleep(Duration::from_millis(if lagging { 100 } else { 5 }));
         if let Some(e) = self.next.lock().unwrap().pop_front() {
             return Err(e);
         }
         let (w, h) = (200u32, 200u32);
         Ok(Frame {
-            t_s: self.epoch.elapsed().as_secs_f64(),
+            t_s: self.epoch.elapsed().as_secs_f64() - *self.lag_s.lock().unwrap(),
             width: w,
             height: h,
             mm_per_px: 1.0,
@@ -148,6 +153,7 @@ struct Bench {
     rig: SerialRig<Plant>,
     drive: Arc<Mutex<DriveState>>,
     faults: Arc<Mutex<VecDeque<GenicamError>>>,
+    lag_s: Arc<Mutex<f64>>,
     /// The camera's sink: what the rig recorded.
     rec: std::sync::mpsc::Receiver<RecMsg>,
     _guard_rec: std::sync::mpsc::Receiver<RecMsg>,
@@ -182,10 +188,12 @@ impl Bench {
         let (hub2, hub2_rx) = tokio::sync::mpsc::unbounded_channel();
         let (crec, rec) = std::sync::mpsc::channel();
         let faults = Arc::new(Mutex::new(VecDeque::new()));
+        let lag_s = Arc::new(Mutex::new(0.0));
         let cam = LabCamera::from_source(
             Box::new(Scripted {
                 epoch: opened,
                 next: faults.clone(),
+                lag_s: lag_s.clone(),
             }),
             10.0,
             100.0,
@@ -210,6 +218,7 @@ impl Bench {
             rig,
             drive,
             faults,
+            lag_s,
             rec,
             _guard_rec: guard_rec,
             _hubs: vec![hub_rx, hub2_rx],
@@ -332,4 +341,24 @@ fn a_frame_in_another_format_or_at_an_implausible_scale_mid_trial_switches_the_d
         );
         assert_eq!(b.frames_recorded(), 3);
     }
+}
+
+#[test]
+fn frames_that_lag_the_clock_are_refused_within_two_frame_intervals_with_the_drive_off() {
+    let mut b = Bench::holding();
+    // The camera's pictures fall 3 s behind (an emulated layer that cannot keep up): every frame
+    // is stale, not only the few a queue holds.
+    *b.lag_s.lock().unwrap() = 3.0;
+    let t0 = Instant::now();
+    let (kind, m) = b.look_fails(vec![]);
+    let took_s = t0.elapsed().as_secs_f64();
+    assert_eq!(kind, ErrorKind::Timeout);
+    assert!(
+        m.starts_with("camera frames lag the instruments' clock: for ")
+            && m.contains("the plate 3.0")
+            && m.ends_with("drive switched off"),
+        "{m}"
+    );
+    // Two frame intervals (0.2 s at 10 frames/s) and the frame in hand, not 16 frames (1.6 s).
+    assert!(took_s < 0.5, "{took_s} s");
 }

@@ -22,7 +22,7 @@ use shaker_control::ControlConfig;
 use shaker_drivers::Frame;
 use shaker_drivers::{Error as _, ErrorKind, PerturbKick};
 use shaker_protocols::front_velocity::CameraRig;
-use shaker_protocols::rig::{Observation, Rig, RigError};
+use shaker_protocols::rig::{AT_TARGET_MAX_S, Observation, Rig, RigError};
 use shaker_protocols::steps::{Limits, Observable, Quench};
 
 use crate::rig::errors::instrument_error;
@@ -130,17 +130,29 @@ impl<I: LabInstruments> SerialRig<I> {
     /// off first and says so. The frame keeps the instruments' clock.
     fn fresh_frame(&mut self) -> Result<Frame, RigError> {
         let now_s = self.time_s();
+        let rig_zero = self.started;
         let Some(rc) = self.camera.as_mut() else {
             return Err(RigError::Unsupported {
                 what: "observing the layer without [backend.camera]",
             });
         };
-        let oldest_s = now_s + rc.offset_s - 1.0 / rc.cam.frame_rate_hz();
-        // Aravis queues at most its buffers (4 by default): a few stale frames, then a fresh one.
+        let interval_s = 1.0 / rc.cam.frame_rate_hz();
+        let oldest_s = now_s + rc.offset_s - interval_s;
+        // Aravis queues at most its buffers (4 by default): a few stale frames, at once, then a
+        // fresh one. Stale frames still coming after two frame intervals are not a queue but a
+        // camera whose pictures lag the instruments' clock: refused then, so that a look never
+        // holds the control task for long.
+        let started = Instant::now();
         let mut result = Err(None);
+        let mut newest_age_s = f64::NAN;
         for _ in 0..16 {
             match rc.cam.capture() {
-                Ok(f) if f.t_s < oldest_s => continue,
+                Ok(f) if f.t_s < oldest_s => {
+                    newest_age_s = rig_zero.elapsed().as_secs_f64() + rc.offset_s - f.t_s;
+                    if started.elapsed().as_secs_f64() > 2.0 * interval_s {
+                        break;
+                    }
+                }
                 Ok(f) => {
                     rc.sink.record(RecItem::Frame(f.clone()));
                     result = Ok(f);
@@ -163,7 +175,12 @@ impl<I: LabInstruments> SerialRig<I> {
                     Some(e) => camera_fault(&e, &off),
                     None => RigError::Instrument {
                         kind: ErrorKind::Timeout,
-                        message: format!("camera frames all older than a frame interval; {off}"),
+                        message: format!(
+                            "camera frames lag the instruments' clock: for {:.1} s every frame \
+                             showed the past, the last one the plate {newest_age_s:.2} s before it \
+                             came (at most one frame interval is taken); {off}",
+                            started.elapsed().as_secs_f64()
+                        ),
                     },
                 })
             }
@@ -321,11 +338,43 @@ impl<I: LabInstruments> Rig for SerialRig<I> {
         self.update_interval_s
     }
 
+    /// One lock-in reading per update until the loop holds the target (see the trait).
+    fn hold_until_at_target(&mut self, max_s: f64) -> Result<(), RigError> {
+        if self.target_g <= 0.0 {
+            return Ok(());
+        }
+        let t0 = self.time_s();
+        while !self.law.at_target() {
+            if self.time_s() - t0 > max_s {
+                let off = match self.shutdown() {
+                    Ok(()) => "drive switched off".to_string(),
+                    Err(off) => off,
+                };
+                return Err(RigError::Interlock(format!(
+                    "the loop did not hold {:.4} g within {max_s} s of the approach (last reading \
+                     {:.4} g); {off}",
+                    self.target_g, self.law.measured_g
+                )));
+            }
+            self.update()?;
+        }
+        tracing::info!(
+            target_g = self.target_g,
+            measured_g = self.law.measured_g,
+            waited_s = self.time_s() - t0,
+            "the loop holds the target"
+        );
+        Ok(())
+    }
+
     /// The quench: the file's Γ for its time, then off, waiting for the layer to settle. With a
     /// camera, settled is two looks in a row without gas (at most `settle_max_s`); without one
     /// the rig cannot see it and waits the full `settle_max_s`.
     fn quench(&mut self, q: &Quench) -> Result<(), RigError> {
         self.set_drive(q.freq_hz, q.accel_g)?;
+        // The file's time at the quench Γ, counted from when the loop holds it (as the
+        // simulator's quench shakes its layer at Γ for that time).
+        self.hold_until_at_target(AT_TARGET_MAX_S)?;
         self.advance(q.duration_s)?;
         self.drive_off()?;
         let t0 = self.time_s();

@@ -19,6 +19,11 @@ pub struct Emulators {
 }
 
 impl Emulators {
+    /// The emulators' process id.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
     /// Starts the emulators (seed 3) with their links in `dir/dev`; their log is
     /// `dir/emulators.log`.
     pub fn start(dir: &Path) -> Self {

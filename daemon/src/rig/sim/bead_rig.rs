@@ -138,6 +138,11 @@ impl Rig for BeadRig {
     fn quench(&mut self, q: &Quench) -> Result<(), RigError> {
         self.rig.quench(q).map_err(|e| self.fault(e))
     }
+    fn hold_until_at_target(&mut self, max_s: f64) -> Result<(), RigError> {
+        self.rig
+            .hold_until_at_target(max_s)
+            .map_err(|e| self.fault(e))
+    }
 }
 
 /// The crystal as `/camera/phase` carries it (`shaker.PhaseMeasurement`'s `value.crystal`; the

@@ -271,6 +271,11 @@ impl<L: SimLayer, P: SimPlant> SimRig<L, P> {
         self.shaker.true_fundamental_g()
     }
 
+    /// The loop's state (None: no loop, the drive off).
+    pub fn loop_state(&self) -> Option<LoopState> {
+        self.lp.as_ref().map(ControlLoop::state)
+    }
+
     fn loop_running(&self) -> bool {
         self.lp.as_ref().is_some_and(|l| l.is_running())
     }
@@ -533,6 +538,35 @@ impl<L: SimLayer, P: SimPlant> Rig for SimRig<L, P> {
             }
             Ok(_) => Ok(()),
         }
+    }
+
+    /// One control window at a time until the loop holds the target (see the trait).
+    fn hold_until_at_target(&mut self, max_s: f64) -> Result<(), RigError> {
+        if self.accel_g <= 0.0 {
+            return Ok(());
+        }
+        let t0 = self.time_s();
+        while self.loop_state() != Some(LoopState::Holding) {
+            if self.time_s() - t0 > max_s {
+                let measured = self
+                    .lp
+                    .as_ref()
+                    .map_or(0.0, |l| l.status().measured_g.unwrap_or(0.0));
+                self.switch_off()?;
+                return Err(interlock(format!(
+                    "the loop did not hold {:.4} g within {max_s} s of the approach (last reading \
+                     {measured:.4} g); drive switched off",
+                    self.accel_g
+                )));
+            }
+            self.advance(self.cfg.control.min_window_s)?;
+        }
+        tracing::debug!(
+            target_g = self.accel_g,
+            waited_s = self.time_s() - t0,
+            "the loop holds the target"
+        );
+        Ok(())
     }
 
     fn perturb(&mut self, kick: &PerturbKick) -> Result<(), RigError> {

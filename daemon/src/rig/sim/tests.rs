@@ -413,3 +413,23 @@ perturb = { x_cm = 0.0, y_cm = 0.0, speed_m_per_s = 0.3 }
         }
     }
 }
+
+#[test]
+fn an_approach_from_below_ends_with_the_loop_holding_the_target() {
+    let mut r = rig();
+    // The plate is at Γ when the step returns: the loop holds it (setpoint there, amplitude in
+    // the settle band), which the ramp's last request alone does not give.
+    r.set_accel_from_below(80.0, 0.93, 1.0).unwrap();
+    assert_eq!(r.loop_state(), Some(LoopState::Holding));
+    let g = r.true_fundamental_g();
+    assert!((g / 0.93 - 1.0).abs() < 0.01, "{g} g");
+    // The same from a lower Γ at the same frequency.
+    r.set_accel_from_below(80.0, 0.98, 1.0).unwrap();
+    assert_eq!(r.loop_state(), Some(LoopState::Holding));
+    // Without the hold, the ramp's end finds the loop still ramping: what the hold adds.
+    let mut bare = rig();
+    bare.set_drive(80.0, 0.0).unwrap();
+    bare.ramp(80.0, 0.93, 1.0, None, Observable::GroundTruth)
+        .unwrap();
+    assert_ne!(bare.loop_state(), Some(LoopState::Holding));
+}
