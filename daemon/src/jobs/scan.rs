@@ -104,7 +104,7 @@ impl ScanProtocol {
         }
         match result {
             Ok(r) => Ok(serde_json::to_value(ScanJson::from(&r)).unwrap_or(Value::Null)),
-            Err(ScanError::Rig { source, .. }) => Err(rig_job_error(factory.stopped(), source)),
+            Err(ScanError::Rig { error, .. }) => Err(rig_job_error(factory.stopped(), error)),
             Err(ScanError::Stopped) => Err(JobError::Failed("scan stopped".into())),
             Err(e) => Err(JobError::Failed(e.to_string())),
         }

@@ -101,7 +101,7 @@ impl<F: RigFactory, O: ScanObserver + ?Sized> LocalLane<'_, F, O> {
             } else {
                 self.factory.make_slot(freq_hz, r)
             };
-            self.rigs[r] = Some(made.map_err(|source| ScanError::Rig { freq_hz, source })?);
+            self.rigs[r] = Some(made.map_err(|error| ScanError::Rig { freq_hz, error })?);
         }
         self.rigs[r].as_mut().ok_or(ScanError::Stopped)
     }

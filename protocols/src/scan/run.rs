@@ -115,7 +115,7 @@ fn run_crystal_points<F: RigFactory, O: ScanObserver + ?Sized>(
                 factory
                     .make_slot(f, CRYSTAL_SLOT)
                     .and_then(|mut rig| crystal_points(&mut rig, f, settings))
-                    .map_err(|source| ScanError::Rig { freq_hz: f, source })
+                    .map_err(|error| ScanError::Rig { freq_hz: f, error })
             };
             if r.is_err() {
                 stop.store(true, Ordering::SeqCst);

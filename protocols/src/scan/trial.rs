@@ -40,12 +40,10 @@ pub struct TrialRecord {
 pub enum ScanError {
     #[error("refused before anything moved: {0}")]
     Refused(PlanError),
-    #[error("{freq_hz} Hz: rig: {source}")]
-    Rig {
-        freq_hz: f64,
-        #[source]
-        source: RigError,
-    },
+    /// The rig's error is in the message and not a `source`: a caller that prints the chain
+    /// (anyhow's `{:#}`) would give it twice.
+    #[error("{freq_hz} Hz: rig: {error}")]
+    Rig { freq_hz: f64, error: RigError },
     #[error("search: {0}")]
     Search(#[from] SearchError),
     #[error("stopped at a safe point")]
@@ -90,10 +88,10 @@ pub fn run_trial_steps<R: Rig + ?Sized>(
     let wall = std::time::Instant::now();
     let ex = match execute_with(rig, &steps, on_step) {
         Ok(ex) => ex,
-        Err(source) => {
+        Err(error) => {
             // Safety first: whatever failed, the drive goes to 0 (best effort).
             let _ = rig.drive_off();
-            return Err(ScanError::Rig { freq_hz, source });
+            return Err(ScanError::Rig { freq_hz, error });
         }
     };
     let (accel_g, positive, early, truth_positive) = match spec.kind {
@@ -143,4 +141,28 @@ pub(super) fn first_error(errors: impl IntoIterator<Item = ScanError>) -> Option
         }
     }
     first
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_rig_error_is_said_once_when_the_chain_is_printed() {
+        let e = ScanError::Rig {
+            freq_hz: 140.0,
+            error: RigError::Simulation("bead layer stalled at t = 1 s".into()),
+        };
+        // What anyhow's `{:#}` prints: the message, then each source after ": ".
+        let mut chain = e.to_string();
+        let mut next = std::error::Error::source(&e);
+        while let Some(s) = next {
+            chain.push_str(&format!(": {s}"));
+            next = s.source();
+        }
+        assert_eq!(
+            chain,
+            "140 Hz: rig: simulation: bead layer stalled at t = 1 s"
+        );
+    }
 }
