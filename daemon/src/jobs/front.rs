@@ -19,7 +19,7 @@ use super::errors::rig_job_error;
 use super::scan::check_serial_observable;
 use crate::rig::instruments::serial_shaker;
 use crate::rig::limits::daemon_limits;
-use crate::rig::serial::{SerialRig, loop_settings};
+use crate::rig::serial::SerialRig;
 use crate::service::config::{BackendConfig, SafetyConfig};
 use crate::service::job::Job;
 use crate::service::run_ctx::{JobError, RunCtx};
@@ -61,14 +61,8 @@ impl FrontProtocol {
             return Err(JobError::Failed("not the serial backend".into()));
         };
         let sh = serial_shaker(&ctx.guard_maker(), &cfg)?;
-        let mut rig = SerialRig::new(
-            sh,
-            loop_settings(&cfg),
-            cfg.update_interval_s,
-            ctx.config.safety.max_gamma_g,
-        )
-        .with_camera(&cfg, &ctx.sink)
-        .map_err(|e| JobError::Failed(e.to_string()))?;
+        let mut rig = SerialRig::for_run(sh, &cfg, ctx.config.safety.max_gamma_g, &ctx.sink)
+            .map_err(|e| JobError::Failed(e.to_string()))?;
         let mut points = Vec::with_capacity(self.file.points.len());
         let total = Some(self.file.points.len());
         for (i, p) in self.file.points.iter().enumerate() {

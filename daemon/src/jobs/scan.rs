@@ -21,7 +21,7 @@ use super::errors::rig_job_error;
 use super::scan_progress::{ExpectedTrials, kind_name};
 use crate::rig::instruments::serial_shaker;
 use crate::rig::limits::daemon_limits;
-use crate::rig::serial::{SerialRig, loop_settings};
+use crate::rig::serial::SerialRig;
 use crate::rig::sim::backend::{BackendRig, SimRigs};
 use crate::service::config::{BackendConfig, SafetyConfig};
 use crate::service::job::Job;
@@ -175,13 +175,7 @@ impl SerialRigs {
             message: e.to_string(),
         };
         let sh = serial_shaker(&self.guards, &self.cfg).map_err(failed)?;
-        let rig = SerialRig::new(
-            sh,
-            loop_settings(&self.cfg),
-            self.cfg.update_interval_s,
-            self.max_gamma_g,
-        )
-        .with_camera(&self.cfg, &self.sink)?;
+        let rig = SerialRig::for_run(sh, &self.cfg, self.max_gamma_g, &self.sink)?;
         Ok(Box::new(rig))
     }
 }

@@ -9,7 +9,7 @@ use shaker_protocols::steps::{self, Step};
 
 use crate::rig::instruments::serial_shaker;
 use crate::rig::limits::daemon_limits;
-use crate::rig::serial::{SerialRig, loop_settings};
+use crate::rig::serial::SerialRig;
 use crate::service::config::{BackendConfig, SafetyConfig};
 use crate::service::job::Job;
 use crate::service::run_ctx::{JobError, RunCtx};
@@ -46,14 +46,8 @@ impl StepsProtocol {
             ));
         };
         let sh = serial_shaker(&ctx.guard_maker(), &cfg)?;
-        let mut rig = SerialRig::new(
-            sh,
-            loop_settings(&cfg),
-            cfg.update_interval_s,
-            ctx.config.safety.max_gamma_g,
-        )
-        .with_camera(&cfg, &ctx.sink)
-        .map_err(|e| JobError::Failed(e.to_string()))?;
+        let mut rig = SerialRig::for_run(sh, &cfg, ctx.config.safety.max_gamma_g, &ctx.sink)
+            .map_err(|e| JobError::Failed(e.to_string()))?;
         let start = ctx.finished().len();
         for trial in start..self.trials {
             if let Err(e) = ctx.safe_point() {

@@ -418,6 +418,18 @@ impl<I: LabInstruments> CameraRig for SerialRig<I> {
 }
 
 impl SerialRig<SerialInstruments> {
+    /// The rig a job runs on: the guarded instruments `sh`, Γ held by the loop of `cfg`
+    /// ([`loop_settings`], one update per `update_interval_s`) and capped at `max_gamma_g`,
+    /// filming with `[backend.camera]` if `cfg` has one ([`SerialRig::with_camera`]).
+    pub fn for_run(
+        sh: GuardedShaker<SerialInstruments>,
+        cfg: &SerialBackendConfig,
+        max_gamma_g: f64,
+        sink: &Sink,
+    ) -> Result<Self, RigError> {
+        Self::new(sh, loop_settings(cfg), cfg.update_interval_s, max_gamma_g).with_camera(cfg, sink)
+    }
+
     /// Opens `[backend.camera]`, if configured, on the instruments' clock, and checks one frame
     /// ([`SerialRig::with_lab_camera`]); frames and phase measurements go to `sink` (the run's
     /// recording). The drive is off while it opens.
