@@ -8,7 +8,7 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use shaker_control::{self as control, ControlConfig, ControlLoop, LockIn};
+use shaker_control::{self as control, ControlConfig, ControlLoop, Demodulator};
 use shaker_drivers::{Accelerometer, DriveSource};
 use shaker_sim::shaker::{ShakerParams, SimShaker};
 
@@ -45,13 +45,13 @@ fn bench(c: &mut Criterion) {
         sim.set_output(true).unwrap();
         b.iter(|| black_box(sim.read_block().unwrap()))
     });
-    g.bench_function("lockin_push", |b| {
+    g.bench_function("demodulator_push", |b| {
         let mut sim = SimShaker::new(ShakerParams::default(), 1).unwrap();
         sim.set_frequency_hz(80.0).unwrap();
         sim.set_amplitude_volts(0.7).unwrap();
         sim.set_output(true).unwrap();
         let blocks: Vec<_> = (0..64).map(|_| sim.read_block().unwrap()).collect();
-        let mut li = LockIn::new(80.0, 10_000.0, 0.05);
+        let mut li = Demodulator::new(80.0, 10_000.0, 0.05);
         let mut i = 0;
         b.iter(|| {
             // replay the blocks with advancing timestamps, so the stream stays contiguous

@@ -6,9 +6,9 @@ use shaker_drivers::AccelBlock;
 
 use crate::abort::AbortReason;
 use crate::config::ControlConfig;
+use crate::demodulator::{self, Demodulator, StreamFault};
 use crate::error::ControlError;
 use crate::law::{self, Bands, GainFilter};
-use crate::lockin::{self, LockIn, StreamFault};
 use crate::signals::{ControlOutput, DemodReading, Measurement};
 use crate::state::LoopState;
 
@@ -17,7 +17,7 @@ use crate::state::LoopState;
 pub struct ControlLoop {
     cfg: ControlConfig,
     state: LoopState,
-    lockin: Option<LockIn>,
+    demod: Option<Demodulator>,
     drive_volts: f64,
     output_on: bool,
     setpoint_g: f64,
@@ -46,7 +46,7 @@ impl ControlLoop {
         Ok(Self {
             cfg,
             state: LoopState::Idle,
-            lockin: None,
+            demod: None,
             drive_volts: 0.0,
             output_on: false,
             setpoint_g: 0.0,
@@ -103,7 +103,7 @@ impl ControlLoop {
     }
     /// Samples per update window at `sample_rate_hz` (a simulator's block length can match it).
     pub fn window_len(&self, sample_rate_hz: f64) -> usize {
-        lockin::window_len(self.cfg.freq_hz, sample_rate_hz, self.cfg.min_window_s)
+        demodulator::window_len(self.cfg.freq_hz, sample_rate_hz, self.cfg.min_window_s)
     }
     /// Sets the accelerometer's clipping level (the driver takes it from the instrument).
     pub fn set_full_scale_g(&mut self, full_scale_g: Option<f64>) -> Result<(), ControlError> {
@@ -165,7 +165,7 @@ impl ControlLoop {
             return Err(ControlError::NotRunning { state: self.state });
         }
         // A new sample stream: continuity is checked from its first block on.
-        self.lockin = None;
+        self.demod = None;
         self.gain = GainFilter::default();
         self.last = None;
         self.setpoint_g = 0.0;
@@ -250,8 +250,8 @@ impl ControlLoop {
             return self.output();
         }
         let t_end = block.t0_s + block.duration_s();
-        let lockin = self.lockin.get_or_insert_with(|| {
-            let mut li = LockIn::new(
+        let demod = self.demod.get_or_insert_with(|| {
+            let mut li = Demodulator::new(
                 self.cfg.freq_hz,
                 block.sample_rate_hz,
                 self.cfg.min_window_s,
@@ -259,7 +259,7 @@ impl ControlLoop {
             li.restart_at(self.last_t_s);
             li
         });
-        let windows = match lockin.push(block) {
+        let windows = match demod.push(block) {
             Ok(w) => w,
             Err(fault) => {
                 let reason = match fault {
@@ -268,11 +268,11 @@ impl ControlLoop {
                         AbortReason::StaleSamples { t0_s, expected_t_s }
                     }
                     StreamFault::Gap { t0_s, expected_t_s } => {
-                        let missed = ((t0_s - expected_t_s) / lockin.window_s()).ceil() as u32;
+                        let missed = ((t0_s - expected_t_s) / demod.window_s()).ceil() as u32;
                         self.missed += missed.max(1);
                         if self.missed < self.cfg.max_missed_updates {
                             // Tolerated gap: restart the window after it.
-                            lockin.restart_at(t0_s);
+                            demod.restart_at(t0_s);
                             return self.output();
                         }
                         AbortReason::MissingSamples {
@@ -320,7 +320,7 @@ impl ControlLoop {
             }
         }
         if self.drive_volts != before
-            && let Some(li) = self.lockin.as_mut()
+            && let Some(li) = self.demod.as_mut()
         {
             li.restart_at(t_end + self.cfg.settle_after_change_s);
         }
@@ -371,7 +371,7 @@ impl ControlLoop {
         self.missed += 1;
         self.updates += 1;
         let window = self
-            .lockin
+            .demod
             .as_ref()
             .map(|l| l.window_s())
             .unwrap_or(self.cfg.min_window_s);
@@ -383,7 +383,7 @@ impl ControlLoop {
             });
         }
         // Hold the drive; the next window starts after the hole.
-        if let Some(li) = self.lockin.as_mut() {
+        if let Some(li) = self.demod.as_mut() {
             li.restart_at(f64::NEG_INFINITY);
         }
         self.output()
@@ -426,7 +426,7 @@ impl ControlLoop {
         }
         self.last = Some(m);
         let window_s = self
-            .lockin
+            .demod
             .as_ref()
             .map(|l| l.window_s())
             .unwrap_or(self.cfg.min_window_s);

@@ -9,7 +9,7 @@
 //! ([`driver::step_demodulated`]) on a lock-in's own readings for the instruments: one law for
 //! both.
 //!
-//! One update per demodulation window (whole drive cycles, ≥ 50 ms by default; [`lockin`]):
+//! One update per demodulation window (whole drive cycles, ≥ 50 ms by default; [`demodulator`]):
 //! the plant gain K = measured/drive is estimated, filtered with a noise-aware gain (a change
 //! larger than `gain_jump_sigmas` standard deviations is taken at once, smaller ones are
 //! averaged), and the drive moves a fraction `convergence` of the way to setpoint/K. Because
@@ -27,27 +27,27 @@
 //! Where things are: [`config`] (settings and their checks), [`state`] (the states),
 //! [`abort`] (why the loop stopped the drive), [`signals`] (a demodulated reading in, the
 //! loop's answer out), [`law`] (the update law as plain functions), [`control_loop`] (the state
-//! machine), [`lockin`] (the one demodulator: the loop's windows and a single block's
-//! fundamental), [`driver`] (the loop against instruments), [`sim`] (the loop on the simulated
-//! shaker and the figures `shaker sim control` reports).
+//! machine), [`demodulator`] (the one demodulator: the loop's windows and a single block's
+//! fundamental), [`driver`] (the loop against instruments). The loop on the simulated shaker,
+//! with the figures `shaker sim control` reports, is the daemon's (`cli/sim_control/`); this
+//! crate uses the simulator only in its tests and benchmark.
 
 pub mod abort;
 pub mod config;
 pub mod control_loop;
+pub mod demodulator;
 pub mod driver;
 pub mod error;
 pub mod law;
-pub mod lockin;
 pub mod signals;
-pub mod sim;
 pub mod state;
 
 pub use abort::AbortReason;
 pub use config::ControlConfig;
 pub use control_loop::ControlLoop;
+pub use demodulator::{Demodulated, Demodulator, StreamFault};
 pub use driver::{Instruments, RunOutcome, make_safe, run_for, start, step, step_demodulated};
 pub use error::ControlError;
-pub use lockin::{Demodulated, LockIn, StreamFault};
 pub use signals::{ControlOutput, DemodReading};
 pub use state::LoopState;
 

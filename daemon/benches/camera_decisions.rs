@@ -19,8 +19,8 @@ use std::path::Path;
 use std::time::Instant;
 
 use shaker_daemon::rig::sim::factory::layer_factory;
-use shaker_protocols::executor::execute;
 use shaker_protocols::scan::{RigFactory, ScanPlan, load_scan};
+use shaker_protocols::step_runner::execute;
 use shaker_protocols::steps::{Limits, Observable};
 
 mod common;
@@ -83,7 +83,8 @@ fn main() -> Result<(), String> {
         let mut plan = ScanPlan::from_file(&scan).map_err(|e| e.to_string())?;
         plan.observable = observable;
         // A fresh factory per pass: the same quenched snapshots and the same rig seed.
-        let factory = layer_factory(&scene, sim.snapshots, seed).map_err(|e| e.to_string())?;
+        let factory = layer_factory(&scene, sim.snapshots, sim.pool_every_s, seed)
+            .map_err(|e| e.to_string())?;
         let mut rig = factory.make(freq_hz).map_err(|e| e.to_string())?;
         let mut pass = Pass::default();
         for _ in 0..reps {

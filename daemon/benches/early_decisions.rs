@@ -12,8 +12,8 @@
 //! trajectory: where it would have stopped, what it would have said, and the rig and wall
 //! time it would have cost.
 //!
-//! Rules replayed (first to fire decides, as in the trial executor):
-//! - *gas*: a_l positive once ≥ `gas_fraction` moves (the executor's standing early stop);
+//! Rules replayed (first to fire decides, as in the step runner):
+//! - *gas*: a_l positive once ≥ `gas_fraction` moves (the step runner's standing early stop);
 //! - *at rest*: a_l negative once every bead is at rest (likewise);
 //! - *front won*: positive once the moving fraction reaches f* while ≥ g seconds of the window
 //!   remain. f* = `EARLY_MARGIN` [2] × the largest moving fraction any negative trial (by the definition)
@@ -45,9 +45,9 @@ use std::time::Instant;
 use rand::{SeedableRng, rngs::StdRng, seq::SliceRandom};
 use serde::{Deserialize, Serialize};
 use shaker_daemon::rig::sim::factory::layer_factory;
-use shaker_protocols::executor::execute;
 use shaker_protocols::rig::Rig;
 use shaker_protocols::scan::{RigFactory, ScanPlan, load_scan};
+use shaker_protocols::step_runner::execute;
 use shaker_protocols::steps::{FrontWon, Limits, Observable, Step};
 
 mod common;
@@ -215,8 +215,8 @@ fn run_trials(file: &Path, freq_hz: f64, out: &Path) -> Result<(), String> {
                 continue;
             }
             let mut seed = seed0 + r as u64;
-            let mut factory =
-                layer_factory(&scene, sim.snapshots, seed).map_err(|e| e.to_string())?;
+            let mut factory = layer_factory(&scene, sim.snapshots, sim.pool_every_s, seed)
+                .map_err(|e| e.to_string())?;
             let mut rig = factory.make(freq_hz).map_err(|e| e.to_string())?;
             for (kind, a) in todo {
                 if done.contains(&key(kind, r, a)) {
@@ -248,7 +248,7 @@ fn run_trials(file: &Path, freq_hz: f64, out: &Path) -> Result<(), String> {
                         let _ = rig.drive_off();
                         line.error = Some(e);
                         seed += 1000;
-                        factory = layer_factory(&scene, sim.snapshots, seed)
+                        factory = layer_factory(&scene, sim.snapshots, sim.pool_every_s, seed)
                             .map_err(|e| e.to_string())?;
                         rig = factory.make(freq_hz).map_err(|e| e.to_string())?;
                     }

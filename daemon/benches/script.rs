@@ -5,7 +5,7 @@
 //!   cargo bench -p shaker-daemon --bench script
 //!
 //! The protocol: 500 × (wait 1 s, perturb at the centre). The TOML list is parsed once and run
-//! with `check_steps` + `executor::execute` (what a scan does with its trial lists); the script is
+//! with `check_steps` + `step_runner::execute` (what a scan does with its trial lists); the script is
 //! compiled once and run with the per-step limit checks (`run_checked_steps_only`). The dry-run
 //! check a script gets once before it starts is timed separately.
 
@@ -14,11 +14,11 @@ use std::hint::black_box;
 
 use shaker_control::{ControlConfig, ControlLoop};
 use shaker_drivers::accel::AccelBlock;
-use shaker_protocols::executor::execute;
 use shaker_protocols::rig::{Observation, Rig, RigError};
 use shaker_protocols::script::{
     RigBackend, Script, ScriptConfig, TrialRecipe, check, limits_from, run_checked_steps_only,
 };
+use shaker_protocols::step_runner::execute;
 use shaker_protocols::steps::{Limits, Observable, PerturbKick, Step, check_steps};
 
 const PAIRS: usize = 500;

@@ -30,7 +30,6 @@ use std::time::Instant;
 use rand::{RngExt, SeedableRng, rngs::StdRng, seq::SliceRandom};
 use serde::{Deserialize, Serialize};
 use shaker_daemon::rig::sim::factory::layer_factory;
-use shaker_protocols::executor::execute;
 use shaker_protocols::rig::Rig;
 use shaker_protocols::scan::load_scan;
 use shaker_protocols::scan::{RigFactory, ScanPlan};
@@ -39,6 +38,7 @@ use shaker_protocols::search::{
     Bisection, BisectionConfig, PsiConfig, PsiSearch, ThresholdSearch, Trial, p_positive,
     run_to_end,
 };
+use shaker_protocols::step_runner::execute;
 use shaker_protocols::steps::Limits;
 
 mod common;
@@ -121,8 +121,8 @@ fn run_trials(
                 continue;
             }
             let mut seed = seed0 + r as u64;
-            let mut factory =
-                layer_factory(&scene, sim.snapshots, seed).map_err(|e| e.to_string())?;
+            let mut factory = layer_factory(&scene, sim.snapshots, sim.pool_every_s, seed)
+                .map_err(|e| e.to_string())?;
             let mut rig = factory.make(freq_hz).map_err(|e| e.to_string())?;
             for (kind, rep, a) in todo {
                 if done.contains(&key(kind, r, rep, a)) {
@@ -157,7 +157,7 @@ fn run_trials(
                         let _ = rig.drive_off();
                         line.error = Some(e.to_string());
                         seed += 1000;
-                        factory = layer_factory(&scene, sim.snapshots, seed)
+                        factory = layer_factory(&scene, sim.snapshots, sim.pool_every_s, seed)
                             .map_err(|e| e.to_string())?;
                         rig = factory.make(freq_hz).map_err(|e| e.to_string())?;
                     }

@@ -17,7 +17,7 @@ fn main() {
         .get(3)
         .filter(|s| *s != "-")
         .map(std::path::PathBuf::from);
-    let f = layer_factory(std::path::Path::new("scenes/small.toml"), 16, seed).unwrap();
+    let f = layer_factory(std::path::Path::new("scenes/small.toml"), 16, None, seed).unwrap();
     let mut rig = f.make(80.0).unwrap();
     for trial in 0..trials {
         rig.quench(&Quench {

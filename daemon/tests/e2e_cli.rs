@@ -103,3 +103,34 @@ fn a_scan_resumes_from_a_journal_torn_by_a_crash() {
     assert_eq!(after.lines().count(), lines);
     assert_eq!(scan("resumed again"), whole);
 }
+
+/// A reader that closes the pipe before the JSON ends (`shaker … --json | head`) ends the
+/// output quietly: exit 0, nothing on stderr (a panic on the broken pipe printed a backtrace).
+#[test]
+fn json_output_into_a_closed_pipe_ends_quietly() {
+    use std::process::Stdio;
+    let mut child = shaker()
+        .args([
+            "sim",
+            "layer",
+            "--scene",
+            concat!(env!("CARGO_MANIFEST_DIR"), "/../scenes/small.toml"),
+            "--accel",
+            "0.5",
+            "--duration",
+            "100",
+            "--sample-every",
+            "0.01",
+            "--json",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // 10,001 samples are far more than a pipe holds: the writer meets the closed end.
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "exit {:?}: {stderr}", out.status);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}

@@ -426,16 +426,15 @@ mod on_the_instruments {
     }
 }
 
-/// README's "A lab rig": its config and hold file parse as the daemon parses them, and every
-/// `shaker` command it writes parses as the command line does.
+/// docs/lab-rig.md (README's "A lab rig"): its config and hold file parse as the daemon parses
+/// them, and every `shaker` command it writes parses as the command line does.
 #[test]
-fn the_readmes_lab_rig_steps_are_what_the_code_parses() {
+fn the_lab_rig_steps_are_what_the_code_parses() {
     use clap::Parser;
-    let readme =
-        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../README.md")).unwrap();
-    let start = readme.find("## A lab rig").expect("the section");
-    let end = start + readme[start..].find("\n## ").unwrap();
-    let section = &readme[start..end];
+    let section =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/lab-rig.md"))
+            .unwrap();
+    let section = section.as_str();
     // The TOML blocks: shaker.toml, then hold.toml.
     let blocks: Vec<String> = section
         .split("```toml\n")
@@ -495,7 +494,7 @@ fn the_readmes_lab_rig_steps_are_what_the_code_parses() {
     assert!(commands.len() >= 8, "{commands:?}");
     for c in &commands {
         if let Err(e) = shaker_daemon::cli::Cli::try_parse_from(c.split_whitespace()) {
-            panic!("README: `{c}` does not parse: {e}");
+            panic!("docs/lab-rig.md: `{c}` does not parse: {e}");
         }
     }
 }

@@ -123,7 +123,7 @@ fn a_foxglove_client_sees_the_run_as_it_is_recorded_and_cannot_command() {
             )
         })
         .collect();
-    for (topic, schema) in shaker_daemon::service::recorder::TOPICS {
+    for (topic, schema) in shaker_daemon::service::topics::TOPICS {
         assert!(
             advertised.iter().any(|(t, s, _)| t == topic && s == schema),
             "{topic} ({schema}) not advertised: {advertised:?}"
@@ -174,7 +174,7 @@ fn a_foxglove_client_sees_the_run_as_it_is_recorded_and_cannot_command() {
         for p in paths {
             let (topic, field) = p.split_once('.').unwrap_or((p, ""));
             assert!(
-                shaker_daemon::service::recorder::TOPICS
+                shaker_daemon::service::topics::TOPICS
                     .iter()
                     .any(|(t, _)| *t == topic),
                 "{id}: {topic} is not a recorded topic"

@@ -55,19 +55,55 @@ fn journaled_trials(d: &Daemon, uid: &str) -> Vec<u64> {
         .collect()
 }
 
-#[test]
-fn status_and_watch_follow_a_scan_and_an_aborted_scan_resumes_from_its_journal() {
-    let d = Daemon::start(PACED);
+/// Starts [`SMALL_SCAN`] and waits until its third trial (index 2) has begun.
+fn scan_in_its_third_trial(d: &Daemon) -> (String, Events) {
     let uid = d.submit(SMALL_SCAN, 4);
-    let mut ev = Events::subscribe(&d);
+    let mut ev = Events::subscribe(d);
     assert_eq!(d.call("queue_start", Value::Null)["success"], true);
     ev.until(LONG, |e| e["event"] == "trial_finished" && e["trial"] == 1);
     // The next trial has begun: its progress names it.
     ev.until(LONG, |e| {
         e["event"] == "progress" && e["trial"] == 2 && e["gamma_g"].is_f64()
     });
+    (uid, ev)
+}
 
-    // Status during the scan: frequency, threshold, Γ, done of the expected total, ETA.
+/// A scan aborted (`shaker abort --reason "lamp check"`) after its second trial.
+struct Aborted {
+    uid: String,
+    ev: Events,
+    /// The history entry.
+    history: Value,
+    /// Trials finished before the abort.
+    done: usize,
+    journal: PathBuf,
+    journal_before: Vec<String>,
+}
+
+fn aborted_scan(d: &Daemon) -> Aborted {
+    let (uid, ev) = scan_in_its_third_trial(d);
+    let out = cli(d, &["abort", "--reason", "lamp check"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let history = d.wait_history(&uid, LONG);
+    assert_eq!(history["outcome"], "aborted", "{history}");
+    let done = history["trials"].as_u64().unwrap() as usize;
+    let journal = PathBuf::from(history["journal"].as_str().expect("journal named"));
+    let journal_before = journal_lines(&journal);
+    Aborted {
+        uid,
+        ev,
+        history,
+        done,
+        journal,
+        journal_before,
+    }
+}
+
+#[test]
+fn status_during_a_scan_shows_frequency_threshold_progress_and_eta() {
+    let d = Daemon::start(PACED);
+    let (uid, _ev) = scan_in_its_third_trial(&d);
+
     let st = d.call("status", Value::Null);
     let run = &st["run"];
     assert_eq!(run["uid"], uid.as_str(), "{st}");
@@ -83,6 +119,7 @@ fn status_and_watch_follow_a_scan_and_an_aborted_scan_resumes_from_its_journal()
     assert!(run["trials_done"].as_u64() >= Some(2), "{st}");
     // Two searches of at most 3 trials each (`max_trials = 3`), no first-guess ramps.
     assert_eq!(run["trials_total"], 6, "{st}");
+    // The ETA is the mean trial time times the trials left.
     let mean = run["mean_trial_s"].as_f64().unwrap();
     let eta = run["eta_s"].as_f64().unwrap();
     let left = 6 - run["trials_done"].as_u64().unwrap();
@@ -91,6 +128,7 @@ fn status_and_watch_follow_a_scan_and_an_aborted_scan_resumes_from_its_journal()
         "{st}"
     );
     assert!(run["recent_trials"].as_array().unwrap().len() >= 2, "{st}");
+
     // The same for people: a table, not JSON.
     let out = cli(&d, &["status"]);
     let text = stdout(&out);
@@ -102,17 +140,15 @@ fn status_and_watch_follow_a_scan_and_an_aborted_scan_resumes_from_its_journal()
         "{text}"
     );
     assert!(!text.contains("{\""), "no raw JSON:\n{text}");
+}
 
-    // Abort mid-scan: kept in the history with its reason and its trial journal.
-    let out = cli(&d, &["abort", "--reason", "lamp check"]);
-    assert!(out.status.success(), "{}", stderr(&out));
-    let h = d.wait_history(&uid, LONG);
-    assert_eq!(h["outcome"], "aborted", "{h}");
-    let done = h["trials"].as_u64().unwrap() as usize;
-    assert!((2..6).contains(&done), "{h}");
-    let jpath = PathBuf::from(h["journal"].as_str().expect("journal named"));
-    let before = journal_lines(&jpath);
-    assert_eq!(before.len(), done, "{}", jpath.display());
+#[test]
+fn an_aborted_scan_is_kept_with_its_reason_and_journal_and_status_shows_its_safety_actions() {
+    let d = Daemon::start(PACED);
+    let a = aborted_scan(&d);
+    let h = &a.history;
+    assert!((2..6).contains(&a.done), "{h}");
+    assert_eq!(a.journal_before.len(), a.done, "{}", a.journal.display());
     assert!(
         h["safety"]
             .as_array()
@@ -143,15 +179,22 @@ fn status_and_watch_follow_a_scan_and_an_aborted_scan_resumes_from_its_journal()
         text.contains("safety (last run):") && text.contains("lamp check"),
         "{text}"
     );
-    let out = cli(&d, &["history"]);
-    let text = stdout(&out);
+    // The history for people says how it ended and how to resume it.
+    let text = stdout(&cli(&d, &["history"]));
     assert!(
         text.contains("aborted") && text.contains("lamp check"),
         "{text}"
     );
-    assert!(text.contains(&format!("submit --resume {uid}")), "{text}");
+    assert!(
+        text.contains(&format!("submit --resume {}", a.uid)),
+        "{text}"
+    );
+}
 
-    // Resume: unknown runs, and damaged or missing journals, are refused, saying why.
+#[test]
+fn resume_refuses_an_unknown_run_and_a_missing_or_damaged_journal_saying_why() {
+    let d = Daemon::start(PACED);
+    let a = aborted_scan(&d);
     let out = cli(&d, &["submit", "--resume", "no-such-run"]);
     assert!(!out.status.success());
     assert!(
@@ -159,29 +202,41 @@ fn status_and_watch_follow_a_scan_and_an_aborted_scan_resumes_from_its_journal()
         "{}",
         stderr(&out)
     );
-    let saved = std::fs::read_to_string(&jpath).unwrap();
-    std::fs::remove_file(&jpath).unwrap();
-    let out = cli(&d, &["submit", "--resume", &uid]);
+    let saved = std::fs::read_to_string(&a.journal).unwrap();
+    std::fs::remove_file(&a.journal).unwrap();
+    let out = cli(&d, &["submit", "--resume", &a.uid]);
     assert!(!out.status.success());
     assert!(
         stderr(&out).contains("cannot resume") && stderr(&out).contains("trials.jsonl"),
         "{}",
         stderr(&out)
     );
-    std::fs::write(&jpath, format!("{{\"freq_hz\": 80\n{saved}")).unwrap();
-    let out = cli(&d, &["submit", "--resume", &uid]);
+    std::fs::write(&a.journal, format!("{{\"freq_hz\": 80\n{saved}")).unwrap();
+    let out = cli(&d, &["submit", "--resume", &a.uid]);
     assert!(!out.status.success());
     assert!(
         stderr(&out).contains("bad trial record"),
         "{}",
         stderr(&out)
     );
-    std::fs::write(&jpath, &saved).unwrap();
     assert_eq!(
         d.call("queue_get", Value::Null)["items"],
         serde_json::json!([]),
         "nothing was queued"
     );
+}
+
+#[test]
+fn a_resumed_scan_runs_only_the_trials_its_journal_lacks_and_watch_follows_it() {
+    let d = Daemon::start(PACED);
+    let Aborted {
+        uid,
+        mut ev,
+        done,
+        journal: jpath,
+        journal_before: before,
+        ..
+    } = aborted_scan(&d);
 
     // `watch` follows the resumed attempt.
     let watch = shaker()

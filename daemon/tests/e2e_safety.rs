@@ -1,7 +1,8 @@
 //! End-to-end test of the safety path no client can starve: with 20,000 connections opened and
-//! held idle, and one half-sent request line, `shaker estop --signal` takes the drive to 0 within
-//! two control updates; extra connections are refused with a message, the half line is cut off,
-//! and the accept loop does not spin.
+//! held idle, and one half-sent request line, plain `shaker estop` finds the socket full, takes
+//! the signal path by itself and says so, and the drive is at 0 within two control updates;
+//! extra connections are refused with a message, the half line is cut off, and the accept loop
+//! does not spin. Once the flood is gone the same command stops over the socket and says that.
 
 mod support;
 
@@ -27,7 +28,8 @@ fn cpu_s(pid: u32) -> f64 {
 }
 
 #[test]
-fn estop_by_signal_reaches_the_drive_through_20000_idle_connections_and_a_half_sent_line() {
+fn plain_estop_takes_the_signal_path_by_itself_through_20000_idle_connections_and_a_half_sent_line()
+{
     // Paced to real time: one control update per 50 ms, as on the rig.
     let mut d = Daemon::start(
         "[backend]\nkind = \"sim\"\nspeed = \"realtime\"\nlayer = \"synthetic\"\n\
@@ -44,6 +46,17 @@ fn estop_by_signal_reaches_the_drive_through_20000_idle_connections_and_a_half_s
     let mut half = UnixStream::connect(d.socket()).unwrap();
     half.write_all(br#"{"method":"sta"#).unwrap();
     let t_half = Instant::now();
+    // Its reply is read as it comes, while the flood goes on: (line, time after the half line).
+    half.set_read_timeout(Some(Duration::from_secs(30)))
+        .unwrap();
+    let cut_reader = {
+        let half = half.try_clone().unwrap();
+        std::thread::spawn(move || {
+            let mut cut = String::new();
+            let _ = BufReader::new(half).read_line(&mut cut);
+            (cut, t_half.elapsed())
+        })
+    };
 
     // The flood: 20,000 connections, all held open, none sending anything (in helper processes
     // of 5,000 each: a process may hold only so many files).
@@ -74,14 +87,14 @@ fn estop_by_signal_reaches_the_drive_through_20000_idle_connections_and_a_half_s
         held.push(c);
     }
     let flood_s = t0.elapsed().as_secs_f64();
-    // The half line was cut off with a message.
-    half.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
-    let mut cut = String::new();
-    BufReader::new(half.try_clone().unwrap())
-        .read_line(&mut cut)
-        .unwrap();
+    // The half line was cut off with a message, after its 500 ms, whatever the flood did.
+    let (cut, cut_after) = cut_reader.join().unwrap();
     assert!(cut.contains("not finished within 500 ms"), "{cut}");
-    assert!(t_half.elapsed() < Duration::from_secs(5));
+    assert!(
+        cut_after < Duration::from_secs(5),
+        "cut off after {cut_after:?}"
+    );
+    drop(half);
 
     // Still flooded (every slot but ours held idle): no busy accept loop meanwhile.
     let c0 = cpu_s(pid);
@@ -89,16 +102,37 @@ fn estop_by_signal_reaches_the_drive_through_20000_idle_connections_and_a_half_s
     let busy = (cpu_s(pid) - c0) / 2.0;
     assert!(busy < 0.5, "daemon used {busy:.2} of a core while flooded");
 
-    // The e-stop by signal.
+    // The socket is full: a new connection is refused at once.
+    let mut probe = Client::connect(&d.socket());
+    probe.set_timeout(Duration::from_secs(5));
+    let refusal = probe.read().expect("a refusal line");
+    assert!(
+        refusal["msg"]
+            .as_str()
+            .unwrap()
+            .contains("at most 16 connections"),
+        "{refusal}"
+    );
+    drop(probe);
+
+    // Plain `shaker estop`, as a person presses it: the signal path, by itself.
+    let t_estop = Instant::now();
     let out = shaker()
-        .args(["estop", "--signal", "--socket"])
+        .args(["estop", "--socket"])
         .arg(d.socket())
         .output()
         .unwrap();
+    let estop_wall_s = t_estop.elapsed().as_secs_f64();
+    let said = String::from_utf8_lossy(&out.stdout).into_owned();
     assert!(
         out.status.success(),
-        "{}",
+        "{said}{}",
         String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        said.starts_with("e-stop by signal: the socket refused the e-stop (refused: the daemon serves at most 16 connections")
+            && said.contains("SIGUSR1 was sent to the daemon (pid "),
+        "{said}"
     );
     let stop = ev.until(LONG, |e| e["event"] == "safety" && e["kind"] == "estop");
     let at = stop["update"].as_u64().unwrap();
@@ -121,6 +155,23 @@ fn estop_by_signal_reaches_the_drive_through_20000_idle_connections_and_a_half_s
     }
     let h = d.wait_history(&uid, LONG);
     assert_eq!(h["outcome"], "aborted", "{h}");
+    // With the socket free again the same command stops over it, and says so.
+    let out = shaker()
+        .args(["estop", "--socket"])
+        .arg(d.socket())
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{said}");
+    assert!(said.starts_with("e-stop over the socket: "), "{said}");
+    let audit = d.call("audit_get", Value::Null);
+    let last = audit["items"]
+        .as_array()
+        .and_then(|a| a.iter().rev().find(|e| e["what"] == "estop"))
+        .cloned()
+        .unwrap_or(Value::Null);
+    assert_ne!(last["who"], "signal SIGUSR1", "{last}");
+    assert_eq!(last["accepted"], true, "{last}");
     // The e-stop is in the run's recording with its source and time to zero drive.
     let m = read_mcap(std::path::Path::new(h["recording"].as_str().unwrap()));
     let rec = m.topics["/safety"]
@@ -131,7 +182,7 @@ fn estop_by_signal_reaches_the_drive_through_20000_idle_connections_and_a_half_s
     assert!(rec.1["estop"]["drive_zero_after_ms"].as_f64() <= Some(100.0));
     eprintln!(
         "20,000 connections in {flood_s:.1} s; daemon CPU while flooded {busy:.3} of a core; \
-         drive 0 {after_ms:.1} ms after SIGUSR1"
+         `shaker estop` {estop_wall_s:.2} s wall; drive 0 {after_ms:.1} ms after SIGUSR1"
     );
     assert!(d.terminate());
 }

@@ -311,13 +311,20 @@ fn crystal_step_down_runs_end_to_end_through_the_daemon() {
     let h = wait_history(&sock, 1, Duration::from_secs(240));
     let e = &h[0];
     assert_eq!(e["outcome"], "completed", "{e}");
-    // Melted at 1.10 g (above the synthetic a_c), and the step-down stopped: at a crystal or
-    // at the floor, (1.10 − 0.70)/0.005 = 80 steps down.
-    assert_eq!(records(e, "moving_fraction_melted").len(), 1);
+    // The synthetic layer (`PsychometricRig::paper_like`) melts at 1.10 g, 80 logistic widths
+    // above its a_c of 0.94 g, and a gas stays a gas while Γ ≥ 0.5 g: stepping down never finds
+    // part of the layer at rest, so the loop runs its (1.10 − 0.70)/0.005 = 80 steps to the
+    // floor, and each kick finds the layer all moving.
+    assert_eq!(
+        records(e, "moving_fraction_melted"),
+        [&Value::from(1.0)],
+        "{e}"
+    );
+    assert_eq!(records(e, "crystal_formed"), [&Value::from(false)], "{e}");
     let at = records(e, "crystal_at_g")[0].as_f64().unwrap();
-    let formed = records(e, "crystal_formed")[0].as_bool().unwrap();
-    assert!(formed || (at - 0.70).abs() < 1e-9, "{at} {formed}");
-    assert_eq!(records(e, "moving_fraction_after_kick").len(), 3);
+    assert!((at - 0.70).abs() < 1e-9, "stopped at {at} g, not the floor");
+    let kicks = records(e, "moving_fraction_after_kick");
+    assert_eq!(kicks, [&Value::from(1.0); 3], "{e}");
 }
 
 /// The third example on the bead layer (~100 s in the debug profile; a regression test for the

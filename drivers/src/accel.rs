@@ -38,3 +38,36 @@ pub trait Accelerometer {
         None
     }
 }
+
+/// Solves a 3×3 system by Gaussian elimination with partial pivoting: the normal equations of
+/// the three-parameter sine fit (offset, cosine, sine) over a window of samples, which the
+/// loop's demodulator and the simulated shaker's per-cycle truth both solve. None for a
+/// singular system (a pivot below 1e-12).
+#[inline]
+#[allow(clippy::needless_range_loop)] // index loops read like the algebra
+pub fn solve3(mut m: [[f64; 3]; 3], mut r: [f64; 3]) -> Option<[f64; 3]> {
+    for col in 0..3 {
+        let piv = (col..3).max_by(|&a, &b| m[a][col].abs().total_cmp(&m[b][col].abs()))?;
+        if m[piv][col].abs() < 1e-12 {
+            return None;
+        }
+        m.swap(col, piv);
+        r.swap(col, piv);
+        for row in col + 1..3 {
+            let f = m[row][col] / m[col][col];
+            for k in col..3 {
+                m[row][k] -= f * m[col][k];
+            }
+            r[row] -= f * r[col];
+        }
+    }
+    let mut x = [0.0; 3];
+    for row in (0..3).rev() {
+        let mut acc = r[row];
+        for k in row + 1..3 {
+            acc -= m[row][k] * x[k];
+        }
+        x[row] = acc / m[row][row];
+    }
+    Some(x)
+}

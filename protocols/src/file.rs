@@ -169,9 +169,14 @@ impl Default for FirstGuessSettings {
 pub struct SimSettings {
     /// Scene file, relative to the scan file.
     pub scene: PathBuf,
-    /// Quenched snapshots per frequency the trials cycle through.
+    /// Quenched snapshots per frequency the trials cycle through (without `pool_every_s`).
     #[serde(default = "default_snapshots")]
     pub snapshots: usize,
+    /// A quench pool instead of snapshots: every trial's quench a branch of one gas at the
+    /// quench's Γ, run on for this long (s) since the previous branch (docs/physics.md,
+    /// "Quench pool").
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pool_every_s: Option<f64>,
 }
 
 fn default_snapshots() -> usize {

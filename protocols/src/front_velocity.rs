@@ -388,7 +388,7 @@ pub fn run_front_velocity<R: CameraRig + ?Sized>(
     Ok(out)
 }
 
-pub mod sim_film;
+pub mod growth;
 
 #[cfg(test)]
 mod tests;

@@ -10,7 +10,6 @@
 
 pub mod beta_fit;
 pub mod crystal;
-pub mod executor;
 pub mod file;
 pub mod front_velocity;
 pub mod gas_detector;
@@ -18,5 +17,6 @@ pub mod rig;
 pub mod scan;
 pub mod script;
 pub mod search;
+pub mod step_runner;
 pub mod steps;
 pub mod truth_check;

@@ -6,7 +6,7 @@
 //! before anything moves and refuses it naming the step. The trial outcome rules
 //! ([`OutcomeRule`]): a perturbation whose gas persists ≥ 60 s is a positive a_l trial, a layer
 //! that melts by itself within 120 s is a positive a_c trial; a [`Verdict`] says how one ended.
-//! [`crate::executor`] runs a checked list against a rig.
+//! [`crate::step_runner`] runs a checked list against a rig.
 
 use serde::{Deserialize, Serialize};
 

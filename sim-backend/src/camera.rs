@@ -14,8 +14,9 @@
 pub mod synthetic;
 pub mod truth;
 
-use rand::{SeedableRng, rngs::StdRng};
+use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
+use rand_pcg::Pcg64Mcg;
 use shaker_drivers::{Camera, Frame, error::BasicError};
 
 pub use truth::{
@@ -89,7 +90,8 @@ pub struct SimCamera {
     cfg: CameraConfig,
     plate_radius_m: f64,
     mm_per_px: f64,
-    rng: StdRng,
+    /// The sensor's read noise: a fast generator (every pixel of every frame draws once).
+    rng: Pcg64Mcg,
     /// Background (plate and outside) without noise, computed once.
     background: Vec<f32>,
     frames_rendered: u64,
@@ -140,7 +142,7 @@ impl SimCamera {
                 background.push(if inside { cfg.plate_dn } else { cfg.outside_dn } as f32);
             }
         }
-        let rng = StdRng::seed_from_u64(cfg.seed);
+        let rng = Pcg64Mcg::seed_from_u64(cfg.seed);
         Ok(Self {
             cfg,
             plate_radius_m,
@@ -292,7 +294,9 @@ impl SimCamera {
             .into_iter()
             .map(|a| {
                 let z: f32 = StandardNormal.sample(&mut self.rng);
-                (a + noise * z).round().clamp(0.0, 255.0) as u8
+                // Rounded to the nearest DN by truncating v + ½ once clipped to [0, 255] (a
+                // conversion instruction, where `round` is a library call).
+                (a + noise * z + 0.5).clamp(0.0, 255.0) as u8
             })
             .collect();
         self.frames_rendered += 1;

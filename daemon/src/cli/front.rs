@@ -127,7 +127,7 @@ fn run_serial(args: FrontProtocolArgs, wall: Instant) -> anyhow::Result<()> {
     let points: Vec<FrontPointResult> = serde_json::from_value(results["points"].clone())
         .context("the daemon's front-velocity result")?;
     if let Some(path) = &args.plot {
-        plot::draw(path, &file.name, &points)
+        super::plot::beta::draw(path, &file.name, &points)
             .with_context(|| format!("drawing {}", path.display()))?;
     }
     let recording = run.recording.as_deref().unwrap_or("(none)");
@@ -170,7 +170,8 @@ pub fn run(args: FrontProtocolArgs) -> anyhow::Result<()> {
         ),
     };
     let snapshots = file.sim.as_ref().map_or(1, |s| s.snapshots);
-    let factory = crate::rig::sim::factory::layer_factory(&scene, snapshots, args.seed)?;
+    let pool = file.sim.as_ref().and_then(|s| s.pool_every_s);
+    let factory = crate::rig::sim::factory::layer_factory(&scene, snapshots, pool, args.seed)?;
     let first = file.points.first().map_or(80.0, |p| p.freq_hz);
     let mut rig = factory.make(first)?;
     // Refuse before anything moves if the rig's limits are tighter than the file's.
@@ -207,7 +208,7 @@ pub fn run(args: FrontProtocolArgs) -> anyhow::Result<()> {
     })?;
     progress.finish();
     if let Some(path) = &args.plot {
-        plot::draw(path, &file.name, &points)
+        super::plot::beta::draw(path, &file.name, &points)
             .with_context(|| format!("drawing {}", path.display()))?;
     }
     if args.json {
@@ -223,82 +224,6 @@ pub fn run(args: FrontProtocolArgs) -> anyhow::Result<()> {
     } else {
         print_points(&file.name, &points);
         println!("  wall time {:.1} s", wall.elapsed().as_secs_f64());
-        Ok(())
-    }
-}
-
-mod plot {
-    //! β ± error against Γ, one colour per frequency; points without a β are drawn as open
-    //! circles at 0 (no front: the gas died or was never fitted).
-    use plotters::prelude::*;
-    use shaker_protocols::front_velocity::FrontPointResult;
-    use std::path::Path;
-
-    pub fn draw(path: &Path, name: &str, pts: &[FrontPointResult]) -> anyhow::Result<()> {
-        let root = SVGBackend::new(path, (640, 460)).into_drawing_area();
-        root.fill(&WHITE)?;
-        let g_lo = pts.iter().map(|p| p.accel_g).fold(f64::INFINITY, f64::min);
-        let g_hi = pts
-            .iter()
-            .map(|p| p.accel_g)
-            .fold(f64::NEG_INFINITY, f64::max);
-        let (g_lo, g_hi) = if g_lo.is_finite() && g_hi > g_lo {
-            (g_lo - 0.01, g_hi + 0.01)
-        } else {
-            (0.8, 1.0)
-        };
-        let b_hi = pts
-            .iter()
-            .filter_map(|p| Some(p.beta_cm_per_s? + p.beta_err_cm_per_s?))
-            .fold(0.1, f64::max);
-        let b_lo = pts
-            .iter()
-            .filter_map(|p| Some(p.beta_cm_per_s? - p.beta_err_cm_per_s?))
-            .fold(-0.05 * b_hi, f64::min);
-        let mut c = ChartBuilder::on(&root)
-            .caption(format!("Front velocity β ({name})"), ("sans-serif", 18))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
-            .build_cartesian_2d(g_lo..g_hi, b_lo * 1.1..b_hi * 1.1)?;
-        c.configure_mesh()
-            .x_desc("Γ (g)")
-            .y_desc("β (cm/s)")
-            .draw()?;
-        let mut freqs: Vec<f64> = pts.iter().map(|p| p.freq_hz).collect();
-        freqs.sort_by(f64::total_cmp);
-        freqs.dedup();
-        for (k, f) in freqs.iter().enumerate() {
-            let col = Palette99::pick(k).to_rgba();
-            let mine: Vec<&FrontPointResult> = pts.iter().filter(|p| p.freq_hz == *f).collect();
-            c.draw_series(mine.iter().filter_map(|p| {
-                let (b, e) = (p.beta_cm_per_s?, p.beta_err_cm_per_s?);
-                Some(ErrorBar::new_vertical(
-                    p.accel_g,
-                    b - e,
-                    b,
-                    b + e,
-                    col.filled(),
-                    8,
-                ))
-            }))?;
-            c.draw_series(mine.iter().filter_map(|p| {
-                Some(Circle::new((p.accel_g, p.beta_cm_per_s?), 4, col.filled()))
-            }))?
-            .label(format!("{f} Hz"))
-            .legend(move |(x, y)| Circle::new((x, y), 4, col.filled()));
-            c.draw_series(
-                mine.iter()
-                    .filter(|p| p.beta_cm_per_s.is_none())
-                    .map(|p| Circle::new((p.accel_g, 0.0), 4, col.stroke_width(1))),
-            )?;
-        }
-        c.configure_series_labels()
-            .border_style(BLACK)
-            .background_style(WHITE)
-            .position(SeriesLabelPosition::UpperLeft)
-            .draw()?;
-        root.present()?;
         Ok(())
     }
 }
@@ -335,9 +260,20 @@ mod tests {
             point(0.90, Some(-0.02)),
             point(0.92, Some(0.3)),
         ];
-        super::plot::draw(&path, "test", &pts).unwrap();
+        crate::cli::plot::beta::draw(&path, "test", &pts).unwrap();
         let text = std::fs::read_to_string(&path).unwrap();
-        assert!(text.contains("<svg") && text.contains("80 Hz"), "{text}");
+        // The point without a β is the one open circle (at β = 0); each point with a β is a
+        // filled circle and its error bar's centre mark, and the legend has one more: five.
+        let circles: Vec<&str> = text.split("<circle").skip(1).collect();
+        let open = circles
+            .iter()
+            .filter(|c| c.contains("fill=\"none\""))
+            .count();
+        assert_eq!((circles.len() - open, open), (5, 1), "{text}");
+        // The legend names the frequency once, the caption the file.
+        let lines: Vec<&str> = text.lines().map(str::trim).collect();
+        assert_eq!(lines.iter().filter(|l| **l == "80 Hz").count(), 1, "{text}");
+        assert!(lines.contains(&"Front velocity β (test)"), "{text}");
         std::fs::remove_file(&path).unwrap();
     }
 }

@@ -4,12 +4,14 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+pub mod api;
 pub mod camera;
 pub mod client;
 pub mod daemon_cmd;
 pub mod front;
 pub mod growth;
 pub mod output;
+pub mod plot;
 pub mod progress;
 pub mod scan;
 pub mod sim_bead;
@@ -51,6 +53,9 @@ pub enum Command {
     /// The daemon's API tokens (the credential on its TCP listener): show or rotate.
     #[command(subcommand)]
     Token(token::TokenCommand),
+    /// The daemon's control API: `shaker api schema` prints its JSON Schema (docs/api.md).
+    #[command(subcommand)]
+    Api(api::ApiCommand),
     #[command(flatten)]
     Client(client::ClientCommand),
 }
@@ -107,6 +112,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Daemon(a) => daemon_cmd::run(a),
         Command::Camera(c) => camera::run(c),
         Command::Token(c) => token::run(c),
+        Command::Api(c) => api::run(c),
         Command::Client(c) => client::run(c),
     }
 }

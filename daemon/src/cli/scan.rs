@@ -93,6 +93,11 @@ pub struct ScanArgs {
     /// (or the standing stops: gas, all at rest) decides it.
     #[arg(long)]
     pub no_early_decisions: bool,
+    /// Trials each search places per round (overrides the file's `[search] trials_per_round`):
+    /// 1, the sequential search, needs the fewest trials on a few cores; rounds of k suit a
+    /// cluster. A journal resumes with the value it was made with.
+    #[arg(long, value_name = "K")]
+    pub trials_per_round: Option<usize>,
     /// The daemon's config file for `--backend serial`: the instruments' links and the camera
     /// (`[backend] kind = "serial"`, `[backend.camera]`), the safety limits.
     #[arg(long, value_name = "CFG")]
@@ -236,7 +241,9 @@ pub fn run_trial(args: ScanTrialArgs) -> anyhow::Result<()> {
         Backend::Sim => {
             let scene = scene_of(&args.file, args.scene.as_ref(), &file)?;
             let snapshots = file.sim.as_ref().map_or(2, |s| s.snapshots);
-            let factory = crate::rig::sim::factory::layer_factory(&scene, snapshots, args.seed)?;
+            let pool = file.sim.as_ref().and_then(|s| s.pool_every_s);
+            let factory =
+                crate::rig::sim::factory::layer_factory(&scene, snapshots, pool, args.seed)?;
             one_trial(&plan, &factory, &spec)?
         }
     };
@@ -305,7 +312,11 @@ pub fn run(args: ScanArgs) -> anyhow::Result<()> {
     }
     // File errors already name file:line and field; limits are checked against the lab's
     // here and against the chosen rig's in run_scan, before anything moves.
-    let file = load_scan(&args.file, &Limits::lab())?;
+    let mut file = load_scan(&args.file, &Limits::lab())?;
+    if let Some(k) = args.trials_per_round {
+        anyhow::ensure!(k >= 1, "--trials-per-round must be ≥ 1, got {k}");
+        file.search.trials_per_round = k;
+    }
     let mut plan = ScanPlan::from_file(&file)?;
     if args.no_early_decisions {
         plan = plan.without_early_decisions();
@@ -355,7 +366,9 @@ pub fn run(args: ScanArgs) -> anyhow::Result<()> {
         (Executor::Local, Backend::Sim) => {
             let scene = scene_of(&args.file, args.scene.as_ref(), &file)?;
             let snapshots = file.sim.as_ref().map_or(2, |s| s.snapshots);
-            let factory = crate::rig::sim::factory::layer_factory(&scene, snapshots, args.seed)?;
+            let pool = file.sim.as_ref().and_then(|s| s.pool_every_s);
+            let factory =
+                crate::rig::sim::factory::layer_factory(&scene, snapshots, pool, args.seed)?;
             run_with(&plan, &factory, &observer, &opts)?
         }
     };
@@ -397,6 +410,12 @@ fn run_serial(args: &ScanArgs, wall: Instant) -> anyhow::Result<()> {
         not_here(
             "--workers",
             "the trials run one after another on the one rig",
+        )?;
+    }
+    if args.trials_per_round.is_some() {
+        not_here(
+            "--trials-per-round",
+            "the daemon runs the file as written (set the file's [search] instead)",
         )?;
     }
     if args.no_early_decisions {

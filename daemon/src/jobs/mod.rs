@@ -86,8 +86,13 @@ mod tests {
         )
         .unwrap_err();
         assert!(e.contains("gamma_g[1]"), "{e}");
-        let e = parse("x = 1", None).unwrap_err();
-        assert!(e.contains("unknown protocol") && e.contains("x"), "{e}");
+        // A file of none of the kinds: the error names the file and the keys it found.
+        let e = parse("x = 1\nspeed = 2\n", None).unwrap_err();
+        assert!(
+            e.starts_with("<submitted>: unknown protocol: expected"),
+            "{e}"
+        );
+        assert!(e.ends_with("(keys found: speed, x)"), "{e}");
         let p = parse(
             "[hold]\nfreq_hz = 80.0\ngamma_g = [0.5, 4.0]\nhold_s = 1.0\n",
             None,

@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
-use shaker_protocols::executor;
+use shaker_protocols::step_runner;
 use shaker_protocols::steps::{self, Step};
 
 use crate::rig::instruments::serial_shaker;
@@ -59,7 +59,7 @@ impl StepsProtocol {
             let kicks0 = rig.kicks;
             let sink = ctx.sink.clone();
             let uid = ctx.uid.clone();
-            let result = executor::execute_with(&mut rig, &self.sequence, &mut |i, s| {
+            let result = step_runner::execute_with(&mut rig, &self.sequence, &mut |i, s| {
                 sink.event(Event::Step {
                     uid: uid.clone(),
                     step: format!("{i}:{}", s.name()),

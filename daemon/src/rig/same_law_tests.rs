@@ -13,7 +13,7 @@ use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use shaker_control::{ControlConfig, DemodReading, LockIn};
+use shaker_control::{ControlConfig, DemodReading, Demodulator};
 use shaker_drivers::error::BasicError;
 use shaker_drivers::{AccelBlock, Accelerometer, DriveSource, ErrorKind, PerturbKick};
 use shaker_protocols::rig::Rig;
@@ -206,7 +206,7 @@ fn both_backends_issue_the_same_drive_commands_for_the_same_readings() {
         .unwrap()
         .iter()
         .map(|b| {
-            let mut li = LockIn::new(80.0, b.sample_rate_hz, control.min_window_s);
+            let mut li = Demodulator::new(80.0, b.sample_rate_hz, control.min_window_s);
             assert_eq!(li.window_len(), b.samples_g.len(), "one window per block");
             let w = li.push(b).unwrap()[0];
             DemodReading {

@@ -10,7 +10,7 @@
 //! blocks (the simulated shaker), [`SetpointLaw::update_lockin`] the readings of a lock-in that
 //! demodulates itself (the instruments, through `ControlLoop::update_demodulated`).
 
-use shaker_control::lockin::block_amplitude_g;
+use shaker_control::demodulator::block_amplitude_g;
 use shaker_control::{
     ControlConfig, ControlError, ControlLoop, ControlOutput, DemodReading, LoopState, driver,
 };

@@ -170,13 +170,7 @@ impl Limits {
     }
 }
 
-/// The refusal a connection beyond `[socket] max_connections` gets.
-pub fn too_many_connections(max: usize) -> String {
-    format!(
-        "refused: the daemon serves at most {max} connections at once ([socket] \
-         max_connections); close one and retry; an e-stop needs none: `shaker estop --signal`"
-    )
-}
+pub use super::refusal::too_many_connections;
 
 /// Writes one refusal line (bounded in time: a client that does not read cannot hold it) and
 /// closes.

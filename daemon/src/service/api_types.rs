@@ -8,6 +8,7 @@
 //! reply is `{"success": ..., "msg": ..., <the body's fields>}`. These key names are the API's
 //! contract.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
@@ -18,7 +19,7 @@ use super::types::{HistoryEntry, QueueItem, SafetyNote, TrialRow};
 pub const MAX_LINE: usize = 1 << 20;
 
 /// A new queue item as a client submits it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct NewItem {
     #[serde(default)]
@@ -36,7 +37,7 @@ pub struct NewItem {
 }
 
 /// One API request.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(
     tag = "method",
     content = "params",
@@ -75,7 +76,8 @@ pub enum Request {
 }
 
 /// Every reply: whether the request succeeded, a message for people, and the method's fields.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[schemars(rename = "{T}Reply")]
 pub struct Reply<T> {
     pub success: bool,
     pub msg: String,
@@ -100,7 +102,7 @@ impl<T: Serialize> Reply<T> {
 }
 
 /// The body of a reply that carries only `success` and `msg`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
 pub struct Empty {}
 
 /// An error reply.
@@ -117,7 +119,7 @@ pub fn fail(msg: impl Into<String>) -> Value {
 pub const RECENT_TRIALS: usize = 20;
 
 /// The run currently on the control thread.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Running {
     pub uid: String,
     pub name: String,
@@ -157,7 +159,7 @@ pub struct Running {
 }
 
 /// What the queue manager is doing.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum ManagerState {
     Idle,
@@ -180,7 +182,7 @@ impl ManagerState {
 }
 
 /// `status`: the queue, the run, and the live Γ and drive.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Status {
     pub manager_state: ManagerState,
     pub queue_started: bool,
@@ -210,7 +212,7 @@ pub struct Status {
 }
 
 /// `queue_get`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Queue {
     pub items: Vec<QueueItem>,
     pub running_item_uid: Option<String>,
@@ -218,20 +220,20 @@ pub struct Queue {
 }
 
 /// `history_get`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct History {
     pub items: Vec<HistoryEntry>,
     pub history_counter: u64,
 }
 
 /// `audit_get`: the audit trail, oldest first (the last [`super::types::AUDIT_KEPT`] entries).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Audit {
     pub items: Vec<super::types::AuditEntry>,
 }
 
 /// `queue_item_add`: the item as queued.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Queued {
     pub item: QueueItem,
     /// The queue counter after the addition.
@@ -239,13 +241,13 @@ pub struct Queued {
 }
 
 /// `queue_item_remove`: the item removed.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Removed {
     pub item: QueueItem,
 }
 
 /// `queue_item_move`: where the item went.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 pub struct Moved {
     pub pos: usize,
 }

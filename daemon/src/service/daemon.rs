@@ -161,8 +161,7 @@ async fn hold_files(config: &Config) -> Result<Held, ServiceError> {
         .map_err(io(format!("creating {}", config.runs_dir().display())))?;
     // SIGUSR1 is the e-stop (`shaker estop --signal`): handled from before the pid is written,
     // so it never kills the daemon with its default action.
-    let usr1 = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::user_defined1())
-        .map_err(io("installing the SIGUSR1 (e-stop) handler"))?;
+    let usr1 = super::estop::install_signal()?;
     let lock = lock_data_dir(&config.data_dir)?;
     // The TCP credentials exist from the first start on (`shaker token show`); a tokens file
     // others may read is refused here, before anything listens.
@@ -306,7 +305,7 @@ impl Tasks {
         mut hub_rx: mpsc::UnboundedReceiver<Event>,
         unix: tokio::net::UnixListener,
         tcp: Option<tokio::net::TcpListener>,
-        mut usr1: tokio::signal::unix::Signal,
+        usr1: tokio::signal::unix::Signal,
     ) -> Self {
         let hub = {
             let shared = shared.clone();
@@ -326,21 +325,15 @@ impl Tasks {
             })
         };
         let adm = Admission::new(&shared.config.socket);
-        // The e-stop path no client can block: SIGUSR1 (installed before the pid is written).
-        let estop_signal = {
-            let shared = shared.clone();
-            tokio::spawn(async move {
-                while usr1.recv().await.is_some() {
-                    shared.estop_by_signal();
-                }
-            })
-        };
         Self {
             hub,
             manager,
             accept_unix: spawn_unix_accept(shared.clone(), unix, adm.clone()),
             accept_tcp: tcp.map(|tcp| spawn_tcp_accept(shared.clone(), tcp, adm)),
-            estop_signal,
+            estop_signal: {
+                let shared = shared.clone();
+                super::estop::spawn_signal_handler(usr1, move || shared.estop_by_signal())
+            },
         }
     }
 }

@@ -13,10 +13,11 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use shaker_control::lockin::block_amplitude_g;
+use shaker_control::demodulator::block_amplitude_g;
 use shaker_drivers::error::BasicError;
 use shaker_drivers::{AccelBlock, Accelerometer, DriveSource, Error as _, ErrorKind};
 
+use super::estop::EstopRequest;
 use super::sink::{RecItem, Sink};
 use super::types::{ControlUpdate, Event};
 use super::watchdog::{Heartbeat, KillSwitch};
@@ -25,14 +26,14 @@ use super::watchdog::{Heartbeat, KillSwitch};
 #[derive(Debug, Default)]
 pub struct RunFlags {
     pub pause: AtomicBool,
-    pub estop: AtomicBool,
+    /// The e-stop mark ([`super::estop`]).
+    pub estop: EstopRequest,
     pub shutdown: AtomicBool,
     abort: Mutex<Option<String>>,
     fault: Mutex<Option<InjectedFault>>,
     recording: Mutex<Option<String>>,
     /// Set by whichever of the guard and the safe point publishes the recording failure first.
     recording_reported: AtomicBool,
-    estop_request: Mutex<Option<(String, f64, Instant)>>,
 }
 
 impl RunFlags {
@@ -43,21 +44,6 @@ impl RunFlags {
     }
     pub fn abort_reason(&self) -> Option<String> {
         self.abort.lock().ok().and_then(|a| a.clone())
-    }
-    /// E-stop: the drive goes to 0 at the next control update. `source` says who asked.
-    pub fn request_estop(&self, source: &str) {
-        if let Ok(mut r) = self.estop_request.lock() {
-            r.get_or_insert((
-                source.to_string(),
-                super::types::unix_now_s(),
-                Instant::now(),
-            ));
-        }
-        self.estop.store(true, Ordering::SeqCst);
-    }
-    /// The first e-stop request since the run began: (source, Unix time, instant).
-    pub fn estop_request(&self) -> Option<(String, f64, Instant)> {
-        self.estop_request.lock().ok().and_then(|r| r.clone())
     }
     /// The run's recording cannot be written: the guard stops the drive at the next update and
     /// the run stops at its next safe point.
@@ -86,7 +72,7 @@ impl RunFlags {
     /// Clears everything a previous run left (called at the start of each run).
     pub fn reset(&self) {
         self.pause.store(false, Ordering::SeqCst);
-        self.estop.store(false, Ordering::SeqCst);
+        self.estop.clear();
         if let Ok(mut a) = self.abort.lock() {
             *a = None;
         }
@@ -97,14 +83,13 @@ impl RunFlags {
             *r = None;
         }
         self.recording_reported.store(false, Ordering::SeqCst);
-        if let Ok(mut r) = self.estop_request.lock() {
-            *r = None;
-        }
     }
 }
 
 /// Faults that can be injected for reliability tests (only if the config allows it).
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
+)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum InjectedFault {
     /// The control task stalls this long before its next update (the watchdog must act).
@@ -344,17 +329,10 @@ impl<S: DriveSource + Accelerometer> GuardedShaker<S> {
 
     fn stop(&mut self, stop: Stop, kind: &str) {
         self.force_off();
-        let estop =
-            match stop {
-                Stop::Estop => self.flags.estop_request().map(|(source, unix_s, at)| {
-                    super::types::EstopRecord {
-                        source,
-                        requested_unix_s: unix_s,
-                        drive_zero_after_ms: Some(at.elapsed().as_secs_f64() * 1e3),
-                    }
-                }),
-                _ => None,
-            };
+        let estop = match stop {
+            Stop::Estop => self.flags.estop.record(),
+            _ => None,
+        };
         let reason = match &estop {
             Some(e) => format!(
                 "e-stop requested by {}: drive 0 after {:.1} ms",
@@ -402,7 +380,7 @@ impl<S: DriveSource + Accelerometer> GuardedShaker<S> {
             self.stop(Stop::Watchdog(why), "watchdog");
         } else if self.flags.shutdown.load(Ordering::SeqCst) {
             self.stop(Stop::Shutdown, "shutdown");
-        } else if self.flags.estop.load(Ordering::SeqCst) {
+        } else if self.flags.estop.is_set() {
             self.stop(Stop::Estop, "estop");
         } else if let Some(reason) = self.flags.recording_fault() {
             self.stop(Stop::Recording(reason), "recording_failed");

@@ -12,7 +12,7 @@ use std::sync::Arc;
 use foxglove::websocket::Capability;
 use foxglove::{Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
 
-use super::recorder::schemas::{TOPICS, schema};
+use super::topics::{TOPICS, schema};
 
 /// Why the live view did not start.
 #[derive(Debug, thiserror::Error)]

@@ -14,7 +14,10 @@
 //! request, [`queue`] edits and starts the queue, [`hub`] applies the control thread's events.
 //! The service knows jobs only as [`job::Job`]s: [`job::JobCatalog`] (given by the command line)
 //! parses protocol files; [`run_ctx::RunCtx`] is what a job sees; [`guard`] wraps every
-//! instrument a run touches; [`safe_point`] is where pauses land.
+//! instrument a run touches; [`safe_point`] is where pauses land. Who may ask for what is
+//! [`auth`]'s (and the words of every refusal [`refusal`]'s); every way to e-stop, and the path
+//! they share to the drive, is [`estop`]; the topics a run publishes, with their schemas, are
+//! [`topics`], which the recorder and the live view both serve.
 
 pub mod api;
 pub mod api_types;
@@ -24,6 +27,7 @@ pub mod config;
 pub mod daemon;
 pub mod data_dir;
 pub mod error;
+pub mod estop;
 pub mod guard;
 pub mod hub;
 pub mod job;
@@ -31,6 +35,7 @@ pub mod journal;
 pub mod live_view;
 pub mod queue;
 pub mod recorder;
+pub mod refusal;
 pub mod run_ctx;
 pub mod runner;
 pub mod safe_point;
@@ -38,6 +43,7 @@ pub mod serial_config;
 pub mod shared;
 pub mod sink;
 pub mod sockets;
+pub mod topics;
 pub mod trials_file;
 pub mod types;
 pub mod watchdog;

@@ -16,7 +16,7 @@ use super::watchdog::Heartbeat;
 pub fn requested_stop(flags: &RunFlags) -> Option<Stop> {
     if flags.shutdown.load(Ordering::SeqCst) {
         Some(Stop::Shutdown)
-    } else if flags.estop.load(Ordering::SeqCst) {
+    } else if flags.estop.is_set() {
         Some(Stop::Estop)
     } else if let Some(r) = flags.recording_fault() {
         Some(Stop::Recording(r))

@@ -224,7 +224,7 @@ impl Shared {
     /// E-stop: drive to 0 at the next control update, the run aborted, the queue stopped
     /// (nothing starts again until someone says so). `source` is recorded with it.
     pub fn estop(&self, source: &str) -> Value {
-        self.flags.request_estop(source);
+        self.flags.estop.request(source);
         let running = {
             let mut s = self.state();
             s.queue_started = false;
@@ -248,6 +248,24 @@ impl Shared {
             "e-stop: drive is off; queue stopped"
         };
         Reply::ok(msg, Empty {}).to_value()
+    }
+
+    /// The e-stop by SIGUSR1: never limited (only the daemon's user, or root, can send it).
+    pub fn estop_by_signal(&self) {
+        let reply = self.estop("signal SIGUSR1");
+        let msg = reply["msg"].as_str().unwrap_or("").to_owned();
+        self.audit(AuditEntry {
+            when_unix_s: unix_now_s(),
+            who: "signal SIGUSR1".into(),
+            via: Via::Signal,
+            address: None,
+            role: None,
+            what: "estop".into(),
+            detail: None,
+            accepted: true,
+            msg,
+            run: None,
+        });
     }
 
     fn status(&self) -> Value {
@@ -314,22 +332,18 @@ impl Shared {
         let refuse = |msg: String| (caller.who.clone(), Some(caller.role), msg);
         let need = auth::needed_role(req);
         if caller.role < need {
-            return Err(refuse(format!(
-                "refused: `{what}` needs the {} role; {} via {} has {}",
+            return Err(refuse(super::refusal::needs_role(
+                &what,
                 need.name(),
-                caller.who,
+                &caller.who,
                 caller.via.name(),
-                caller.role.name()
+                caller.role.name(),
             )));
         }
         if matches!(req, Request::InjectFault { .. })
             && !matches!(self.config.backend, BackendConfig::Sim(_))
         {
-            return Err(refuse(
-                "refused: fault injection only on the simulated backend ([backend] kind = \
-                 \"sim\"), never on instruments"
-                    .into(),
-            ));
+            return Err(refuse(super::refusal::fault_injection_sim_only()));
         }
         if matches!(req, Request::Estop) {
             let cooldown = std::time::Duration::from_secs(self.config.socket.estop_cooldown_s);
@@ -415,24 +429,6 @@ impl Shared {
         }
         msg
     }
-
-    /// The e-stop by SIGUSR1: never limited (only the daemon's user, or root, can send it).
-    pub fn estop_by_signal(&self) {
-        let reply = self.estop("signal SIGUSR1");
-        let msg = reply["msg"].as_str().unwrap_or("").to_owned();
-        self.audit(AuditEntry {
-            when_unix_s: unix_now_s(),
-            who: "signal SIGUSR1".into(),
-            via: Via::Signal,
-            address: None,
-            role: None,
-            what: "estop".into(),
-            detail: None,
-            accepted: true,
-            msg,
-            run: None,
-        });
-    }
 }
 
 /// What a request is about, for the audit.
@@ -490,9 +486,7 @@ impl Handler for Shared {
             None,
             "http".into(),
             Some(first),
-            "refused: this is the shaker daemon's line-JSON API, not HTTP (a browser or a web \
-             page cannot use it); closing"
-                .into(),
+            super::refusal::http(),
         )
         .await
     }

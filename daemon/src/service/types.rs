@@ -1,11 +1,12 @@
 //! Plain data shared by the service's parts: queue items, history entries, live events, roles
 //! and audit entries.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 /// One submitted protocol waiting in (or running from) the queue.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, JsonSchema)]
 pub struct QueueItem {
     /// Unique id, assigned by the daemon.
     pub uid: String,
@@ -32,7 +33,7 @@ pub struct QueueItem {
 }
 
 /// How an attempt ended without finishing.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, JsonSchema)]
 pub struct Interruption {
     pub attempt: u32,
     /// Index of the trial that was running (its data is not used on resume).
@@ -41,7 +42,7 @@ pub struct Interruption {
 }
 
 /// How a run ended.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum RunOutcome {
     Completed,
@@ -52,7 +53,7 @@ pub enum RunOutcome {
 }
 
 /// A finished run (or attempt) in the history.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, JsonSchema)]
 pub struct HistoryEntry {
     pub uid: String,
     pub name: String,
@@ -76,7 +77,7 @@ pub struct HistoryEntry {
 }
 
 /// A safety action as it happened: when, what and why.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, JsonSchema)]
 pub struct SafetyNote {
     /// Wall time the service saw it, seconds since the Unix epoch.
     pub when_unix_s: f64,
@@ -90,7 +91,7 @@ pub struct SafetyNote {
 }
 
 /// One finished trial as a row of the table `shaker status` and `shaker watch` print.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, JsonSchema)]
 pub struct TrialRow {
     /// The trial's index in the run (over all attempts).
     pub trial: usize,
@@ -112,7 +113,7 @@ pub struct TrialRow {
 }
 
 /// Where a run stands: what runs now, trials done of the expected total and the time left.
-#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq, JsonSchema)]
 pub struct Progress {
     /// The frequency of the running trial, Hz.
     pub freq_hz: Option<f64>,
@@ -137,7 +138,7 @@ pub struct Progress {
 }
 
 /// One control update as seen by the service (not the loop's internals).
-#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, JsonSchema)]
 pub struct ControlUpdate {
     /// Update number within the attempt.
     pub update: u64,
@@ -160,7 +161,7 @@ pub struct ControlUpdate {
 }
 
 /// Live events published to subscribers (and, most of them, recorded).
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, JsonSchema)]
 #[serde(tag = "event", rename_all = "snake_case")]
 pub enum Event {
     RunStarted {
@@ -240,7 +241,7 @@ pub enum Event {
 }
 
 /// An e-stop as it happened.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, JsonSchema)]
 pub struct EstopRecord {
     /// Where the request came from: `signal SIGUSR1`, `unix socket`, `tcp`.
     pub source: String,
@@ -263,7 +264,9 @@ pub fn unix_now_s() -> f64 {
 }
 
 /// What a caller may do.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize, JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Role {
     /// Status, queue, history, watch, audit; e-stop within the watcher's rate.
@@ -282,7 +285,7 @@ impl Role {
 }
 
 /// Which way a request came in.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Via {
     Unix,
@@ -305,7 +308,7 @@ impl Via {
 pub const AUDIT_KEPT: usize = 10_000;
 
 /// One audited request.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct AuditEntry {
     /// Wall time, seconds since the Unix epoch.
     pub when_unix_s: f64,

@@ -354,7 +354,7 @@ pub fn read_mcap(path: &Path) -> Mcap {
         let v: Value = if m.channel.message_encoding == "protobuf" {
             // `/accel` (shaker.AccelBlock): back to samples, as JSON like the other channels.
             let (b, samples) =
-                shaker_daemon::service::recorder::decode_accel(&m.data).expect("AccelBlock");
+                shaker_daemon::service::topics::decode_accel(&m.data).expect("AccelBlock");
             json!({"t0_s": b.t0_s, "sample_rate_hz": b.sample_rate_hz, "samples_g": samples})
         } else {
             serde_json::from_slice(&m.data).expect("message is JSON")

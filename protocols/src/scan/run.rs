@@ -192,9 +192,11 @@ fn run_units<M: LaneMaker, O: ScanObserver + ?Sized>(
     };
     let n = plan.frequencies_hz.len();
     // Units of work, each on a lane (rigs) of its own: each frequency, or each threshold of
-    // each frequency; highest frequency first (the costliest trials: thresholds nearest 1 g),
-    // so the last unit to start is a cheap one and the workers finish together. The order does
-    // not change any result: a unit's rigs depend only on the frequency.
+    // each frequency; the costliest first, so that the last units to start are cheap ones and
+    // the workers finish together: every a_l search (the most trials, each a minute's
+    // window) before any a_c search, and within each the highest frequency first (thresholds
+    // nearest 1 g). The order does not change any result: a unit's rigs depend only on the
+    // frequency.
     const A_C: &[TrialKind] = &[TrialKind::ACTrial];
     const A_L: &[TrialKind] = &[TrialKind::ALTrial];
     const BOTH: &[TrialKind] = &[TrialKind::ACTrial, TrialKind::ALTrial];
@@ -203,7 +205,12 @@ fn run_units<M: LaneMaker, O: ScanObserver + ?Sized>(
     } else {
         (0..n).map(|i| (i, BOTH)).collect()
     };
-    units.sort_by(|a, b| plan.frequencies_hz[b.0].total_cmp(&plan.frequencies_hz[a.0]));
+    let not_a_l = |u: &(usize, &[TrialKind])| u.1 != A_L;
+    units.sort_by(|a, b| {
+        not_a_l(a)
+            .cmp(&not_a_l(b))
+            .then(plan.frequencies_hz[b.0].total_cmp(&plan.frequencies_hz[a.0]))
+    });
     let next = AtomicUsize::new(0);
     type Slot = Option<Result<UnitResult, ScanError>>;
     let slots: Mutex<Vec<[Slot; 2]>> = Mutex::new((0..n).map(|_| [None, None]).collect());

@@ -6,9 +6,9 @@
 use serde::{Deserialize, Serialize};
 
 use super::plan::{PlanError, ScanPlan, TrialKind};
-use crate::executor::execute_with;
 use crate::rig::{Rig, RigError};
 use crate::search::SearchError;
+use crate::step_runner::execute_with;
 use crate::steps::Step;
 
 /// One finished trial of a scan (what the daemon journals).

@@ -133,7 +133,7 @@ impl<R: Rig> RigBackend<R> {
         ctx_list.extend_from_slice(list);
         check_steps(&ctx_list, &lim, "script: ").map_err(|e| BackendError::Fault(e.to_string()))?;
         self.rig_steps.extend_from_slice(list);
-        crate::executor::execute(&mut self.rig, list).map_err(rig_error)
+        crate::step_runner::execute(&mut self.rig, list).map_err(rig_error)
     }
 
     fn search(&mut self, step: &ScriptStep) -> Result<ThresholdEstimate, BackendError> {

@@ -13,12 +13,12 @@
 //! g u²/(2g₋)) with ρ = 1 + κu (g₋ and κ as there), and reported
 //! ([`super::Stats::energy_integral_error_bound`]).
 
-use super::contact::{RootKind, find_first_root, find_first_root_local};
 use super::params::RunConfig;
 use super::perturb::Perturbations;
 use super::stats::Stats;
 use crate::impact::{Chatter, chatter_window, rebound_relative};
 use crate::plate::PlateMotion;
+use crate::roots::{RootKind, find_first_root, find_first_root_local};
 
 /// The bead's state between events.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -42,7 +42,8 @@ impl Layer {
             }
         }
         let tc = self.scene.materials.tc_s;
-        let alpha = if t - self.last_coll[i] < tc || t - self.last_coll[j] < tc {
+        let within_tc = t - self.last_coll[i] < tc || t - self.last_coll[j] < tc;
+        let alpha = if within_tc {
             1.0
         } else {
             self.scene.materials.alpha_bead
@@ -58,6 +59,15 @@ impl Layer {
         ];
         let alpha_p = self.scene.materials.alpha_plate;
         let mut new_v = [vi, vj];
+        // Rough beads (`layer::spin`): Walton's tangential impulse, normal to n, so the rounds'
+        // normal impulses below are the smooth law's; none under the TC rule.
+        let new_w = if self.laws.any() {
+            let vn0 = (0..3).map(|k| (vi[k] - vj[k]) * n[k]).sum::<f64>();
+            let dv_normal = 0.5 * (sep(vn0, alpha) - vn0);
+            self.pair_friction([i, j], [vi, vj], n, dv_normal, !within_tc, &mut new_v)
+        } else {
+            None
+        };
         // A bead on the plate pushed below the plate's velocity meets the plate at once (impact
         // law), which can send it back into its partner: the sequence is resolved within the event,
         // repeats being elastic (TC rule: they are closer than t_c).
@@ -157,6 +167,10 @@ impl Layer {
                 self.kin[b].vel = v;
             }
         }
+        if let Some(w) = new_w {
+            self.set_spin_after_pair(i, w[0], !within_tc);
+            self.set_spin_after_pair(j, w[1], !within_tc);
+        }
         if jammed {
             // Jammed: two beads on the plate (`on_plate_level`) meet within `JAM_PERIODS` of
             // each one's previous collision (or the same pair again), i.e. they are pressed
@@ -178,15 +192,32 @@ impl Layer {
                     self.roll_t[b] = t;
                 }
                 self.kin[b].vel = [0.0; 3];
+                self.spin[b] = [0.0, 0.0, self.spin[b][2]];
             }
         } else {
             if on_plate[0] != on_plate[1] && len > 0.0 {
                 self.separate_from_plate_bead(i, j, t, n, repeat, stack_window);
+                let mut wedged = false;
                 if let Some((f, q, p)) = supported
                     && self.mode[q] == Mode::Riding
                     && self.held_between(f, [q, p], t, jam_window)
                 {
-                    self.rest_on_supports(f, [q, p], t, stack_window);
+                    wedged = true;
+                    if self.centre_above(f, [q, p], t) {
+                        self.rest_on_supports(f, [q, p], t, stack_window);
+                    } else {
+                        self.leave_wedge(f, &[q, p], t, stack_window);
+                    }
+                }
+                // A free bead at the wall sent into it by a bead on the plate: wedged between
+                // the two (the wall is one more support of `leave_wedge`).
+                let (f, q) = if on_plate[0] { (j, i) } else { (i, j) };
+                if !wedged
+                    && self.mode[f] == Mode::Free
+                    && self.mode[q] == Mode::Riding
+                    && self.presses_on_wall(f, t)
+                {
+                    self.leave_wedge(f, &[q], t, stack_window);
                 }
             }
             if self.mode[i] == Mode::Riding
@@ -285,18 +316,16 @@ impl Layer {
     }
 
     /// True if free bead `f`, just sent off support `s[0]` (a bead on the plate) by the collision
-    /// law, is held up by it and by `s[1]` (on the plate too, its partner of a moment ago): its
-    /// centre is above both (so they carry it) and it would meet `s[1]` again within the jam
-    /// window `jam_window`, as it met `s[0]` after `s[1]`. Such a bead rests in a wedge between
-    /// two beads on the plate, and hard spheres can only represent that as collisions back and
-    /// forth at ever shorter intervals (see `rest_on_supports`).
+    /// law, is wedged between it and `s[1]` (on the plate too, its partner of a moment ago): it
+    /// would meet `s[1]` again within the jam window `jam_window`, as it met `s[0]` after `s[1]`.
+    /// Hard spheres can only represent a bead in such a wedge as collisions back and forth at
+    /// ever shorter intervals, each removing a little of the velocity that runs into the supports:
+    /// its centre above both, it rests on them (`rest_on_supports`); otherwise it leaves the
+    /// wedge along the velocity that sequence converges to (`leave_wedge`).
     pub(super) fn held_between(&self, f: usize, s: [usize; 2], t: f64, jam_window: f64) -> bool {
         let pf = self.pos_at(f, t);
         let vf = self.vel_at(f, t);
-        let (pq, pp) = (self.pos_at(s[0], t), self.pos_at(s[1], t));
-        if pf[2] <= pq[2] || pf[2] <= pp[2] {
-            return false;
-        }
+        let pp = self.pos_at(s[1], t);
         let vp = self.vel_at(s[1], t);
         let dr: [f64; 3] = std::array::from_fn(|k| pf[k] - pp[k]);
         let dist = (dr[0] * dr[0] + dr[1] * dr[1] + dr[2] * dr[2]).sqrt();
@@ -305,6 +334,24 @@ impl Layer {
         }
         let approach = -(0..3).map(|k| dr[k] * (vf[k] - vp[k])).sum::<f64>() / dist;
         approach > 0.0 && (dist - self.diameter_m).max(0.0) < approach * jam_window
+    }
+
+    /// True if a centre at `p` is at the wall's reach (to rounding: 1e-12 of the radius).
+    pub(super) fn at_wall(&self, p: [f64; 3]) -> bool {
+        p[0].hypot(p[1]) >= self.wall_radius_m * (1.0 - 1e-12)
+    }
+
+    /// True if free bead `f` is at the wall's reach at `t` and moving into it.
+    pub(super) fn presses_on_wall(&self, f: usize, t: f64) -> bool {
+        let p = self.pos_at(f, t);
+        let v = self.vel_at(f, t);
+        self.at_wall(p) && p[0] * v[0] + p[1] * v[1] > 0.0
+    }
+
+    /// True if bead `f`'s centre is above the centres of both `s` at time `t` (they carry it).
+    pub(super) fn centre_above(&self, f: usize, s: [usize; 2], t: f64) -> bool {
+        let z = self.pos_at(f, t)[2];
+        s.iter().all(|&b| z > self.pos_at(b, t)[2])
     }
 
     /// A free bead `f` held up between two beads on the plate `s` (`held_between`) comes to rest
@@ -340,6 +387,109 @@ impl Layer {
         let u = (v[2] - support_vz).max(hop);
         self.kin[f].vel = [vh[0], vh[1], support_vz + u];
     }
+
+    /// A free bead `f` wedged between beads on the plate (`held_between`: `s`) with its centre not
+    /// above both — e.g. at plate level, a rocking height below one support and above the other
+    /// — leaves the wedge with the velocity nearest to its own that separates from every bead on
+    /// the plate it touches (`s` and any other within 1e-9·d of contact) at once, each contact k
+    /// at least at the rate c_k below: the projection of its velocity onto the polyhedral cone
+    /// {v : n_k·(v − v_k) ≥ c_k} of the contacts' normals n_k (`nearest_separating`). Without the
+    /// floors that is the limit of the collision sequence itself: each collision reflects the
+    /// normal part into one support, which passes it on to its backers (and is stopped there), and
+    /// the bead's velocity converges to its part that runs into no contact — a sequence at one
+    /// instant, ~1e-10 m/s a step (the 140 Hz stall of `stall_tests`: a bead 9e-10 m above the
+    /// plate, falling at 0.8 mm/s onto it between two asleep beads 2° off a line and touching a
+    /// third, its contact normals at n_z = −7e-7, +2e-6 and −4e-6). The floor c_k is the larger
+    /// of the separation floor and the speed whose contact the largest relative acceleration
+    /// along that normal, H·|n_z| with H = g + s·a_max (only vertical accelerations differ),
+    /// cannot close again within the stacking window: like the stacking hop, it bounds the
+    /// bead's event rate in the wedge. Nearly opposite normals need a large velocity to open both
+    /// at first order: the floors' part of the change is at most the stacking hop of a vertical
+    /// normal, ½·H·window (scaled down towards the floorless projection, which stays feasible).
+    pub(super) fn leave_wedge(&mut self, f: usize, s: &[usize], t: f64, stack_window: f64) {
+        const MAX_CONTACTS: usize = 8;
+        let pf = self.pos_at(f, t);
+        let v = self.vel_at(f, t);
+        let mut touching = [0usize; MAX_CONTACTS];
+        let mut m = 0;
+        for &b in s.iter().take(MAX_CONTACTS - 1) {
+            touching[m] = b;
+            m += 1;
+        }
+        let near = self.diameter_m * (1.0 + 1e-9);
+        self.for_neighbours(pf[0], pf[1], |b| {
+            if m < MAX_CONTACTS - 1 && b != f && !s.contains(&b) && self.mode[b] != Mode::Free {
+                let pb = self.pos_at(b, t);
+                let d2 = (0..3).map(|c| (pf[c] - pb[c]).powi(2)).sum::<f64>();
+                if d2 < near * near {
+                    touching[m] = b;
+                    m += 1;
+                }
+            }
+        });
+        let mut n = [[0.0; 3]; MAX_CONTACTS];
+        let mut vs = [[0.0; 3]; MAX_CONTACTS];
+        let mut rock = self.rock(pf[0]);
+        for k in 0..m {
+            let b = touching[k];
+            let pb = self.pos_at(b, t);
+            let d: [f64; 3] = std::array::from_fn(|c| pf[c] - pb[c]);
+            let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            if len == 0.0 {
+                return;
+            }
+            n[k] = d.map(|x| x / len);
+            vs[k] = self.vel_at(b, t);
+            rock = rock.max(self.rock(pb[0]));
+        }
+        let h = G + rock * self.drive.a_max;
+        // In the frame of the supports' mean vertical motion (the plate's), relative to which
+        // each support's own velocity enters its constraint.
+        let frame = (0..m).map(|k| vs[k][2]).sum::<f64>() / m as f64;
+        // The wall, if the bead is at its reach: a contact with the inward normal, at rest.
+        if self.at_wall(pf) {
+            let r = pf[0].hypot(pf[1]);
+            n[m] = [-pf[0] / r, -pf[1] / r, 0.0];
+            vs[m] = [0.0, 0.0, frame];
+            m += 1;
+        }
+        let w = [v[0], v[1], v[2] - frame];
+        let rate = |k: usize| -> f64 {
+            n[k][0] * vs[k][0] + n[k][1] * vs[k][1] + n[k][2] * (vs[k][2] - frame)
+        };
+        let c_bare: [f64; MAX_CONTACTS] =
+            std::array::from_fn(|k| if k < m { rate(k) } else { 0.0 });
+        let c_floor: [f64; MAX_CONTACTS] = std::array::from_fn(|k| {
+            if k < m {
+                rate(k) + (0.5 * h * n[k][2].abs() * stack_window).max(SEPARATION_FLOOR_M_PER_S)
+            } else {
+                0.0
+            }
+        });
+        let Some(bare) = nearest_separating(w, &n[..m], &c_bare[..m]) else {
+            return;
+        };
+        let out = match nearest_separating(w, &n[..m], &c_floor[..m]) {
+            Some(floored) => {
+                // Between the two both stay separating (the constraints are linear in c).
+                let dv = [
+                    floored[0] - bare[0],
+                    floored[1] - bare[1],
+                    floored[2] - bare[2],
+                ];
+                let len = (dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2]).sqrt();
+                let cap = 0.5 * h * stack_window;
+                let k = if len > cap { cap / len } else { 1.0 };
+                [
+                    bare[0] + k * dv[0],
+                    bare[1] + k * dv[1],
+                    bare[2] + k * dv[2],
+                ]
+            }
+            None => bare,
+        };
+        self.kin[f].vel = [out[0], out[1], frame + out[2]];
+    }
 }
 
 /// The horizontal velocity nearest to `v` that does not approach either of two contacts with
@@ -364,4 +514,69 @@ pub(super) fn separating_velocity(v: [f64; 2], a: [[f64; 2]; 2]) -> [f64; 2] {
         }
     }
     best
+}
+
+/// The velocity nearest to `w` with n_k·v ≥ c_k for every contact k (unit normals `n`, at most 8),
+/// None if there is none. The nearest point of a polyhedral set is the projection onto the plane,
+/// line or point where some of its constraints hold with equality (at most three in 3-D): every
+/// such projection is tried and the nearest one that satisfies all constraints (to rounding,
+/// 1e-9 of the speeds involved) is returned.
+pub(super) fn nearest_separating(w: [f64; 3], n: &[[f64; 3]], c: &[f64]) -> Option<[f64; 3]> {
+    let dot = |x: [f64; 3], y: [f64; 3]| x[0] * y[0] + x[1] * y[1] + x[2] * y[2];
+    let m = n.len().min(c.len()).min(8);
+    let scale = dot(w, w).sqrt() + c[..m].iter().fold(0.0f64, |a, &x| a.max(x.abs()));
+    let tol = 1e-9 * scale;
+    let feasible = |v: [f64; 3]| (0..m).all(|k| dot(v, n[k]) >= c[k] - tol);
+    let mut best: Option<([f64; 3], f64)> = None;
+    let mut consider = |v: [f64; 3]| {
+        let d = [v[0] - w[0], v[1] - w[1], v[2] - w[2]];
+        let d2 = dot(d, d);
+        if v.iter().all(|x| x.is_finite()) && best.is_none_or(|(_, b)| d2 < b) && feasible(v) {
+            best = Some((v, d2));
+        }
+    };
+    consider(w);
+    // One active constraint: the projection onto its plane.
+    for a in 0..m {
+        let l = c[a] - dot(w, n[a]);
+        consider(std::array::from_fn(|k| w[k] + l * n[a][k]));
+    }
+    // Two: v = w + λ_a n_a + λ_b n_b on both planes (Gram system).
+    for a in 0..m {
+        for b in a + 1..m {
+            let g = dot(n[a], n[b]);
+            let det = 1.0 - g * g;
+            if det <= 1e-24 {
+                continue;
+            }
+            let (ra, rb) = (c[a] - dot(w, n[a]), c[b] - dot(w, n[b]));
+            let la = (ra - g * rb) / det;
+            let lb = (rb - g * ra) / det;
+            consider(std::array::from_fn(|k| w[k] + la * n[a][k] + lb * n[b][k]));
+        }
+    }
+    // Three: the point where three planes meet (Cramer's rule).
+    for a in 0..m {
+        for b in a + 1..m {
+            for e in b + 1..m {
+                let (na, nb, ne) = (n[a], n[b], n[e]);
+                let cross = |x: [f64; 3], y: [f64; 3]| {
+                    [
+                        x[1] * y[2] - x[2] * y[1],
+                        x[2] * y[0] - x[0] * y[2],
+                        x[0] * y[1] - x[1] * y[0],
+                    ]
+                };
+                let (bc, ca, ab) = (cross(nb, ne), cross(ne, na), cross(na, nb));
+                let det = dot(na, bc);
+                if det.abs() <= 1e-12 {
+                    continue;
+                }
+                consider(std::array::from_fn(|k| {
+                    (c[a] * bc[k] + c[b] * ca[k] + c[e] * ab[k]) / det
+                }));
+            }
+        }
+    }
+    best.map(|(v, _)| v)
 }

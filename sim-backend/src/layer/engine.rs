@@ -9,6 +9,7 @@ use rand_pcg::Pcg64Mcg;
 use super::calendar::Calendar;
 use super::cells::CellGrid;
 use super::drive::Drive;
+use super::laws::Laws;
 use super::placement::place_beads;
 use super::scene::Scene;
 use super::types::{
@@ -69,6 +70,11 @@ pub struct Layer {
     pub(super) roll_t: Vec<f64>,
     /// After a take-off, the plate cannot be met before this time (see `takeoff`).
     pub(super) search_from: Vec<f64>,
+    /// Angular velocity (rad/s; on a rough plate a riding bead's horizontal spin is its rolling
+    /// one, see `layer::spin`). Zero and untouched for smooth spheres.
+    pub(super) spin: Vec<[f64; 3]>,
+    /// Walton's contact law per surface pair (the scene's `[friction]`; None: smooth).
+    pub(super) laws: Laws,
     // Cell grid.
     pub(super) n_cells: usize,
     pub(super) cell_w: f64,
@@ -135,6 +141,8 @@ impl Layer {
             chatter_exit: vec![f64::NAN; pos.len()],
             roll_t: vec![0.0; pos.len()],
             search_from: vec![f64::NEG_INFINITY; pos.len()],
+            spin: vec![[0.0; 3]; pos.len()],
+            laws: Laws::of(scene),
             n_cells,
             cell_w,
             cells: CellGrid::new(n_cells * n_cells),
@@ -240,6 +248,14 @@ impl Layer {
             all_asleep: self.moving == 0,
             events: self.events - e0,
         }
+    }
+
+    /// Replaces the layer's random stream (the roughness tilt of every plate impact, the
+    /// spontaneous kicks, a perturbation's direction) by one seeded with `seed`. A reseeded
+    /// copy of a layer follows a trajectory of its own from its next draw on: in a gas every
+    /// plate impact draws, so two copies of one shaken layer part within a few impacts per bead.
+    pub fn reseed(&mut self, seed: u64) {
+        self.rng = Pcg64Mcg::seed_from_u64(seed);
     }
 
     /// Kicks the bead nearest to (x_cm, y_cm) (from the plate centre): `speed_m_per_s` split

@@ -25,11 +25,17 @@ impl Layer {
         let vpl = self.surface_vz(self.kin[i].pos[0], self.kin[i].vel[0], zp, vp);
         let (zpl, apl) = (s * zp, s * ap);
         let alpha = self.scene.materials.alpha_plate;
-        let kt = self.scene.materials.plate_tangential_restitution;
+        // A rough plate (`layer::spin`) takes the tangential part by Walton's law instead.
+        let law = self.laws.plate;
+        let kt = if law.is_some() {
+            1.0
+        } else {
+            self.scene.materials.plate_tangential_restitution
+        };
         let u_in = self.kin[i].vel[2] - vpl;
         let tilt = self.scene.roughness.tilt_rad;
         let mut u_out = if u_in < 0.0 && tilt > 0.0 {
-            self.rough_impact(i, u_in, alpha, tilt)
+            self.rough_impact(i, u_in, alpha, tilt, kt)
         } else if u_in < 0.0 {
             self.kin[i].vel[0] *= kt;
             self.kin[i].vel[1] *= kt;
@@ -37,6 +43,11 @@ impl Layer {
         } else {
             u_in
         };
+        if let Some(law) = &law
+            && u_in < 0.0
+        {
+            self.plate_friction(i, (1.0 + alpha) * -u_in, law);
+        }
         // The end of a summed chatter stretch (below): the bead leaves as the last hop did.
         if !self.chatter_exit[i].is_nan() {
             u_out = self.chatter_exit[i];
@@ -47,6 +58,7 @@ impl Layer {
         if self.locks(u_out, apl, alpha, self.kin[i].vel[0]) {
             self.mode[i] = Mode::Riding;
             self.roll_t[i] = t;
+            self.roll_on_plate(i);
         } else {
             // Never leave at exactly the plate's speed: with the plate falling away faster than
             // g the gap then opens only quadratically, h'(t) = 0, and the root search returns
@@ -77,9 +89,18 @@ impl Layer {
                 } else {
                     2.0 * u_out * k / hold
                 };
-                let kt_rest = kt.powf(k - 1.0);
-                self.kin[i].vel[0] *= kt_rest;
-                self.kin[i].vel[1] *= kt_rest;
+                if let Some(law) = &law {
+                    // The K − 1 impacts after this one, at landing speeds u_out·α^(m−1).
+                    let mut u_m = u_out;
+                    for _ in 1..k as u64 {
+                        self.plate_friction(i, (1.0 + alpha) * u_m, law);
+                        u_m *= alpha;
+                    }
+                } else {
+                    let kt_rest = kt.powf(k - 1.0);
+                    self.kin[i].vel[0] *= kt_rest;
+                    self.kin[i].vel[1] *= kt_rest;
+                }
                 self.chatter_exit[i] = u_out * ak;
                 u_out = 0.5 * hold * span;
             }
@@ -130,9 +151,16 @@ impl Layer {
     /// horizontal velocity, while the vertical rebound stays the flat law's −α·u_in (so the tilt
     /// adds a little horizontal energy, ≈ ((1+α)·u_in·tilt)² per impact, which the tangential
     /// restitution and rolling resistance take out again). If the bead does not approach the
-    /// tilted surface (a grazing impact), the flat law applies.
-    pub(super) fn rough_impact(&mut self, i: usize, u_in: f64, alpha: f64, tilt: f64) -> f64 {
-        let kt = self.scene.materials.plate_tangential_restitution;
+    /// tilted surface (a grazing impact), the flat law applies. `kt` is the tangential
+    /// restitution (1 on a rough plate, whose tangential law is Walton's, applied after).
+    pub(super) fn rough_impact(
+        &mut self,
+        i: usize,
+        u_in: f64,
+        alpha: f64,
+        tilt: f64,
+        kt: f64,
+    ) -> f64 {
         let tx: f64 = tilt * Distribution::<f64>::sample(&StandardNormal, &mut self.rng);
         let ty: f64 = tilt * Distribution::<f64>::sample(&StandardNormal, &mut self.rng);
         let norm = (1.0 + tx * tx + ty * ty).sqrt();
@@ -178,6 +206,7 @@ impl Layer {
         let v = self.vel_at(i, t);
         self.kin[i].pos = p;
         self.kin[i].vel = v;
+        self.spin_leaves_plate(i);
         self.mode[i] = Mode::Free;
         self.search_from[i] = self.plate_release_end(p[0], t);
         self.counter[i] = self.counter[i].wrapping_add(1);
@@ -196,6 +225,8 @@ impl Layer {
             let v = self.kin[i].vel;
             let vn = v[0] * n[0] + v[1] * n[1];
             if vn > 0.0 {
+                // The spin before the impact (a rolling bead's follows its velocity).
+                let w = self.laws.wall.map(|_| self.spin_at(i));
                 // Leave inward at α·vn, but never slower than the floor: a bead sliding along
                 // the curved wall meets it again after a chord of duration 2R·u/v_t², which
                 // would shrink geometrically with α (a Zeno sequence; with a rounding-level u the
@@ -209,6 +240,9 @@ impl Layer {
                 let k = vn + (self.scene.materials.alpha_wall * vn).max(floor);
                 self.kin[i].vel[0] -= k * n[0];
                 self.kin[i].vel[1] -= k * n[1];
+                if let Some(w) = w {
+                    self.wall_friction(i, w, [-n[0], -n[1], 0.0], k, floor);
+                }
             }
             if self.mode[i] == Mode::Riding && self.rolls_to_rest(i) {
                 self.kin[i].vel = [0.0; 3]; // see `rolls_to_rest`

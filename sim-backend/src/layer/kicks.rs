@@ -78,6 +78,7 @@ impl Layer {
             let v = self.vel_at(i, t);
             self.kin[i].pos = p;
             self.kin[i].vel = [v[0], v[1], v[2] + up];
+            self.spin_leaves_plate(i);
             self.mode[i] = Mode::Free;
         } else {
             self.kin[i].vel[2] += up;

@@ -25,14 +25,17 @@
 //! | `sleep` | sleeping and waking; what a drive change does to both |
 //! | `impact` | plate impacts (the law of [`crate::impact`]), chatter lock, take-off, the wall |
 //! | `collide` | bead–bead collisions; jams, stacks and wedges |
+//! | `spin`, `laws` | the beads' spins: Walton's contact law at impacts, rolling on the plate; the scene's laws |
 //! | `predict` | event prediction: plate contact, take-off, rolling, wall, cells, pairs |
 //! | `roots` | root searches for gaps that start at a contact |
 //! | `kicks` | roughness kicks and the kick of a perturbation |
 //! | `placement` | the initial positions |
 //! | `diagnostics` | overlap, penetration and energy checks; the XYZ export |
+//! | `campaign` | the stress campaign: scenes over the engine's ranges, checked for stalls, NaN, overlaps and energy gain |
 //! | `calendar`, `cells`, `drive`, `scene` | event queue, cell lists, plate motion, scene file |
 
 mod calendar;
+pub mod campaign;
 mod cells;
 mod collide;
 mod diagnostics;
@@ -42,11 +45,13 @@ mod event_loop;
 mod impact;
 mod kicks;
 mod kinematics;
+mod laws;
 mod placement;
 mod predict;
 mod roots;
 pub mod scene;
 mod sleep;
+mod spin;
 mod types;
 
 pub use engine::{EventCounts, Layer, QuenchReport};
@@ -64,6 +69,8 @@ use {
     types::{EventKind, Mode},
 };
 
+#[cfg(test)]
+mod friction_tests;
 #[cfg(test)]
 mod stall_tests;
 #[cfg(test)]

@@ -38,6 +38,8 @@ pub struct Scene {
     pub beads: BeadSpec,
     pub materials: Materials,
     pub roughness: Roughness,
+    /// Rotating, frictional beads (Walton's contact law); absent: smooth spheres.
+    pub friction: Option<Friction>,
     pub quench: QuenchSpec,
     pub engine: EngineSpec,
     pub observables: Observables,
@@ -133,6 +135,44 @@ pub struct Roughness {
     pub tilt_rad: f64,
 }
 
+/// Rotating beads with Walton's contact law at every impact (Luding et al., PRE 58, 3416 (1998)):
+/// normal restitution as in `[materials]`, Coulomb friction μ and the tangential restitution β0
+/// of a sticking contact (−1: smooth, the limit that gives the smooth engine's trajectories; +1:
+/// perfectly rough). Measured ranges for small hard spheres: μ ≈ 0.1–0.3, β0 ≈ 0.3–0.45 (Foerster
+/// et al., Phys. Fluids 6, 1108 (1994)). The plate's tilt (`roughness.tilt_rad`) stays in force:
+/// on a flat plate friction turns no vertical bounce sideways, and a layer driven from rest at
+/// 2 g has no bead–bead collision at all (docs/physics.md, "Rotating beads").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Friction {
+    /// Coulomb friction coefficient of bead–bead contacts (≥ 0; a very large μ makes every
+    /// contact stick).
+    pub mu_bead: f64,
+    /// Tangential restitution of a sticking bead–bead contact, in [−1, 1].
+    pub beta0_bead: f64,
+    /// Coulomb friction coefficient of bead–plate contacts (also the rolling beads' sliding
+    /// friction on the plate).
+    pub mu_plate: f64,
+    /// Tangential restitution of a sticking bead–plate contact, in [−1, 1].
+    pub beta0_plate: f64,
+    /// Bead–wall friction; default: the plate's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mu_wall: Option<f64>,
+    /// Bead–wall tangential restitution; default: the plate's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub beta0_wall: Option<f64>,
+}
+
+impl Friction {
+    /// The wall's (μ, β0): its own if given, else the plate's.
+    pub fn wall(&self) -> (f64, f64) {
+        (
+            self.mu_wall.unwrap_or(self.mu_plate),
+            self.beta0_wall.unwrap_or(self.beta0_plate),
+        )
+    }
+}
+
 /// The paper's preparation: vibrate ≥ 20 s at ≥ 2 g, switch off, let the layer cool freely.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -174,6 +214,7 @@ impl Default for Scene {
             beads: BeadSpec::default(),
             materials: Materials::default(),
             roughness: Roughness::default(),
+            friction: None,
             quench: QuenchSpec::default(),
             engine: EngineSpec::default(),
             observables: Observables::default(),
@@ -351,6 +392,18 @@ impl Scene {
             10.0,
         )?;
         range("roughness.tilt_rad", self.roughness.tilt_rad, 0.0, 0.5)?;
+        if let Some(f) = &self.friction {
+            range("friction.mu_bead", f.mu_bead, 0.0, 1e6)?;
+            range("friction.beta0_bead", f.beta0_bead, -1.0, 1.0)?;
+            range("friction.mu_plate", f.mu_plate, 0.0, 1e6)?;
+            range("friction.beta0_plate", f.beta0_plate, -1.0, 1.0)?;
+            if let Some(mu) = f.mu_wall {
+                range("friction.mu_wall", mu, 0.0, 1e6)?;
+            }
+            if let Some(b) = f.beta0_wall {
+                range("friction.beta0_wall", b, -1.0, 1.0)?;
+            }
+        }
         range("quench.accel_g", self.quench.accel_g, 0.0, 20.0)?;
         range("quench.duration_s", self.quench.duration_s, 0.0, 1e4)?;
         range("quench.freq_hz", self.quench.freq_hz, 1.0, 1e4)?;
@@ -400,6 +453,25 @@ impl Scene {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn friction_table_is_read_and_checked() {
+        let text =
+            "[friction]\nmu_bead = 0.2\nbeta0_bead = 0.35\nmu_plate = 0.15\nbeta0_plate = 0.4\n";
+        let s = Scene::from_toml_str(text).unwrap();
+        let f = s.friction.clone().unwrap();
+        assert_eq!((f.mu_bead, f.beta0_bead), (0.2, 0.35));
+        assert_eq!(f.wall(), (0.15, 0.4));
+        assert!(Scene::from_toml_str("").unwrap().friction.is_none());
+        let err = Scene::from_toml_str(&text.replace("0.4", "1.4")).unwrap_err();
+        assert!(err.to_string().contains("friction.beta0_plate"), "{err}");
+        let err = Scene::from_toml_str(&text.replace("mu_bead = 0.2", "mu_bead = -1")).unwrap_err();
+        assert!(err.to_string().contains("friction.mu_bead"), "{err}");
+        let err = Scene::from_toml_str("[friction]\nmu_bead = 0.2\n").unwrap_err();
+        assert!(err.to_string().contains("beta0_bead"), "{err}");
+        let err = Scene::from_toml_str(&format!("{text}mu_wal = 0.1\n")).unwrap_err();
+        assert!(err.to_string().contains("mu_wal"), "{err}");
+    }
 
     #[test]
     fn paper_numbers_give_about_18400_beads() {

@@ -1,7 +1,7 @@
 //! Regression tests built from the layer states of stalls seen in scans (positions and
 //! velocities as logged, to the bit).
 
-use super::collide::separating_velocity;
+use super::collide::{nearest_separating, separating_velocity};
 use super::tests::rebuild_cells;
 use super::*;
 
@@ -546,6 +546,638 @@ fn free_bead_held_between_two_asleep_beads_above_plate_level_settles() {
     }
 }
 
+/// The plate of a 140 Hz a_c trial of a hysteresis scan (the simulated shaker's waveform at
+/// Γ ≈ 0.97 g) at its stall (`free_bead_wedged_at_plate_level_falls_through`).
+fn plate_140hz_wedge() -> HarmonicPlate {
+    let h = |order, amplitude_m, phase_rad| Harmonic {
+        order,
+        amplitude_m,
+        phase_rad,
+    };
+    HarmonicPlate {
+        freq_hz: 140.0,
+        harmonics: vec![
+            h(1, 1.2325602623877237e-5, 1.479181770080885),
+            h(2, 4.395371262744348e-9, 6.056780582005544),
+            h(3, 1.4061583675712173e-10, 4.3607131857654196),
+        ],
+    }
+}
+
+#[test]
+fn free_bead_wedged_at_plate_level_falls_through() {
+    // A stall of a 140 Hz hysteresis scan (examples/hysteresis.toml cut to 140 Hz, seed 1: an
+    // a_c trial at t = 129.787 s, 1e6 events in 1.6e-8 s), the full engine state of the 42
+    // beads within 5 mm of those involved, at the stall, to the bit. Free bead 27 is at plate
+    // level (9e-10 m above the plate), falling at 6.5 mm/s onto the plate (0.77 mm/s relative
+    // to it), in a wedge between asleep beads 35 and 9 (2° off a line; contact normals at
+    // n_z = −7e-7 and +2e-6: below the one's centre, above the other's) and touching riding
+    // bead 39. Each contact woke a support, whose push into its own asleep neighbour (0, 13) at
+    // ~1e-10 m/s was stopped (`rolls_to_rest`) and which went back to sleep, while the collision
+    // law's separation floor sent the free bead back into the other support, which it touched:
+    // four pair events at one instant, for ever. Its centre is not above both supports
+    // (`rest_on_supports` does not apply) and it falls faster than the jam rule's lock-window
+    // speed, 0.14 mm/s (`on_plate_level`). Without `leave_wedge` the guard below stops it at
+    // once (1e5 events in 2.4e-9 s).
+    let beads = [
+        Bead {
+            mode: Mode::Asleep,
+            pos: [-0.05019332680695996, 0.007971038000856592, 0.000795],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 129.7869516074468,
+            last_coll: 129.7869516074468,
+            last_partner: 35,
+            chatter_exit: f64::NAN,
+            roll_t: 129.7869516074468,
+            search_from: f64::NEG_INFINITY,
+        }, // 8
+        Bead {
+            mode: Mode::Free,
+            pos: [
+                -0.045363833565485824,
+                0.008190605656439236,
+                0.0008015983493502614,
+            ],
+            vel: [
+                0.016539502151733502,
+                -0.013017101015697367,
+                0.04261670053516581,
+            ],
+            t_loc: 129.7780144468045,
+            last_coll: 129.75922979207337,
+            last_partner: 28,
+            chatter_exit: f64::NAN,
+            roll_t: 128.52690296120457,
+            search_from: f64::NEG_INFINITY,
+        }, // 27
+        Bead {
+            mode: Mode::Free,
+            pos: [
+                -0.04349042293595933,
+                0.013964720707895343,
+                0.0008842918770828496,
+            ],
+            vel: [
+                0.012302301945929076,
+                0.021559373235466136,
+                0.009781187584192177,
+            ],
+            t_loc: 129.78646533358813,
+            last_coll: 129.78646533358813,
+            last_partner: 11,
+            chatter_exit: f64::NAN,
+            roll_t: 117.64574986107924,
+            search_from: f64::NEG_INFINITY,
+        }, // 126
+        Bead {
+            mode: Mode::Asleep,
+            pos: [-0.049933126269574815, 0.015233020906789883, 0.000795],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 129.78453831580512,
+            last_coll: 129.78453831580512,
+            last_partner: 34,
+            chatter_exit: f64::NAN,
+            roll_t: 129.78453831580512,
+            search_from: f64::NEG_INFINITY,
+        }, // 215
+        Bead {
+            mode: Mode::Asleep,
+            pos: [
+                -0.04839828700120152,
+                0.009155357935697184,
+                0.0008041154397411454,
+            ],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 129.7848362547064,
+            last_coll: 129.7848362547064,
+            last_partner: 35,
+            chatter_exit: f64::NAN,
+            roll_t: 129.7848362547064,
+            search_from: f64::NEG_INFINITY,
+        }, // 228
+        Bead {
+            mode: Mode::Free,
+            pos: [
+                -0.04560482267543488,
+                0.00630395457439469,
+                0.0008054807470908524,
+            ],
+            vel: [
+                0.006692977418933223,
+                -0.014058171468404292,
+                0.027381229758198452,
+            ],
+            t_loc: 129.78461177880013,
+            last_coll: 129.7591606538227,
+            last_partner: 1,
+            chatter_exit: f64::NAN,
+            roll_t: 128.55536381177683,
+            search_from: f64::NEG_INFINITY,
+        }, // 381
+        Bead {
+            mode: Mode::Asleep,
+            pos: [-0.051426960051233414, 0.008975311171994625, 0.000795],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 124.57374637041208,
+            last_coll: 124.57305188588863,
+            last_partner: 35,
+            chatter_exit: f64::NAN,
+            roll_t: 124.57374637041208,
+            search_from: f64::NEG_INFINITY,
+        }, // 395
+        Bead {
+            mode: Mode::Riding,
+            pos: [
+                -0.04529508867512014,
+                0.014568139080661348,
+                0.0007921070603760368,
+            ],
+            vel: [0.0014338535622876781, 0.0009821159318321997, 0.0],
+            t_loc: 129.78615375481016,
+            last_coll: 129.78615375481016,
+            last_partner: 38,
+            chatter_exit: f64::NAN,
+            roll_t: 129.78615375481016,
+            search_from: f64::NEG_INFINITY,
+        }, // 456
+        Bead {
+            mode: Mode::Free,
+            pos: [
+                -0.044635018291511515,
+                0.010452062478361916,
+                0.0008053516491324106,
+            ],
+            vel: [
+                -0.01681803880839635,
+                0.022226379681340745,
+                0.07347404009806958,
+            ],
+            t_loc: 129.77628504021186,
+            last_coll: 129.76502063991185,
+            last_partner: 17,
+            chatter_exit: f64::NAN,
+            roll_t: 127.23410676946465,
+            search_from: f64::NEG_INFINITY,
+        }, // 646
+        Bead {
+            mode: Mode::Asleep,
+            pos: [
+                -0.04919992071220982,
+                0.012632964359613608,
+                0.0007981915001057115,
+            ],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 129.7869516074468,
+            last_coll: 129.7869516074468,
+            last_partner: 13,
+            chatter_exit: f64::NAN,
+            roll_t: 129.7869516074468,
+            search_from: f64::NEG_INFINITY,
+        }, // 664
+        Bead {
+            mode: Mode::Free,
+            pos: [
+                -0.048057682898843185,
+                0.010707756276133254,
+                0.0009471454652712801,
+            ],
+            vel: [
+                -0.0010965228766475666,
+                0.0005132138121506086,
+                0.0384356277663159,
+            ],
+            t_loc: 129.78453831581044,
+            last_coll: 129.78453831581044,
+            last_partner: 27,
+            chatter_exit: f64::NAN,
+            roll_t: 129.64743293584553,
+            search_from: f64::NEG_INFINITY,
+        }, // 670
+        Bead {
+            mode: Mode::Free,
+            pos: [
+                -0.0446477251814296,
+                0.012874613170323762,
+                0.0009047141482587256,
+            ],
+            vel: [
+                0.0019907443128985916,
+                0.002644332479205881,
+                0.013957027221091354,
+            ],
+            t_loc: 129.78646533358813,
+            last_coll: 129.78646533358813,
+            last_partner: 2,
+            chatter_exit: f64::NAN,
+            roll_t: 129.58956113357021,
+            search_from: f64::NEG_INFINITY,
+        }, // 947
+        Bead {
+            mode: Mode::Asleep,
+            pos: [-0.05059276943057997, 0.004817768840105514, 0.000795],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 129.78453831580526,
+            last_coll: 129.78453831580526,
+            last_partner: 31,
+            chatter_exit: f64::NAN,
+            roll_t: 129.78453831580526,
+            search_from: f64::NEG_INFINITY,
+        }, // 979
+        Bead {
+            mode: Mode::Asleep,
+            pos: [-0.04814330601779399, 0.013821099616032062, 0.000795],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 129.7869516074468,
+            last_coll: 129.7869516074468,
+            last_partner: 9,
+            chatter_exit: f64::NAN,
+            roll_t: 129.7869516074468,
+            search_from: f64::NEG_INFINITY,
+        }, // 1001
+        Bead {
+            mode: Mode::Riding,
+            pos: [
+                -0.044300975937561306,
+                0.01590358488647503,
+                0.0007965176518804244,
+            ],
+            vel: [
+                0.0008448395636251486,
+                -0.0025309002316041703,
+                -0.011786413500242458,
+            ],
+            t_loc: 129.7856748578349,
+            last_coll: 129.77042460895964,
+            last_partner: 18,
+            chatter_exit: f64::NAN,
+            roll_t: 129.7856748578349,
+            search_from: f64::NEG_INFINITY,
+        }, // 1008
+        Bead {
+            mode: Mode::Asleep,
+            pos: [-0.047401007817081384, 0.016672090668578624, 0.000795],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 129.77390002591062,
+            last_coll: 129.77390002591062,
+            last_partner: 18,
+            chatter_exit: f64::NAN,
+            roll_t: 129.77390002591062,
+            search_from: f64::NEG_INFINITY,
+        }, // 1023
+        Bead {
+            mode: Mode::Riding,
+            pos: [-0.049057328100398166, 0.004361583973033554, 0.000795],
+            vel: [-0.0054077815493826535, -0.002678304801347796, 0.0],
+            t_loc: 129.78563104426024,
+            last_coll: 129.78563104426024,
+            last_partner: 4294967295,
+            chatter_exit: f64::NAN,
+            roll_t: 129.78563104426024,
+            search_from: f64::NEG_INFINITY,
+        }, // 1043
+        Bead {
+            mode: Mode::Free,
+            pos: [
+                -0.04660845424871394,
+                0.01013825062641969,
+                0.001305018804336928,
+            ],
+            vel: [
+                0.011797421089489214,
+                -0.034236922795488935,
+                -0.04330827748810187,
+            ],
+            t_loc: 129.78408753482316,
+            last_coll: 129.78408753482316,
+            last_partner: 10,
+            chatter_exit: f64::NAN,
+            roll_t: 120.84748989932305,
+            search_from: f64::NEG_INFINITY,
+        }, // 1056
+        Bead {
+            mode: Mode::Asleep,
+            pos: [-0.04591871785479625, 0.01609683727423087, 0.000795],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 129.77390002591062,
+            last_coll: 129.77390002591062,
+            last_partner: 15,
+            chatter_exit: f64::NAN,
+            roll_t: 129.77390002591062,
+            search_from: f64::NEG_INFINITY,
+        }, // 1067
+        Bead {
+            mode: Mode::Asleep,
+            pos: [-0.05037386286529949, 0.013705326155476968, 0.000795],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 129.7869516074468,
+            last_coll: 129.7869516074468,
+            last_partner: 39,
+            chatter_exit: f64::NAN,
+            roll_t: 129.7869516074468,
+            search_from: f64::NEG_INFINITY,
+        }, // 1085
+        Bead {
+            mode: Mode::Asleep,
+            pos: [
+                -0.04759326138505146,
+                0.012325317744785796,
+                0.0007891514603118093,
+            ],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 129.7816499325502,
+            last_coll: 129.7708882428604,
+            last_partner: 38,
+            chatter_exit: f64::NAN,
+            roll_t: 129.7816499325502,
+            search_from: f64::NEG_INFINITY,
+        }, // 1101
+        Bead {
+            mode: Mode::Asleep,
+            pos: [-0.049446070713152754, 0.016746585205046943, 0.000795],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 129.78260898408539,
+            last_coll: 129.78260898408539,
+            last_partner: 3,
+            chatter_exit: f64::NAN,
+            roll_t: 129.78260898408539,
+            search_from: f64::NEG_INFINITY,
+        }, // 1107
+        Bead {
+            mode: Mode::Asleep,
+            pos: [
+                -0.04748810087907172,
+                0.0049808743622298465,
+                0.00078308541719056,
+            ],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 129.78601566455274,
+            last_coll: 129.7757266791559,
+            last_partner: 25,
+            chatter_exit: f64::NAN,
+            roll_t: 129.78601566455274,
+            search_from: f64::NEG_INFINITY,
+        }, // 1140
+        Bead {
+            mode: Mode::Riding,
+            pos: [-0.04864944078654598, 0.007585333307644017, 0.000795],
+            vel: [-0.00030559424135657325, -0.0017569840125110255, 0.0],
+            t_loc: 129.7847703581718,
+            last_coll: 129.7847703581718,
+            last_partner: 4,
+            chatter_exit: f64::NAN,
+            roll_t: 129.7847703581718,
+            search_from: f64::NEG_INFINITY,
+        }, // 1212
+        Bead {
+            mode: Mode::Asleep,
+            pos: [-0.050442000586233444, 0.006400604509268413, 0.000795],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 129.78453831580526,
+            last_coll: 129.78453831580526,
+            last_partner: 26,
+            chatter_exit: f64::NAN,
+            roll_t: 129.78453831580526,
+            search_from: f64::NEG_INFINITY,
+        }, // 1221
+        Bead {
+            mode: Mode::Asleep,
+            pos: [
+                -0.047401204311831556,
+                0.006584648730705508,
+                0.0007958956630555986,
+            ],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 129.77887010596092,
+            last_coll: 129.7757266791559,
+            last_partner: 22,
+            chatter_exit: f64::NAN,
+            roll_t: 129.77887010596092,
+            search_from: f64::NEG_INFINITY,
+        }, // 1281
+        Bead {
+            mode: Mode::Asleep,
+            pos: [-0.05167769899526596, 0.007401179065168425, 0.000795],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 129.78453831580526,
+            last_coll: 129.78453831580526,
+            last_partner: 24,
+            chatter_exit: f64::NAN,
+            roll_t: 129.78453831580526,
+            search_from: f64::NEG_INFINITY,
+        }, // 1313
+        Bead {
+            mode: Mode::Free,
+            pos: [
+                -0.04959392951122754,
+                0.011092556275278076,
+                0.0007849396934225179,
+            ],
+            vel: [
+                -3.559356363320408e-8,
+                6.6042766361306805e-9,
+                -0.006499500831035445,
+            ],
+            t_loc: 129.7869516074468,
+            last_coll: 129.7869516074468,
+            last_partner: 9,
+            chatter_exit: f64::NAN,
+            roll_t: 129.78453831580424,
+            search_from: f64::NEG_INFINITY,
+        }, // 1323
+        Bead {
+            mode: Mode::Asleep,
+            pos: [
+                -0.0471476709042851,
+                0.008156751556262332,
+                0.00078996965929041,
+            ],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 129.7815370513075,
+            last_coll: 129.77566592793306,
+            last_partner: 25,
+            chatter_exit: f64::NAN,
+            roll_t: 129.7815370513075,
+            search_from: f64::NEG_INFINITY,
+        }, // 1326
+        Bead {
+            mode: Mode::Asleep,
+            pos: [-0.05111478717617433, 0.010613225566923772, 0.000795],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 129.7848362547064,
+            last_coll: 129.7848362547064,
+            last_partner: 35,
+            chatter_exit: f64::NAN,
+            roll_t: 129.7848362547064,
+            search_from: f64::NEG_INFINITY,
+        }, // 1396
+        Bead {
+            mode: Mode::Asleep,
+            pos: [-0.05188844433134539, 0.005740328376745592, 0.000795],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 121.60195562644192,
+            last_coll: 121.60195562644192,
+            last_partner: 24,
+            chatter_exit: f64::NAN,
+            roll_t: 121.60195562644192,
+            search_from: f64::NEG_INFINITY,
+        }, // 1424
+        Bead {
+            mode: Mode::Asleep,
+            pos: [-0.05203919001799606, 0.004157490501600564, 0.000795],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 129.78453831580526,
+            last_coll: 129.78453831580526,
+            last_partner: 12,
+            chatter_exit: f64::NAN,
+            roll_t: 129.78453831580526,
+            search_from: f64::NEG_INFINITY,
+        }, // 1475
+        Bead {
+            mode: Mode::Asleep,
+            pos: [-0.04687507976712687, 0.014807851240074893, 0.000795],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 129.77480364525425,
+            last_coll: 129.77480364525425,
+            last_partner: 34,
+            chatter_exit: f64::NAN,
+            roll_t: 129.77480364525425,
+            search_from: f64::NEG_INFINITY,
+        }, // 1483
+        Bead {
+            mode: Mode::Riding,
+            pos: [-0.048890936054771794, 0.006013848932554704, 0.000795],
+            vel: [-0.000856962018797365, -0.0055762318423966915, 0.0],
+            t_loc: 129.78443702380616,
+            last_coll: 129.78443702380616,
+            last_partner: 23,
+            chatter_exit: f64::NAN,
+            roll_t: 129.78443702380616,
+            search_from: f64::NEG_INFINITY,
+        }, // 1551
+        Bead {
+            mode: Mode::Asleep,
+            pos: [-0.048351665982744874, 0.015397591138544454, 0.000795],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 129.78453831580512,
+            last_coll: 129.78453831580512,
+            last_partner: 3,
+            chatter_exit: f64::NAN,
+            roll_t: 129.78453831580512,
+            search_from: f64::NEG_INFINITY,
+        }, // 1575
+        Bead {
+            mode: Mode::Asleep,
+            pos: [-0.049940845023091256, 0.00954086377106629, 0.000795],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 129.7869516074468,
+            last_coll: 129.7869516074468,
+            last_partner: 0,
+            chatter_exit: f64::NAN,
+            roll_t: 129.7869516074468,
+            search_from: f64::NEG_INFINITY,
+        }, // 1635
+        Bead {
+            mode: Mode::Asleep,
+            pos: [-0.050738575392115896, 0.0032344682932747447, 0.000795],
+            vel: [0.0, 0.0, 0.0],
+            t_loc: 129.78299337460442,
+            last_coll: 129.78299337460442,
+            last_partner: 4294967295,
+            chatter_exit: f64::NAN,
+            roll_t: 129.78299337460442,
+            search_from: f64::NEG_INFINITY,
+        }, // 1769
+        Bead {
+            mode: Mode::Riding,
+            pos: [-0.04680720968219293, 0.018160141169401896, 0.000795],
+            vel: [-0.000984142164756897, -0.0025640040569317665, 0.0],
+            t_loc: 129.78301579505964,
+            last_coll: 129.78301579505964,
+            last_partner: 4294967295,
+            chatter_exit: f64::NAN,
+            roll_t: 129.78301579505964,
+            search_from: f64::NEG_INFINITY,
+        }, // 1813
+        Bead {
+            mode: Mode::Riding,
+            pos: [
+                -0.04627146331265093,
+                0.013313231686792503,
+                0.0007863608564723511,
+            ],
+            vel: [0.0014646945672483636, -0.002127086198321286, 0.0],
+            t_loc: 129.78615375481016,
+            last_coll: 129.78615375481016,
+            last_partner: 7,
+            chatter_exit: f64::NAN,
+            roll_t: 129.78615375481016,
+            search_from: f64::NEG_INFINITY,
+        }, // 1902
+        Bead {
+            mode: Mode::Riding,
+            pos: [-0.05076787166429767, 0.012164918071133079, 0.000795],
+            vel: [-2.1500989586798067e-8, 1.9640524659293915e-8, 0.0],
+            t_loc: 129.7869516074468,
+            last_coll: 129.7869516074468,
+            last_partner: 27,
+            chatter_exit: f64::NAN,
+            roll_t: 129.7869516074468,
+            search_from: f64::NEG_INFINITY,
+        }, // 1935
+        Bead {
+            mode: Mode::Riding,
+            pos: [-0.04498127718129628, 0.017460042741258664, 0.000795],
+            vel: [0.001348862655354064, -0.004413181932496789, 0.0],
+            t_loc: 129.78374403770516,
+            last_coll: 129.78374403770516,
+            last_partner: 4294967295,
+            chatter_exit: f64::NAN,
+            roll_t: 129.78374403770516,
+            search_from: f64::NEG_INFINITY,
+        }, // 1992
+        Bead {
+            mode: Mode::Riding,
+            pos: [-0.04837982001971822, 0.01792608063053637, 0.000795],
+            vel: [-0.0021378289765082445, 0.0019325735220215097, 0.0],
+            t_loc: 129.78260898408539,
+            last_coll: 129.78260898408539,
+            last_partner: 21,
+            chatter_exit: f64::NAN,
+            roll_t: 129.78260898408539,
+            search_from: f64::NEG_INFINITY,
+        }, // 2010
+    ];
+    let mut l = layer_from_beads(
+        &small_scene(beads.len()),
+        plate_140hz_wedge(),
+        129.7869516074468,
+        209690897737519225067434019423222527305,
+        &beads,
+    );
+    // 1e5 events at the default per-bead rate (as in the tests above).
+    l.set_stall_guard(100_000, STALL_EVENTS_PER_BEAD_S);
+    let r = l.try_advance(1.0);
+    eprintln!("{} events, {r:?}", l.events());
+    assert!(r.is_ok(), "{r:?}");
+    assert!(l.max_overlap_m() < 1e-10, "overlap {}", l.max_overlap_m());
+    assert!(l.max_plate_penetration_m() < 1e-10);
+    assert!(l.max_wall_excess_m() < 1e-12);
+    // Leaving the wedge, the bead hops between the plate and its three supports (the plate
+    // falls at 5.9 mm/s here), each contact reopening at least a stacking window (1e-2 period)
+    // later (`leave_wedge`): ≤ 3 × 2 events per window, ~60,000 per second for it and the
+    // supports it wakes. It lands and sleeps within 0.8 s (~40,000 events in all), as do its
+    // supports (9, 35, 39) and their backers (0, 13); the beads in flight at the start may keep
+    // bouncing (see the test above).
+    assert!(l.events() < 100_000, "{} events", l.events());
+    for k in [0, 9, 13, 27, 35, 39] {
+        assert!(
+            !l.is_moving(k),
+            "bead {k} (mode {:?}) still moving",
+            l.mode[k]
+        );
+    }
+}
+
 #[test]
 fn separating_velocity_removes_only_what_runs_into_the_supports() {
     // Exact cases of the projection onto {w : a₀·w ≥ 0, a₁·w ≥ 0} (`rest_on_supports`).
@@ -566,4 +1198,34 @@ fn separating_velocity_removes_only_what_runs_into_the_supports() {
     // so nothing is left.
     let w = separating_velocity([-1.0, -1.0], [[1.0, 0.0], [-0.5, h]]);
     assert!(close(w, [0.0, 0.0]), "{w:?}");
+}
+
+#[test]
+fn nearest_separating_is_the_projection_onto_the_contacts_cone() {
+    // Exact cases of min |v − w| subject to n_k·v ≥ c_k (`leave_wedge`).
+    let close = |v: [f64; 3], e: [f64; 3]| (0..3).all(|k| (v[k] - e[k]).abs() < 1e-12);
+    let (x, mx, z) = ([1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]);
+    // Already separating: unchanged.
+    let v = nearest_separating([1.0, 2.0, 3.0], &[x, z], &[0.0, 0.0]).unwrap();
+    assert!(close(v, [1.0, 2.0, 3.0]), "{v:?}");
+    // Two opposite contacts: the part along their line goes, the rest stays.
+    let v = nearest_separating([-3.0, 2.0, 1.0], &[x, mx], &[0.0, 0.0]).unwrap();
+    assert!(close(v, [0.0, 2.0, 1.0]), "{v:?}");
+    // With floors the opposite pair has no solution.
+    assert!(nearest_separating([0.0; 3], &[x, mx], &[1e-9, 1e-9]).is_none());
+    // A bead 1e-3 rad below the line of two opposite supports, falling at 1 and moving at 0.5
+    // towards one of them: it slides down that one's tangent plane (the projection onto it),
+    // which leaves the other, and keeps falling.
+    let e = 1e-3f64;
+    let (a, b) = ([e.cos(), 0.0, -e.sin()], [-e.cos(), 0.0, -e.sin()]);
+    let w = [0.5, 0.0, -1.0];
+    let v = nearest_separating(w, &[a, b], &[0.0, 0.0]).unwrap();
+    let wb = w[0] * b[0] + w[2] * b[2];
+    assert!(close(v, [w[0] - wb * b[0], 0.0, w[2] - wb * b[2]]), "{v:?}");
+    assert!(v[0] * a[0] + v[2] * a[2] > 0.0 && v[2] < -0.99, "{v:?}");
+    // Floors on three normals: the point where the three planes n_k·v = c_k meet, when w runs
+    // into all three.
+    let y = [0.0, 1.0, 0.0];
+    let v = nearest_separating([-1.0, -1.0, -1.0], &[x, y, z], &[0.1, 0.2, 0.3]).unwrap();
+    assert!(close(v, [0.1, 0.2, 0.3]), "{v:?}");
 }

@@ -24,7 +24,7 @@ fn tilted_impact_scatters_sideways_with_the_small_angle_rms() {
     let (mut sx, mut sy, mut sxx, mut syy) = (0.0, 0.0, 0.0, 0.0);
     for _ in 0..n {
         layer.kin[0].vel = [0.0, 0.0, -u];
-        let up = layer.rough_impact(0, -u, alpha, theta);
+        let up = layer.rough_impact(0, -u, alpha, theta, kt);
         // The vertical rebound is the flat law's.
         assert_eq!(up, alpha * u);
         let [vx, vy, _] = layer.kin[0].vel;

@@ -103,13 +103,14 @@ pub enum QueueAction {
 
 #[derive(Debug, clap::Args)]
 pub struct EstopArgs {
-    /// Send SIGUSR1 to the daemon instead of a request: needs no connection, so a flooded or
-    /// full socket cannot delay it (the daemon's pid is read from `daemon.lock` beside the
-    /// socket, which the live daemon holds locked).
+    /// Send SIGUSR1 to the daemon at once instead of asking over the socket first. Without
+    /// it, the e-stop takes this path by itself when the socket gives no e-stop within 200 ms.
+    /// It needs no connection, so a flooded or full socket cannot delay it (the daemon's pid is
+    /// read from `daemon.lock` beside the socket, which the live daemon holds locked).
     #[arg(long)]
     pub signal: bool,
-    /// With --signal: the daemon's pid (when its socket is not in its data dir).
-    #[arg(long, requires = "signal")]
+    /// The daemon's pid for the signal path (when its socket is not in its data dir).
+    #[arg(long)]
     pub pid: Option<i32>,
     #[command(flatten)]
     pub conn: Conn,

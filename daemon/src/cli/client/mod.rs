@@ -11,7 +11,7 @@
 //!
 //! The files: `args` (the command line), `connection` (socket, token, one request and its
 //! reply), `print` (status, queue, history, audit for people), `watch` (the live event stream),
-//! `estop` (the signal path that needs no connection).
+//! `estop` (the request over the socket, and the signal path it falls back to by itself).
 
 mod args;
 mod connection;
@@ -101,8 +101,7 @@ pub fn run(cmd: ClientCommand) -> anyhow::Result<()> {
         ClientCommand::Resume(a) => simple(&a.conn, &Request::ReResume),
         ClientCommand::Abort(a) => simple(&a.conn, &Request::ReAbort { reason: a.reason }),
         ClientCommand::Estop(a) if a.signal => estop::estop_signal(&a.conn, a.pid),
-        ClientCommand::Estop(a) => simple(&a.conn, &Request::Estop)
-            .context("e-stop over the socket failed; `shaker estop --signal` needs no socket"),
+        ClientCommand::Estop(a) => estop::estop(&a.conn, a.pid),
         ClientCommand::History(a) if a.audit => audit(&a.conn),
         ClientCommand::History(a) => {
             let reply = Client::connect(&a.conn)?.call(&Request::HistoryGet)?;

@@ -17,18 +17,13 @@
 //! not see), share a colour in the figures, and give the slowdown between two frequencies at
 //! the same Γ (ratios of the mean crossing times and of the mean β).
 
-mod analysis;
-mod plot;
-#[cfg(test)]
-mod tests;
-
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use anyhow::Context;
 use shaker_protocols::front_velocity::FrontPointResult;
 
-use analysis::{Spread, analyse};
+use shaker_protocols::front_velocity::growth::{Spread, analyse};
 
 #[derive(Debug, clap::Args)]
 pub struct GrowthArgs {
@@ -85,9 +80,9 @@ pub fn run(args: GrowthArgs) -> anyhow::Result<()> {
     if let Some(dir) = &args.out_dir {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         let p = |name: &str| dir.join(format!("{}-{name}.svg", args.prefix));
-        plot::area(&p("area"), &points, &report)?;
-        plot::rate(&p("dadt-vs-p"), &points, &report)?;
-        plot::beta(&p("beta"), &report)?;
+        super::plot::growth::area(&p("area"), &points, &report)?;
+        super::plot::growth::rate(&p("dadt-vs-p"), &points, &report)?;
+        super::plot::growth::beta(&p("beta"), &report)?;
     }
     if args.json {
         super::output::print_json(&report)

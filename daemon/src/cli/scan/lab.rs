@@ -41,7 +41,7 @@ pub fn serial_config(config: Option<&Path>) -> anyhow::Result<(PathBuf, Config)>
     let Some(path) = config else {
         bail!(
             "--backend serial needs --config CFG: the daemon's config file with `[backend] kind = \
-             \"serial\"` and the instruments' links (see README, \"Connecting a real rig\")"
+             \"serial\"` and the instruments' links (see docs/lab-rig.md)"
         );
     };
     let cfg = Config::from_file(path)?;

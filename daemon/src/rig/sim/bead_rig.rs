@@ -180,8 +180,8 @@ mod tests {
     use super::*;
     use crate::rig::sim::config::SimRigConfig;
     use crate::service::guard::{GuardLimits, RunFlags, Target};
-    use crate::service::recorder::shaker_schema;
     use crate::service::sink::RecMsg;
+    use crate::service::topics::shaker_schema;
     use crate::service::watchdog::Heartbeat;
 
     /// The `/camera/phase` values recorded so far.

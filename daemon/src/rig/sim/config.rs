@@ -14,8 +14,12 @@ pub struct SimRigConfig {
     /// The loop's settings (frequency and target are set per drive).
     pub control: ControlConfig,
     pub limits: Limits,
-    /// Quenched snapshots per (frequency, quench) the trials cycle through.
+    /// Quenched snapshots per (frequency, quench) the trials cycle through (unless
+    /// `pool_every_s` is set).
     pub snapshots: usize,
+    /// A quench pool: every quench a branch of the rig's gas at the quench's Γ, run on for this
+    /// long (s) since the last branch, then cooled (see the rig's module docs). None: snapshots.
+    pub pool_every_s: Option<f64>,
     /// Perturbation position jitter, bead diameters.
     pub perturb_jitter_beads: f64,
     /// Longest free cooling after a simulated quench, s.
@@ -35,6 +39,7 @@ impl Default for SimRigConfig {
             control,
             limits,
             snapshots: 2,
+            pool_every_s: None,
             perturb_jitter_beads: 1.0,
             max_cooling_s: 60.0,
             loop_start_g: 0.4,

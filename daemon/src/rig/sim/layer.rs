@@ -26,6 +26,11 @@ pub trait SimLayer: Clone + Send {
     fn plate_radius_m(&self) -> f64 {
         0.0
     }
+    /// Replaces the layer's random stream (a quench pool reseeds each rig's copy of a shared
+    /// gas); a layer without one ignores it.
+    fn reseed(&mut self, seed: u64) {
+        let _ = seed;
+    }
     /// Why the layer can no longer advance (an engine stall), if it cannot.
     fn fault(&self) -> Option<String> {
         None
@@ -62,6 +67,9 @@ impl SimLayer for shaker_sim::layer::Layer {
     }
     fn plate_radius_m(&self) -> f64 {
         shaker_sim::layer::Layer::plate_radius_m(self)
+    }
+    fn reseed(&mut self, seed: u64) {
+        shaker_sim::layer::Layer::reseed(self, seed)
     }
     fn fault(&self) -> Option<String> {
         shaker_sim::layer::Layer::stall(self).map(|e| e.to_string())

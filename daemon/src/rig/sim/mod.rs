@@ -31,6 +31,13 @@
 //! diameters, as a hand-made perturbation would be), by the shaker's noise, and by a random
 //! idle of up to 1 s after the quench that shifts the drive phase the layer meets.
 //!
+//! **Or every quench from a pool** ([`SimRigConfig::pool_every_s`]): the rig keeps one gas at
+//! the quench's Γ, made once from a warm-up (the quench's full duration at Γ) that the rigs of
+//! a frequency share and reseeded with the rig's own seed; each quench runs that gas on for
+//! `pool_every_s` and cools a copy of it. Every trial then starts from a quenched state of its
+//! own — each one a faithful quench, more than `duration_s` at Γ, then off — at the cost of
+//! `pool_every_s` of gas instead of a full quench (docs/physics.md, "Quench pool").
+//!
 //! **The shaker is any [`SimPlant`]**: the simulated shaker itself (the CLI's `shaker scan
 //! --backend sim`), or the daemon's guarded simulated shaker, so that in the daemon every drive
 //! command and accelerometer block of the rig's own loop passes through the service's safety
@@ -100,6 +107,8 @@ pub struct SimRigStats {
     /// Quenches copied from another rig of the same factory (see [`SimRigFactory`]).
     pub quenches_shared: usize,
     pub snapshot_restores: usize,
+    /// Quenches branched off the rig's pool gas (see [`SimRigConfig::pool_every_s`]).
+    pub pool_branches: usize,
     pub perturbations: usize,
 }
 
@@ -126,6 +135,10 @@ pub struct SimRig<L: SimLayer, P: SimPlant = SimShaker> {
     /// Quenched layers, keyed by the quench they came from.
     snapshots: Vec<(Quench, L)>,
     next_snapshot: usize,
+    /// With a quench pool: the rig's gas at the quench's Γ that its quenches branch off.
+    pool_gas: Option<(Quench, L)>,
+    /// Seed of the layer whose warm-up the rigs of one frequency share (see [`quench`]).
+    pub(crate) warm_seed: u64,
     layer: L,
     /// shaker time − layer time.
     offset_s: f64,
@@ -223,6 +236,8 @@ impl<L: SimLayer, P: SimPlant> SimRig<L, P> {
             quench_cache: None,
             snapshots: Vec::new(),
             next_snapshot: 0,
+            pool_gas: None,
+            warm_seed: seed,
             layer,
             offset_s,
             t_s,
@@ -626,22 +641,7 @@ impl<L: SimLayer, P: SimPlant> Rig for SimRig<L, P> {
     fn quench(&mut self, q: &Quench) -> Result<(), RigError> {
         self.freq_hz = q.freq_hz;
         self.switch_off()?;
-        let have = self.snapshots.iter().filter(|(k, _)| k == q).count();
-        let layer = if have < self.cfg.snapshots.max(1) {
-            let l = self.simulate_quench(q);
-            self.snapshots.push((*q, l.clone()));
-            l
-        } else {
-            let mine: Vec<&L> = self
-                .snapshots
-                .iter()
-                .filter(|(k, _)| k == q)
-                .map(|(_, l)| l)
-                .collect();
-            self.stats.snapshot_restores += 1;
-            mine[self.next_snapshot % mine.len()].clone()
-        };
-        self.next_snapshot += 1;
+        let layer = self.quenched_layer(q);
         self.layer = layer;
         // Lab time passes as for a real quench (drive off meanwhile: the shaker idles).
         self.shaker.advance(q.duration_s + 5.0);

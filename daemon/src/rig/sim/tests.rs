@@ -2,9 +2,9 @@
 
 use super::*;
 use crate::rig::sim::factory::SimRigFactory;
-use shaker_protocols::executor::execute;
 use shaker_protocols::file::parse_scan;
 use shaker_protocols::scan::{Quiet, ScanOptions, ScanPlan, run_scan};
+use shaker_protocols::step_runner::execute;
 use shaker_protocols::steps::{Observable, OutcomeRule, Step};
 
 /// A mean-field stand-in for the bead layer, for testing the rig's wiring only: the
@@ -432,4 +432,75 @@ fn an_approach_from_below_ends_with_the_loop_holding_the_target() {
     bare.ramp(80.0, 0.93, 1.0, None, Observable::GroundTruth)
         .unwrap();
     assert_ne!(bare.loop_state(), Some(LoopState::Holding));
+}
+
+/// The small scene's beads on a 2 cm plate, quenched for 1 s: cheap real layers for the pool.
+fn tiny_layer_rig(seed: u64, pool_every_s: f64) -> SimRig<shaker_sim::layer::Layer> {
+    let small = include_str!("../../../../scenes/small.toml");
+    assert!(small.contains("radius_cm = 5.3"), "scenes/small.toml moved");
+    let scene = shaker_sim::layer::Scene::from_toml_str(
+        &small.replace("radius_cm = 5.3", "radius_cm = 2.0"),
+    )
+    .unwrap();
+    let cfg = SimRigConfig {
+        pool_every_s: Some(pool_every_s),
+        ..SimRigConfig::default()
+    };
+    SimRig::new(move |s| shaker_sim::layer::Layer::new(&scene, s), cfg, seed).unwrap()
+}
+
+fn short_quench() -> Quench {
+    Quench {
+        duration_s: 1.0,
+        ..Quench::paper(80.0)
+    }
+}
+
+/// A pool gives every quench a resting state of its own (one warm-up, then a branch per
+/// quench), keeps lab time as a full quench does, and the same seed gives the same states.
+#[test]
+fn a_quench_pool_gives_every_quench_a_state_of_its_own() {
+    let q = short_quench();
+    let states = |seed| {
+        let mut r = tiny_layer_rig(seed, 0.2);
+        let mut out = Vec::new();
+        for _ in 0..3 {
+            let t0 = r.time_s();
+            r.quench(&q).unwrap();
+            assert!(r.time_s() - t0 >= q.duration_s, "a quench takes lab time");
+            assert_eq!(r.layer().moving_count(), 0, "a quenched layer rests");
+            out.push(r.layer().positions_m().to_vec());
+        }
+        let s = r.stats();
+        assert_eq!((s.quenches_simulated, s.pool_branches), (1, 3), "{s:?}");
+        out
+    };
+    let a = states(7);
+    assert_ne!(a[0], a[1]);
+    assert_ne!(a[1], a[2]);
+    assert_eq!(a, states(7), "same seed, same states");
+}
+
+/// Two rigs of one factory share the warm-up of a frequency but not their branches: the
+/// second rig's first state differs from the first rig's.
+#[test]
+fn rigs_of_a_factory_share_the_warm_up_and_part_after_it() {
+    let small = include_str!("../../../../scenes/small.toml");
+    let scene = shaker_sim::layer::Scene::from_toml_str(
+        &small.replace("radius_cm = 5.3", "radius_cm = 2.0"),
+    )
+    .unwrap();
+    let cfg = SimRigConfig {
+        pool_every_s: Some(0.2),
+        ..SimRigConfig::default()
+    };
+    use shaker_protocols::scan::RigFactory;
+    let f = SimRigFactory::new(move |s| shaker_sim::layer::Layer::new(&scene, s), cfg, 3);
+    let q = short_quench();
+    let (mut a, mut b) = (f.make_slot(80.0, 0).unwrap(), f.make_slot(80.0, 1).unwrap());
+    a.quench(&q).unwrap();
+    b.quench(&q).unwrap();
+    assert_eq!(b.stats().quenches_shared, 1, "the warm-up is shared");
+    assert_eq!(b.stats().quenches_simulated, 0);
+    assert_ne!(a.layer().positions_m(), b.layer().positions_m());
 }

@@ -24,27 +24,23 @@
 //! `daemon/schemas/foxglove/`, as the npm package `@foxglove/schemas` 2.1.0 ships them; CI checks
 //! them against that package and validates every message). The daemon's own JSON channels have
 //! schemas with their required fields. Raw accelerometer blocks (`shaker.AccelBlock`) are protobuf:
-//! the ADC codes as 16-bit integers (every sample, bit-exact), see [`AccelBlockProto`].
+//! the ADC codes as 16-bit integers (every sample, bit-exact), see [`super::topics::AccelBlockProto`]. The topics and their schemas are [`super::topics`]'s.
 //!
 //! Provenance (config, protocol text, seed, shaker version) is a metadata record written first.
 //! The MCAP writing is the `mcap` crate's own writer rather than the Foxglove SDK's sink: the SDK
 //! logs fire-and-forget, and here a failed write must stop the drive.
 
-mod accel;
 mod clock;
 mod error;
 mod recording;
 mod repair;
-pub(crate) mod schemas;
 mod worker;
 
 #[cfg(test)]
 mod tests;
 
-pub use self::accel::{AccelBlockProto, accel_descriptor_set, decode_accel, encode_accel};
 pub use self::clock::{Clock, unix_now_ns};
 pub use self::error::RecorderError;
 pub use self::recording::{Recording, base64};
 pub use self::repair::{Repaired, check_runs_dir, end_log_ns, repair};
-pub use self::schemas::{FOXGLOVE_RAW_IMAGE, FOXGLOVE_SCENE_UPDATE, TOPICS, shaker_schema};
 pub use self::worker::run;

@@ -8,13 +8,13 @@ use std::sync::Arc;
 
 use serde_json::{Value, json};
 
-use super::accel::encode_accel;
 use super::clock::{Clock, stamp};
 use super::error::{RecorderError, file_err};
-use super::schemas::{TOPICS, schema};
 use crate::service::config::RecorderConfig;
 use crate::service::live_view::LiveView;
 use crate::service::sink::RecItem;
+use crate::service::topics::encode_accel;
+use crate::service::topics::{TOPICS, schema};
 use crate::service::types::Event;
 
 pub(super) const ACCEL: usize = 1;

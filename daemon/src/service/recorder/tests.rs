@@ -2,9 +2,10 @@
 
 use std::collections::BTreeMap;
 
-use super::{accel::*, clock::*, recording::*, repair::*, schemas::*};
+use super::{clock::*, recording::*, repair::*};
 use crate::service::config::RecorderConfig;
 use crate::service::sink::RecItem;
+use crate::service::topics::*;
 
 #[test]
 fn base64_matches_rfc4648_vectors() {

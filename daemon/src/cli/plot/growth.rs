@@ -1,12 +1,12 @@
-//! The figures of `shaker growth`: A(t) on log–log axes (Fig. 5), dA/dt against P(A) (Fig. 6)
+//! `shaker growth`'s figures: A(t) on log–log axes (Fig. 5), dA/dt against P(A) (Fig. 6)
 //! and β(Γ) with its fit (the β figure), as SVG.
 
 use std::path::Path;
 
-use super::analysis::{GrowthReport, same};
 use plotters::prelude::*;
 use shaker_protocols::beta_fit::{BetaConfig, fit_beta};
 use shaker_protocols::front_velocity::FrontPointResult;
+use shaker_protocols::front_velocity::growth::{GrowthReport, same};
 
 fn colour(i: usize) -> RGBColor {
     const C: [RGBColor; 10] = [

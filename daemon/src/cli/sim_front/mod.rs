@@ -1,17 +1,18 @@
 //! `shaker sim front`: film a perturbed layer with the simulated camera, measure the gaseous
 //! region's area and perimeter from frame differences, and fit the front velocity β.
 //!
-//! The measurement is [`shaker_protocols::front_velocity::sim_film`]; this command parses the
-//! arguments, prepares the layer, prints the report and draws the plot.
+//! The measurement is [`film`] (the simulated camera over the simulated layer, the same phase
+//! detector and β fit as the lab's); this file parses the arguments, prepares the layer, prints
+//! the report and draws the plot.
+
+pub mod film;
 
 use std::path::PathBuf;
 
 use anyhow::Context;
+use film::{FilmedPair, FrontFits, FrontOptions, fit_run, measure_front};
 use serde::Serialize;
 use shaker_protocols::beta_fit::BetaConfig;
-use shaker_protocols::front_velocity::sim_film::{
-    FilmedPair, FrontFits, FrontOptions, fit_run, measure_front,
-};
 use shaker_protocols::gas_detector::PhaseConfig;
 use shaker_sim::camera::CameraConfig;
 
@@ -134,7 +135,7 @@ pub fn run(args: FrontArgs) -> anyhow::Result<()> {
     }
     let fits = fit_run(&run.points, &cfg);
     if let Some(path) = &args.plot {
-        plot::draw(path, &run.points, &fits, args.freq, args.accel)
+        draw_plot(path, &run.points, &fits, args.freq, args.accel)
             .with_context(|| format!("drawing {}", path.display()))?;
     }
     let report = Report {
@@ -204,126 +205,35 @@ mod layer_scene {
     }
 }
 
-mod plot {
-    //! A(t) (log–log, as the paper's Fig. 5) and dA/dt against P (Fig. 6) side by side.
-    use super::{FilmedPair, FrontFits};
-    use plotters::prelude::*;
-    use std::path::Path;
-
-    pub fn draw(
-        path: &Path,
-        pts: &[FilmedPair],
-        fits: &FrontFits,
-        f: f64,
-        a: f64,
-    ) -> anyhow::Result<()> {
-        let root = SVGBackend::new(path, (1100, 480)).into_drawing_area();
-        root.fill(&WHITE)?;
-        let (left, right) = root.split_horizontally(550);
-        let grown: Vec<&FilmedPair> = pts.iter().filter(|p| p.area_cm2 > 0.0).collect();
-        let (t_lo, t_hi) = (
-            grown.first().map(|p| p.t).unwrap_or(0.5).max(0.1),
-            pts.last().map(|p| p.t).unwrap_or(1.0).max(1.0),
-        );
-        let a_hi = pts
-            .iter()
-            .map(|p| p.area_cm2.max(p.true_area_cm2))
-            .fold(1.0, f64::max);
-        let mut c = ChartBuilder::on(&left)
-            .caption(
-                format!("Gas area, f = {f} Hz, Γ = {a} g"),
-                ("sans-serif", 18),
-            )
-            .margin(10)
-            .x_label_area_size(40)
-            .y_label_area_size(55)
-            .build_cartesian_2d(
-                (t_lo..t_hi * 1.1).log_scale(),
-                (0.1..a_hi * 1.5).log_scale(),
-            )?;
-        c.configure_mesh()
-            .x_desc("t after perturbation (s)")
-            .y_desc("A (cm²)")
-            .draw()?;
-        c.draw_series(
-            grown
-                .iter()
-                .map(|p| Circle::new((p.t, p.area_cm2), 3, BLUE.filled())),
-        )?
-        .label("image")
-        .legend(|(x, y)| Circle::new((x, y), 3, BLUE.filled()));
-        c.draw_series(LineSeries::new(
-            pts.iter()
-                .filter(|p| p.true_area_cm2 > 0.0)
-                .map(|p| (p.t, p.true_area_cm2)),
-            BLACK,
-        ))?
-        .label("ground truth")
-        .legend(|(x, y)| PathElement::new(vec![(x - 10, y), (x + 10, y)], BLACK));
-        if let Some(g) = &fits.growth_law {
-            c.draw_series(LineSeries::new(
-                (0..50).map(|i| {
-                    let t = t_lo * (t_hi / t_lo).powf(i as f64 / 49.0);
-                    (t, g.prefactor_cm2 * (t - g.t0_s).powf(g.exponent))
-                }),
-                RED.stroke_width(1),
-            ))?
-            .label(format!("A ∝ t^{:.2}", g.exponent))
-            .legend(|(x, y)| PathElement::new(vec![(x - 10, y), (x + 10, y)], RED));
-        }
-        c.configure_series_labels()
-            .border_style(BLACK)
-            .background_style(WHITE)
-            .position(SeriesLabelPosition::UpperLeft)
-            .draw()?;
-
-        let rate: Vec<(f64, f64, bool)> = fits
-            .beta_fit
-            .as_ref()
-            .map(|b| {
-                b.points
-                    .iter()
-                    .map(|q| (q.perimeter_cm, q.dadt_cm2_per_s, q.fitted))
-                    .collect()
-            })
-            .unwrap_or_default();
-        let p_hi = rate.iter().map(|r| r.0).fold(1.0, f64::max);
-        let r_hi = rate.iter().map(|r| r.1).fold(0.1, f64::max);
-        let r_lo = rate.iter().map(|r| r.1).fold(0.0, f64::min);
-        let mut c = ChartBuilder::on(&right)
-            .caption("dA/dt vs P (11-point running average)", ("sans-serif", 18))
-            .margin(10)
-            .x_label_area_size(40)
-            .y_label_area_size(55)
-            .build_cartesian_2d(0.0..p_hi * 1.1, r_lo * 1.1..r_hi * 1.1)?;
-        c.configure_mesh()
-            .x_desc("P (cm)")
-            .y_desc("dA/dt (cm²/s)")
-            .draw()?;
-        c.draw_series(rate.iter().map(|&(p, r, fitted)| {
-            let col = if fitted {
-                BLUE
-            } else {
-                RGBColor(170, 170, 170)
-            };
-            Circle::new((p, r), 3, col.filled())
-        }))?;
-        if let (Some(b), Some(e)) = (fits.beta_cm_per_s, fits.beta_err_cm_per_s) {
-            c.draw_series(LineSeries::new(
-                [(0.0, 0.0), (p_hi * 1.1, b * p_hi * 1.1)],
-                RED,
-            ))?
-            .label(format!("β = {b:.3} ± {e:.3} cm/s"))
-            .legend(|(x, y)| PathElement::new(vec![(x - 10, y), (x + 10, y)], RED));
-            c.configure_series_labels()
-                .border_style(BLACK)
-                .background_style(WHITE)
-                .position(SeriesLabelPosition::UpperLeft)
-                .draw()?;
-        }
-        root.present()?;
-        Ok(())
-    }
+/// The run's figure ([`crate::cli::plot::front_run`]).
+fn draw_plot(
+    path: &std::path::Path,
+    pts: &[FilmedPair],
+    fits: &FrontFits,
+    freq_hz: f64,
+    accel_g: f64,
+) -> anyhow::Result<()> {
+    use crate::cli::plot::front_run::{AreaPoint, FrontRun, draw};
+    let points: Vec<AreaPoint> = pts
+        .iter()
+        .map(|p| AreaPoint {
+            t: p.t,
+            area_cm2: p.area_cm2,
+            true_area_cm2: p.true_area_cm2,
+        })
+        .collect();
+    draw(
+        path,
+        &FrontRun {
+            points: &points,
+            growth_law: fits.growth_law.as_ref(),
+            beta_fit: fits.beta_fit.as_ref(),
+            beta_cm_per_s: fits.beta_cm_per_s,
+            beta_err_cm_per_s: fits.beta_err_cm_per_s,
+            freq_hz,
+            accel_g,
+        },
+    )
 }
 
 #[cfg(test)]
@@ -344,9 +254,34 @@ mod tests {
         };
         let run = measure_front(&mut scene, &opts).unwrap();
         let fits = fit_run(&run.points, &BetaConfig::for_plate_area(28.0));
-        plot::draw(&path, &run.points, &fits, 80.0, 0.93).unwrap();
+        draw_plot(&path, &run.points, &fits, 80.0, 0.93).unwrap();
         let text = std::fs::read_to_string(&path).unwrap();
-        assert!(text.contains("<svg") && text.contains("dA/dt"));
+        // One circle per imaged area and per dA/dt point, and the legend's "image" marker.
+        let grown = run.points.iter().filter(|p| p.area_cm2 > 0.0).count();
+        let rates = fits.beta_fit.as_ref().map_or(0, |b| b.points.len());
+        assert!(grown > 0, "the disk grows in the frames");
+        assert_eq!(text.matches("<circle").count(), grown + rates + 1, "{text}");
+        // A fit is drawn with its value exactly when there is one.
+        let lines: Vec<&str> = text.lines().map(str::trim).collect();
+        let beta = fits
+            .beta_cm_per_s
+            .zip(fits.beta_err_cm_per_s)
+            .map(|(b, e)| format!("β = {b:.3} ± {e:.3} cm/s"));
+        let beta_lines = lines.iter().filter(|l| l.starts_with("β = ")).count();
+        assert_eq!(beta_lines, usize::from(beta.is_some()), "{text}");
+        if let Some(b) = &beta {
+            assert!(lines.contains(&b.as_str()), "{text}");
+        }
+        let law = fits
+            .growth_law
+            .as_ref()
+            .map(|g| format!("A ∝ t^{:.2}", g.exponent));
+        let law_lines = lines.iter().filter(|l| l.starts_with("A ∝ t^")).count();
+        assert_eq!(law_lines, usize::from(law.is_some()), "{text}");
+        assert!(
+            lines.contains(&"image") && lines.contains(&"ground truth"),
+            "{text}"
+        );
         std::fs::remove_file(&path).unwrap();
     }
 }

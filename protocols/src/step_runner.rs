@@ -1,4 +1,4 @@
-//! The steps executor: runs a checked list of [`Step`]s against a [`Rig`] and applies the trial
+//! The step runner: runs a checked list of [`Step`]s against a [`Rig`] and applies the trial
 //! outcome rules ([`OutcomeRule`]) to its observations. Observation stops as soon as the outcome
 //! is decided, because trials are what a scan spends its time on.
 

@@ -1,12 +1,12 @@
-//! The growth analysis behind `shaker growth`: per point the power-law fit of A(t) over the fit
+//! The growth analysis of front runs (`shaker growth`): per point the power-law fit of A(t) over the fit
 //! range and the time to cross it, per (f, Γ) group the spread over repeats, per frequency the
 //! weighted β(Γ) line and its zero crossing, and the slowdown between frequencies at one Γ.
 
 use std::collections::BTreeMap;
 
+use crate::beta_fit::{GrowthLaw, fit_growth_law};
+use crate::front_velocity::FrontPointResult;
 use serde::Serialize;
-use shaker_protocols::beta_fit::{GrowthLaw, fit_growth_law};
-use shaker_protocols::front_velocity::FrontPointResult;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct PointGrowth {
@@ -131,7 +131,7 @@ pub(super) fn ratio(a: Spread, b: Spread) -> (f64, f64) {
     (r, r.abs() * (rel(a).powi(2) + rel(b).powi(2)).sqrt())
 }
 
-pub(super) fn same(a: f64, b: f64) -> bool {
+pub fn same(a: f64, b: f64) -> bool {
     (a - b).abs() < 1e-9
 }
 
@@ -338,3 +338,6 @@ pub fn analyse(points: &[FrontPointResult], a_l: &BTreeMap<u64, f64>) -> GrowthR
         slowdowns,
     }
 }
+
+#[cfg(test)]
+mod tests;

@@ -4,11 +4,7 @@
 use serde::Serialize;
 use shaker_sim::shaker::{GainStep, ShakerParams, SimShaker, TruthSample};
 
-use crate::config::ControlConfig;
-use crate::control_loop::ControlLoop;
-use crate::driver;
-use crate::error::ControlError;
-use crate::state::LoopState;
+use shaker_control::{ControlConfig, ControlError, ControlLoop, LoopState, driver};
 
 /// One simulated control run.
 #[derive(Debug, Clone, PartialEq)]

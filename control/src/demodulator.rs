@@ -13,6 +13,7 @@
 //! watches Γ with it, independently of the loop.
 
 use shaker_drivers::AccelBlock;
+use shaker_drivers::accel::solve3;
 
 /// One demodulated window.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -57,7 +58,7 @@ const MAX_HARMONIC: usize = 5;
 
 /// The streaming demodulator.
 #[derive(Debug, Clone)]
-pub struct LockIn {
+pub struct Demodulator {
     freq_hz: f64,
     sample_rate_hz: f64,
     window_len: usize,
@@ -94,7 +95,7 @@ pub fn window_len(freq_hz: f64, sample_rate_hz: f64, min_window_s: f64) -> usize
     ((cycles * sample_rate_hz / freq_hz).round() as usize).max(8)
 }
 
-impl LockIn {
+impl Demodulator {
     pub fn new(freq_hz: f64, sample_rate_hz: f64, min_window_s: f64) -> Self {
         let w = std::f64::consts::TAU * freq_hz / sample_rate_hz;
         let (ds, dc) = w.sin_cos();
@@ -312,40 +313,11 @@ pub fn block_amplitude_g(block: &AccelBlock, freq_hz: f64) -> f64 {
     if n == 0 || !positive(freq_hz) || !positive(block.sample_rate_hz) {
         return 0.0;
     }
-    let mut li = LockIn::with_window_len(freq_hz, block.sample_rate_hz, n);
+    let mut li = Demodulator::with_window_len(freq_hz, block.sample_rate_hz, n);
     match li.push(block) {
         Ok(windows) => windows.first().map_or(0.0, |w| w.amplitude_g),
         Err(_) => f64::NAN,
     }
-}
-
-/// Solves a 3×3 system by Gaussian elimination with partial pivoting.
-#[allow(clippy::needless_range_loop)] // index loops read like the algebra
-fn solve3(mut m: [[f64; 3]; 3], mut r: [f64; 3]) -> Option<[f64; 3]> {
-    for col in 0..3 {
-        let piv = (col..3).max_by(|&a, &b| m[a][col].abs().total_cmp(&m[b][col].abs()))?;
-        if m[piv][col].abs() < 1e-12 {
-            return None;
-        }
-        m.swap(col, piv);
-        r.swap(col, piv);
-        for row in col + 1..3 {
-            let f = m[row][col] / m[col][col];
-            for k in col..3 {
-                m[row][k] -= f * m[col][k];
-            }
-            r[row] -= f * r[col];
-        }
-    }
-    let mut x = [0.0; 3];
-    for row in (0..3).rev() {
-        let mut acc = r[row];
-        for k in row + 1..3 {
-            acc -= m[row][k] * x[k];
-        }
-        x[row] = acc / m[row][row];
-    }
-    Some(x)
 }
 
 #[cfg(test)]
@@ -367,7 +339,7 @@ mod tests {
     #[test]
     fn fits_amplitude_phase_exactly_for_non_integer_cycles() {
         let (f, fs) = (140.0, 9_700.0);
-        let mut li = LockIn::new(f, fs, 0.05);
+        let mut li = Demodulator::new(f, fs, 0.05);
         let b = block(0.0123, fs, 3 * li.window_len(), |t| {
             0.2 + 0.93 * (TAU * f * t + 0.7).cos()
         });
@@ -387,7 +359,7 @@ mod tests {
     #[test]
     fn thd_of_known_harmonics() {
         let (f, fs) = (80.0, 10_000.0);
-        let mut li = LockIn::new(f, fs, 0.05);
+        let mut li = Demodulator::new(f, fs, 0.05);
         let b = block(0.0, fs, li.window_len(), |t| {
             let th = TAU * f * t;
             th.sin() + 0.03 * (2.0 * th).sin() + 0.04 * (3.0 * th + 1.0).cos()
@@ -404,7 +376,7 @@ mod tests {
         use rand::{SeedableRng, rngs::StdRng};
         use rand_distr::{Distribution, StandardNormal};
         let (f, fs, sigma) = (80.0, 10_000.0, 0.01);
-        let mut li = LockIn::new(f, fs, 0.05);
+        let mut li = Demodulator::new(f, fs, 0.05);
         let mut rng = StdRng::seed_from_u64(7);
         let n = li.window_len();
         let mut amps = Vec::new();
@@ -442,19 +414,19 @@ mod tests {
     #[test]
     fn gaps_stale_blocks_and_nan_are_faults() {
         let fs = 10_000.0;
-        let mut li = LockIn::new(80.0, fs, 0.05);
+        let mut li = Demodulator::new(80.0, fs, 0.05);
         li.push(&block(0.0, fs, 100, |_| 0.0)).unwrap();
         assert!(matches!(
             li.push(&block(0.02, fs, 100, |_| 0.0)),
             Err(StreamFault::Gap { .. })
         ));
-        let mut li = LockIn::new(80.0, fs, 0.05);
+        let mut li = Demodulator::new(80.0, fs, 0.05);
         li.push(&block(0.0, fs, 100, |_| 0.0)).unwrap();
         assert!(matches!(
             li.push(&block(0.0, fs, 100, |_| 0.0)),
             Err(StreamFault::Stale { .. })
         ));
-        let mut li = LockIn::new(80.0, fs, 0.05);
+        let mut li = Demodulator::new(80.0, fs, 0.05);
         assert!(matches!(
             li.push(&block(0.0, fs, 100, |t| if t > 0.005 {
                 f64::NAN

@@ -1,9 +1,13 @@
-//! The recording's channels and their schemas: Foxglove's published JSON schemas for camera
-//! frames and the layer, the daemon's own (with required fields) for the rest.
+//! The topics a run publishes and their schemas, shared by the recording ([`super::recorder`])
+//! and the live view ([`super::live_view`]), which register the same channels in the same
+//! order: Foxglove's published JSON schemas for camera frames and the layer, the daemon's own
+//! (with required fields) for the rest, and the protobuf `shaker.AccelBlock` ([`accel`]).
+
+mod accel;
+
+pub use accel::{AccelBlockProto, accel_descriptor_set, decode_accel, encode_accel};
 
 use serde_json::{Value, json};
-
-use super::accel::accel_descriptor_set;
 
 /// Foxglove's JSON schema of `foxglove.RawImage` (`@foxglove/schemas` 2.1.0, unchanged).
 pub const FOXGLOVE_RAW_IMAGE: &str = include_str!("../../../schemas/foxglove/RawImage.json");
@@ -25,7 +29,7 @@ pub const TOPICS: [(&str, &str); 10] = [
 ];
 
 /// (schema encoding, schema data, message encoding) of a schema name.
-pub(crate) fn schema(name: &str) -> (&'static str, Vec<u8>, &'static str) {
+pub fn schema(name: &str) -> (&'static str, Vec<u8>, &'static str) {
     match name {
         "shaker.AccelBlock" => ("protobuf", accel_descriptor_set(), "protobuf"),
         "foxglove.RawImage" => ("jsonschema", FOXGLOVE_RAW_IMAGE.as_bytes().to_vec(), "json"),

@@ -1,7 +1,7 @@
 //! Tests of the growth analysis on constructed points.
 
-use super::analysis::*;
-use shaker_protocols::beta_fit::GrowthLaw;
+use super::*;
+use crate::beta_fit::GrowthLaw;
 
 fn point(f: f64, g: f64, beta: Option<f64>, n: Option<f64>, cross: Option<f64>) -> PointGrowth {
     PointGrowth {

@@ -17,10 +17,12 @@ use shaker_sim::camera::{
     pair_moving_flags, true_gas_region,
 };
 
-use crate::beta_fit::{BetaConfig, BetaFit, FrontSample, GrowthLaw, fit_beta, fit_growth_law};
-use crate::crystal::centres::{CentreConfig, CentreError, CentreFinder};
-use crate::crystal::{CrystalConfig, crystal_regions, draw, rest_flags};
-use crate::gas_detector::{PhaseConfig, PhaseDetector, PhaseError};
+use shaker_protocols::beta_fit::{
+    BetaConfig, BetaFit, FrontSample, GrowthLaw, fit_beta, fit_growth_law,
+};
+use shaker_protocols::crystal::centres::{CentreConfig, CentreError, CentreFinder};
+use shaker_protocols::crystal::{CrystalConfig, crystal_regions, draw, rest_flags};
+use shaker_protocols::gas_detector::{PhaseConfig, PhaseDetector, PhaseError};
 
 /// Why a filmed measurement failed.
 #[derive(Debug, thiserror::Error)]
@@ -225,7 +227,7 @@ pub fn measure_front<S: BeadScene>(
 }
 
 /// The later frame with the crystal drawn on it: beads of ψ6 regions red, other beads at rest
-/// blue, moving ones green (`crate::crystal`).
+/// blue, moving ones green (`shaker_protocols::crystal`).
 fn crystal_overlay(
     finder: &CentreFinder,
     a: &shaker_drivers::Frame,
@@ -410,7 +412,7 @@ mod tests {
     /// that raggedness differently (docs/physics.md, camera section).
     #[test]
     fn tiny_layer_image_area_matches_truth() {
-        let text = include_str!("../../../scenes/small.toml");
+        let text = include_str!("../../../../scenes/small.toml");
         let tiny = text.replace("radius_cm = 5.3", "radius_cm = 3.5");
         assert_ne!(
             tiny, text,
@@ -465,12 +467,12 @@ mod tests {
 
     /// The real layer, filmed: image area against ground truth on the small scene (30 s, the
     /// whole plate melts). About a minute of CPU in release; run with
-    /// `cargo test --release -p shaker-protocols --lib sim_film -- --ignored`.
+    /// `cargo test --release -p shaker-daemon --lib sim_front::film -- --ignored`.
     #[test]
     #[ignore]
     fn real_layer_image_area_matches_truth() {
         let scene =
-            shaker_sim::layer::Scene::from_toml_str(include_str!("../../../scenes/small.toml"))
+            shaker_sim::layer::Scene::from_toml_str(include_str!("../../../../scenes/small.toml"))
                 .unwrap();
         let mut layer = shaker_sim::layer::Layer::new(&scene, 1);
         layer.set_drive(80.0, 0.93);

@@ -4,7 +4,11 @@
 use anyhow::Context as _;
 use shaker_sim::shaker::GainStep;
 
-use shaker_control::sim::{SimControlReport, SimControlSpec, run_sim_control};
+mod run;
+#[cfg(test)]
+mod tests;
+
+use run::{SimControlReport, SimControlSpec, run_sim_control};
 
 #[derive(Debug, clap::Args)]
 pub struct ControlArgs {
