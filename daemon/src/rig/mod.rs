@@ -5,8 +5,9 @@
 //! the shaker's true plate motion drives the bead layer; in the daemon the same rig runs on the
 //! guarded simulated shaker. [`serial`] is the instrument rig on [`instruments`] (SR830
 //! lock-in, function generator, perturber over serial ports, joined into one drive source,
-//! accelerometer and perturber) and [`lab_camera`] (its GenICam camera). [`setpoint`] is the loop on a guarded shaker as the
-//! jobs hold Γ with it.
+//! accelerometer and perturber) and [`lab_camera`] (its GenICam camera). [`setpoint`] is the
+//! set-point law every rig holds Γ with (start, ramp, hold, switch-off of the loop), and the
+//! `[hold]` jobs with it.
 //!
 //! What every rig shares: [`limits`] (the daemon's limits, a drive outside them refused
 //! before anything moves), [`errors`] (an instrument's error, or the guard's stop, as a rig

@@ -5,7 +5,7 @@
 //! [`crate::rig::instruments`], which also switches the drive off on any failed command.
 //!
 //! [`SerialRig`] implements the protocols' `Rig` (set Γ, advance, quench, perturb), holding Γ
-//! with the control crate's loop on the lock-in's readings (the same law as the simulator, see
+//! with the control crate's loop on the lock-in's readings (the same law as the simulated rig,
 //! [`crate::rig::setpoint`]); the daemon runs `[steps]` and `[hold]` protocols on it
 //! ([`crate::jobs`]). The settings are [`crate::service::serial_config`]'s.
 //!
@@ -93,17 +93,9 @@ impl<I: LabInstruments> SerialRig<I> {
         max_g: f64,
     ) -> Self {
         let limits = daemon_limits(max_g);
-        let mut law = SetpointLaw::with_config(control);
-        // The protocol ramps; the loop's own ramp must not be the slower one (as on the
-        // simulator).
-        law.ramp_rate_g_per_s = Some(
-            law.config()
-                .ramp_rate_g_per_s
-                .max(limits.max_ramp_rate_g_per_s),
-        );
         Self {
             sh,
-            law,
+            law: SetpointLaw::for_protocols(control, &limits),
             update_interval_s,
             limits,
             freq_hz: 0.0,

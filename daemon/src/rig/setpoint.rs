@@ -1,14 +1,21 @@
-//! Γ held on a guarded shaker by the control loop ([`shaker_control::ControlLoop`]).
+//! Γ held on a shaker by the control loop ([`shaker_control::ControlLoop`]): the one law every
+//! rig holds Γ with.
 //!
-//! [`SetpointLaw`] is the service's handle on the loop: it starts the loop (with its low-level
-//! loop check) when a drive is first asked for at a frequency, moves the loop's target (the loop
-//! ramps its setpoint and approaches from below), runs one read–update–apply cycle per control
-//! update through the guard, and switches off at once when the target is 0. A loop abort (band,
-//! NaN, saturation, missing samples, instrument error) ends the hold with the loop's reason.
+//! [`SetpointLaw`] starts the loop (with its low-level loop check) when a drive is first asked
+//! for at a frequency, moves the loop's target (the loop ramps its setpoint and approaches from
+//! below), runs the loop's read–update–apply cycles, and switches off at once when the target is
+//! 0. After every answer of the loop the plant's safety guard is told which Γ to watch
+//! ([`LawPlant::watch_gamma_g`]: the setpoint, none during the loop check's small drive or with
+//! the output off). A loop abort (band, NaN, saturation, missing samples, instrument error) ends
+//! the hold with the loop's reason.
 //!
-//! Both backends hold Γ here, with the same loop: [`SetpointLaw::update`] feeds it accelerometer
-//! blocks (the simulated shaker), [`SetpointLaw::update_lockin`] the readings of a lock-in that
-//! demodulates itself (the instruments, through `ControlLoop::update_demodulated`).
+//! Every rig holds Γ here, with the same loop: the simulated rig (`rig::sim::SimRig`, on the
+//! simulated shaker or the daemon's guarded one) runs it between its layer's advances
+//! ([`SetpointLaw::run_until`]); the synthetic rig and `[hold]` jobs feed it accelerometer blocks
+//! one update at a time ([`SetpointLaw::update`]); the instrument rig feeds it the readings of a
+//! lock-in that demodulates itself ([`SetpointLaw::update_lockin`], through
+//! `ControlLoop::update_demodulated`). Rigs that run protocols make the law with
+//! [`SetpointLaw::for_protocols`] (the loop's ramp never slower than the protocol's).
 
 use shaker_control::demodulator::block_amplitude_g;
 use shaker_control::{
@@ -17,6 +24,7 @@ use shaker_control::{
 use shaker_drivers::error::BasicError;
 use shaker_drivers::{Accelerometer, DriveSource, ErrorKind};
 use shaker_protocols::rig::RigError;
+use shaker_protocols::steps::Limits;
 
 use crate::service::guard::{GuardedShaker, Stop};
 use crate::service::types::Event;
@@ -30,6 +38,38 @@ pub trait LockInReadings {
     fn last_read_retried(&self) -> bool {
         false
     }
+}
+
+/// A shaker the law holds Γ on: a drive source and an accelerometer, and the Γ a safety guard
+/// around them watches.
+pub trait LawPlant: DriveSource + Accelerometer {
+    /// The Γ the guard is to watch from now on (0: none). A plant without a guard ignores it.
+    fn watch_gamma_g(&mut self, gamma_g: f64) {
+        let _ = gamma_g;
+    }
+}
+
+/// The service's guard watches Γ against the loop's setpoint.
+impl<S: DriveSource + Accelerometer> LawPlant for GuardedShaker<S> {
+    fn watch_gamma_g(&mut self, gamma_g: f64) {
+        self.target().set_gamma_g(gamma_g);
+    }
+}
+
+/// The Γ a guard watches after the loop's answer `out`: the ramping setpoint; none during the
+/// loop check's small trial drive, or with the output off (an abort).
+fn watched_g(out: &ControlOutput) -> f64 {
+    if out.state == LoopState::LoopCheck || !out.output_on {
+        0.0
+    } else {
+        out.setpoint_g
+    }
+}
+
+/// The loop's answer applied: the guard told what to watch.
+fn applied<P: LawPlant>(p: &mut P, out: ControlOutput) -> ControlOutput {
+    p.watch_gamma_g(watched_g(&out));
+    out
 }
 
 /// The loop on one shaker.
@@ -81,6 +121,14 @@ impl SetpointLaw {
             ..Self::default()
         }
     }
+    /// The law of a rig that runs protocols within `limits`: the protocol ramps Γ, so the loop's
+    /// own setpoint ramp must not be the slower one (its rate is the larger of `base`'s and the
+    /// limits' fastest ramp).
+    pub fn for_protocols(base: ControlConfig, limits: &Limits) -> Self {
+        let mut law = Self::with_config(base);
+        law.ramp_rate_g_per_s = Some(law.base.ramp_rate_g_per_s.max(limits.max_ramp_rate_g_per_s));
+        law
+    }
     pub fn config(&self) -> &ControlConfig {
         &self.base
     }
@@ -92,30 +140,59 @@ impl SetpointLaw {
     }
     /// The loop holds the target (setpoint there, amplitude in the settle band).
     pub fn at_target(&self) -> bool {
-        self.lp
-            .as_ref()
-            .is_some_and(|l| l.state() == LoopState::Holding)
+        self.state() == Some(LoopState::Holding)
     }
-
-    fn running(&self) -> bool {
+    /// The loop's state (None: no loop, the drive off).
+    pub fn state(&self) -> Option<LoopState> {
+        self.lp.as_ref().map(ControlLoop::state)
+    }
+    /// The loop's last answer (None: no loop).
+    pub fn status(&self) -> Option<ControlOutput> {
+        self.lp.as_ref().map(ControlLoop::status)
+    }
+    /// A loop was started and not switched off (it may have aborted since).
+    pub fn has_loop(&self) -> bool {
+        self.lp.is_some()
+    }
+    /// A loop is running (started, not aborted).
+    pub fn running(&self) -> bool {
         self.lp.as_ref().is_some_and(ControlLoop::is_running)
     }
+    /// Samples per update window of the running loop at `sample_rate_hz` (a simulated shaker's
+    /// block length can match it).
+    pub fn window_len(&self, sample_rate_hz: f64) -> Option<usize> {
+        self.lp.as_ref().map(|l| l.window_len(sample_rate_hz))
+    }
 
-    /// Sets the target (0 = drive off at once). A new frequency, or a loop that is not running,
-    /// starts the loop afresh (loop check first).
+    /// Sets the target on a guarded shaker, a new loop starting on the guard's clock (see
+    /// [`SetpointLaw::set_target_at`]).
     pub fn set_target<S: DriveSource + Accelerometer>(
         &mut self,
         sh: &mut GuardedShaker<S>,
         freq_hz: f64,
         target_g: f64,
     ) -> Result<(), LawError> {
-        self.target_g = target_g;
+        let t_s = sh.time_s();
+        self.set_target_at(sh, freq_hz, target_g, t_s)
+    }
+
+    /// Sets the target (0 = drive off at once, [`SetpointLaw::switch_off`]). A running loop at
+    /// the same frequency ramps its setpoint to the new target; a new frequency, or a loop that
+    /// is not running, starts the loop afresh at `t_s` on the accelerometer's clock (loop check
+    /// first). A loop that aborts as it starts is an error.
+    pub fn set_target_at<P: LawPlant>(
+        &mut self,
+        p: &mut P,
+        freq_hz: f64,
+        target_g: f64,
+        t_s: f64,
+    ) -> Result<(), LawError> {
         if target_g <= 0.0 {
-            sh.target().set_gamma_g(0.0);
-            self.lp = None;
-            driver::make_safe(sh)?;
-            return Ok(());
+            let off = self.switch_off(p);
+            self.target_g = target_g;
+            return off;
         }
+        self.target_g = target_g;
         let same_freq = (freq_hz - self.freq_hz).abs() < 1e-9;
         if same_freq
             && self.running()
@@ -135,14 +212,52 @@ impl SetpointLaw {
         }
         let mut lp = ControlLoop::new(cfg)?;
         // No band check while the loop checks the plant with a small drive.
-        sh.target().set_gamma_g(0.0);
-        let t_s = sh.time_s();
-        let out = driver::start(&mut lp, sh, t_s)?;
+        p.watch_gamma_g(0.0);
+        let out = driver::start(&mut lp, p, t_s)?;
         if let Some(r) = &out.abort_reason {
             return Err(LawError::Aborted(r.to_string()));
         }
         self.lp = Some(lp);
         Ok(())
+    }
+
+    /// Drive off at once: no loop, 0 V, output off, nothing for the guard to watch.
+    pub fn switch_off<P: LawPlant>(&mut self, p: &mut P) -> Result<(), LawError> {
+        self.target_g = 0.0;
+        p.watch_gamma_g(0.0);
+        self.lp = None;
+        driver::make_safe(p)?;
+        Ok(())
+    }
+
+    /// Runs the loop until `until_s` on the accelerometer's clock (or until it stops), calling
+    /// `observe` after every control update, the guard told what to watch before it
+    /// (`shaker_control::driver::run_for`). A loop that ends aborted is an error with its reason;
+    /// without a loop nothing runs.
+    pub fn run_until<P: LawPlant>(
+        &mut self,
+        p: &mut P,
+        until_s: f64,
+        mut observe: impl FnMut(&ControlOutput, &mut P),
+    ) -> Result<(), LawError> {
+        let Some(lp) = self.lp.as_mut() else {
+            return Ok(());
+        };
+        driver::run_for(lp, p, until_s, |out, _lp, p| {
+            p.watch_gamma_g(watched_g(out));
+            observe(out, p);
+        })?;
+        self.aborted()
+    }
+
+    /// The loop's abort, if it aborted, as an error with its reason.
+    pub fn aborted(&self) -> Result<(), LawError> {
+        match &self.lp {
+            Some(lp) if lp.state() == LoopState::Aborted => Err(LawError::Aborted(
+                lp.abort_reason().map(|r| r.to_string()).unwrap_or_default(),
+            )),
+            _ => Ok(()),
+        }
     }
 
     /// One control update; returns the measured amplitude, g.
@@ -194,16 +309,16 @@ impl SetpointLaw {
         self.answered(sh, out)
     }
 
-    /// After the loop's answer: an abort is recorded and ends the hold; otherwise the guard
-    /// watches Γ against the loop's setpoint (not during the loop check's small drive).
+    /// After the loop's answer to one update: the guard told what to watch; an abort is
+    /// recorded and ends the hold.
     fn answered<S: DriveSource + Accelerometer>(
         &mut self,
         sh: &mut GuardedShaker<S>,
         out: ControlOutput,
     ) -> Result<f64, LawError> {
+        let out = applied(sh, out);
         if let Some(r) = &out.abort_reason {
             // The driver has made the drive safe; record that and why.
-            sh.target().set_gamma_g(0.0);
             sh.publish_drive_state(out.measured_g.unwrap_or(self.measured_g));
             sh.sink().event(Event::Safety {
                 uid: Some(sh.sink().uid().to_owned()),
@@ -217,12 +332,6 @@ impl SetpointLaw {
         if let Some(m) = out.measured_g {
             self.measured_g = m;
         }
-        let watched = if out.state == LoopState::LoopCheck {
-            0.0
-        } else {
-            out.setpoint_g
-        };
-        sh.target().set_gamma_g(watched);
         Ok(self.measured_g)
     }
 }

@@ -1,9 +1,9 @@
 //! The guarded simulated shaker: the service's guard around the simulated shaker, as the
 //! simulated rig's plant. Instrument calls go through the guard (control updates and raw blocks
-//! recorded and published, the watchdog fed, Γ watched against the loop's setpoint, abort and
-//! e-stop acted on within two updates); the simulator's clock and true plate are read beside it.
+//! recorded and published, the watchdog fed, Γ watched against the loop's setpoint as the
+//! set-point law tells it, abort and e-stop acted on within two updates); the simulator's clock
+//! and true plate are read beside it.
 
-use shaker_control::{ControlOutput, LoopState};
 use shaker_sim::plate::HarmonicPlate;
 use shaker_sim::shaker::{ShakerParams, SimShaker};
 
@@ -79,16 +79,6 @@ impl SimPlant for GuardedShaker<SimInstruments> {
     }
     fn true_fundamental_g(&self) -> f64 {
         self.with_inner(|s| s.true_fundamental_g()).unwrap_or(0.0)
-    }
-    fn loop_updated(&mut self, out: &ControlOutput) {
-        // As the set-point law does: the guard watches Γ against the ramping setpoint, not
-        // during the loop check's small trial drive.
-        let watched = if out.state == LoopState::LoopCheck || !out.output_on {
-            0.0
-        } else {
-            out.setpoint_g
-        };
-        self.target().set_gamma_g(watched);
     }
     fn world_begin(&mut self) {
         self.heartbeat().world_begin();

@@ -1,6 +1,7 @@
 //! The simulated rig: control loop + simulated shaker + bead layer, in virtual time.
 //!
-//! Γ is set the way the lab sets it: the loop ([`ControlLoop`]) starts with its loop check and
+//! Γ is set the way the lab sets it, through the set-point law the instrument rig holds Γ with
+//! ([`SetpointLaw`]: start, ramp, hold, switch-off): the loop starts with its loop check and
 //! ramps the setpoint up from below; after every control update (one demodulation window, ~50
 //! ms) the layer is advanced to the shaker's clock and, when the true fundamental has moved by
 //! more than [`PLATE_RESEND_REL`], handed the shaker's true plate motion (harmonics included).
@@ -72,7 +73,7 @@ use std::f64::consts::TAU;
 use std::sync::Arc;
 
 use rand::{RngExt, SeedableRng, rngs::StdRng};
-use shaker_control::{ControlConfig, ControlLoop, LoopState, driver};
+use shaker_control::LoopState;
 use shaker_drivers::Frame;
 use shaker_protocols::gas_detector::{PhaseConfig, PhaseDetector};
 use shaker_protocols::rig::{Observation, Rig, RigError, TrueState};
@@ -92,6 +93,7 @@ use self::config::SimRigConfig;
 use self::layer::SimLayer;
 use self::plant::SimPlant;
 use crate::rig::limits::refuse_drive;
+use crate::rig::setpoint::{LawError, SetpointLaw};
 
 /// Resend the plate motion to the layer when the fundamental changed by more than this.
 pub const PLATE_RESEND_REL: f64 = 2e-3;
@@ -128,7 +130,8 @@ pub struct SimRig<L: SimLayer, P: SimPlant = SimShaker> {
     cfg: SimRigConfig,
     seed: u64,
     shaker: P,
-    lp: Option<ControlLoop>,
+    /// Holds Γ on the shaker (the loop, from `cfg.control`).
+    law: SetpointLaw,
     make_layer: LayerMaker<L>,
     /// Shared with the other rigs of the factory that made this one (None: a rig of its own).
     quench_cache: Option<QuenchCache<L>>,
@@ -160,6 +163,15 @@ pub struct SimRig<L: SimLayer, P: SimPlant = SimShaker> {
 
 fn interlock(e: impl std::fmt::Display) -> RigError {
     RigError::Interlock(e.to_string())
+}
+
+/// The law's error as the rig's: an interlock (the drive is off) naming the loop's failure, or
+/// its abort and reason.
+fn law_error(e: LawError) -> RigError {
+    match e {
+        LawError::Loop(message) => RigError::Interlock(message),
+        e @ LawError::Aborted(_) => interlock(e),
+    }
 }
 
 fn fundamental_g(p: &HarmonicPlate) -> f64 {
@@ -222,7 +234,8 @@ impl<L: SimLayer, P: SimPlant> SimRig<L, P> {
         cfg: SimRigConfig,
         seed: u64,
     ) -> Result<Self, RigError> {
-        driver::make_safe(&mut shaker).map_err(interlock)?;
+        let mut law = SetpointLaw::for_protocols(cfg.control.clone(), &cfg.limits);
+        law.switch_off(&mut shaker).map_err(law_error)?;
         let layer = make_layer(seed);
         let offset_s = shaker.time_s() - layer.time_s();
         let t_s = shaker.time_s();
@@ -231,7 +244,7 @@ impl<L: SimLayer, P: SimPlant> SimRig<L, P> {
             cfg,
             seed,
             shaker,
-            lp: None,
+            law,
             make_layer,
             quench_cache: None,
             snapshots: Vec::new(),
@@ -288,16 +301,12 @@ impl<L: SimLayer, P: SimPlant> SimRig<L, P> {
 
     /// The loop's state (None: no loop, the drive off).
     pub fn loop_state(&self) -> Option<LoopState> {
-        self.lp.as_ref().map(ControlLoop::state)
+        self.law.state()
     }
 
-    fn loop_running(&self) -> bool {
-        self.lp.as_ref().is_some_and(|l| l.is_running())
-    }
-
+    /// The law switches the drive off; the layer's plate stops.
     fn switch_off(&mut self) -> Result<(), RigError> {
-        self.lp = None;
-        driver::make_safe(&mut self.shaker).map_err(interlock)?;
+        self.law.switch_off(&mut self.shaker).map_err(law_error)?;
         self.layer.set_drive(self.freq_hz, 0.0);
         self.plate_g_sent = 0.0;
         self.accel_g = 0.0;
@@ -305,26 +314,17 @@ impl<L: SimLayer, P: SimPlant> SimRig<L, P> {
         Ok(())
     }
 
-    /// Starts a new loop (loop check first) at the commanded frequency and `accel_g`.
+    /// Starts a new loop through the law (loop check first) at the commanded frequency and
+    /// `accel_g`, on the shaker's clock.
     fn start_loop(&mut self, accel_g: f64) -> Result<(), RigError> {
-        let lim = self.cfg.limits;
-        let cfg = ControlConfig {
-            freq_hz: self.freq_hz,
-            target_g: accel_g,
-            // The protocol ramps; the loop's own ramp must not be the slower one.
-            ramp_rate_g_per_s: self
-                .cfg
-                .control
-                .ramp_rate_g_per_s
-                .max(lim.max_ramp_rate_g_per_s),
-            ..self.cfg.control.clone()
-        };
-        let mut lp = ControlLoop::new(cfg).map_err(interlock)?;
-        let rate = self.shaker.sample_rate_hz();
-        self.shaker.set_block_len(lp.window_len(rate));
         let t = self.shaker.time_s();
-        driver::start(&mut lp, &mut self.shaker, t).map_err(interlock)?;
-        self.lp = Some(lp);
+        self.law
+            .set_target_at(&mut self.shaker, self.freq_hz, accel_g, t)
+            .map_err(law_error)?;
+        // The simulated shaker's blocks are the loop's windows (starting reads no block yet).
+        if let Some(n) = self.law.window_len(self.shaker.sample_rate_hz()) {
+            self.shaker.set_block_len(n);
+        }
         self.deferred = false;
         Ok(())
     }
@@ -333,7 +333,7 @@ impl<L: SimLayer, P: SimPlant> SimRig<L, P> {
 impl<L: SimLayer, P: SimPlant> Drop for SimRig<L, P> {
     fn drop(&mut self) {
         // Drive → 0 whatever happens to the rig.
-        let _ = driver::make_safe(&mut self.shaker);
+        let _ = self.law.switch_off(&mut self.shaker);
     }
 }
 
@@ -407,7 +407,7 @@ impl<L: SimLayer, P: SimPlant> SimRig<L, P> {
             moving_fraction: m as f64 / n as f64,
             all_asleep: m == 0,
             // Without drive there are no spontaneous kicks: nothing can wake it.
-            settled: m == 0 && self.lp.is_none(),
+            settled: m == 0 && !self.law.has_loop(),
         }
     }
 }
@@ -439,10 +439,12 @@ impl<L: SimLayer, P: SimPlant> Rig for SimRig<L, P> {
             return self.switch_off();
         }
         let same = (freq_hz - self.freq_hz).abs() < 1e-9;
-        if same && self.loop_running() {
-            if let Some(lp) = self.lp.as_mut() {
-                lp.set_target_g(accel_g).map_err(interlock)?;
-            }
+        if same && self.law.running() {
+            // The running loop ramps its setpoint to the new target.
+            let t = self.shaker.time_s();
+            self.law
+                .set_target_at(&mut self.shaker, freq_hz, accel_g, t)
+                .map_err(law_error)?;
         } else if same && self.deferred && accel_g < self.cfg.loop_start_g {
             // Still below the start level: the output stays off.
         } else {
@@ -469,7 +471,7 @@ impl<L: SimLayer, P: SimPlant> Rig for SimRig<L, P> {
         }
         self.request_changed = false;
         let until = self.t_s + dt_s;
-        let Some(lp) = self.lp.as_mut() else {
+        if !self.law.has_loop() {
             // Drive off: in one piece, or in pieces of the hook's interval (the shaker may be
             // ahead of the rig's clock by the rest of a window: it idles only past that).
             let piece = self.hook.as_ref().map_or(dt_s, |(every, _)| *every);
@@ -496,7 +498,7 @@ impl<L: SimLayer, P: SimPlant> Rig for SimRig<L, P> {
                 }
             }
             return Ok(());
-        };
+        }
         let layer = &mut self.layer;
         let offset = self.offset_s;
         let sent = &mut self.plate_g_sent;
@@ -511,8 +513,7 @@ impl<L: SimLayer, P: SimPlant> Rig for SimRig<L, P> {
             }
         };
         let res = if self.shaker.time_s() < until - 1e-9 {
-            driver::run_for(lp, &mut self.shaker, until, |out, _lp, sim| {
-                sim.loop_updated(out);
+            self.law.run_until(&mut self.shaker, until, |_out, sim| {
                 // The layer catches up on the plate it was given, then takes the new one.
                 let t = sim.time_s();
                 catch_up(layer, sim, t);
@@ -526,33 +527,21 @@ impl<L: SimLayer, P: SimPlant> Rig for SimRig<L, P> {
                     *sent = g;
                 }
             })
-            .map(|_| ())
         } else {
             // The shaker is already past the asked time (the last window ran ahead).
             catch_up(layer, &mut self.shaker, until);
-            Ok(())
+            self.law.aborted()
         };
         self.t_s = until;
-        let state = lp.state();
-        let reason = lp.abort_reason().map(|r| r.to_string());
         if let Some(f) = self.layer.fault() {
             let _ = self.switch_off();
             return Err(RigError::Simulation(f));
         }
-        match res {
-            Err(e) => {
-                let _ = self.switch_off();
-                Err(interlock(e))
-            }
-            Ok(_) if state == LoopState::Aborted => {
-                let _ = self.switch_off();
-                Err(interlock(format!(
-                    "control loop aborted: {}",
-                    reason.unwrap_or_default()
-                )))
-            }
-            Ok(_) => Ok(()),
+        if let Err(e) = res {
+            let _ = self.switch_off();
+            return Err(law_error(e));
         }
+        Ok(())
     }
 
     /// One control window at a time until the loop holds the target (see the trait).
@@ -564,9 +553,9 @@ impl<L: SimLayer, P: SimPlant> Rig for SimRig<L, P> {
         while self.loop_state() != Some(LoopState::Holding) {
             if self.time_s() - t0 > max_s {
                 let measured = self
-                    .lp
-                    .as_ref()
-                    .map_or(0.0, |l| l.status().measured_g.unwrap_or(0.0));
+                    .law
+                    .status()
+                    .map_or(0.0, |o| o.measured_g.unwrap_or(0.0));
                 self.switch_off()?;
                 return Err(interlock(format!(
                     "the loop did not hold {:.4} g within {max_s} s of the approach (last reading \

@@ -1,14 +1,15 @@
 //! What the simulated rig needs from its shaker, and the simulated shaker's answer.
 
-use shaker_control::ControlOutput;
-use shaker_drivers::{Accelerometer, DriveSource};
 use shaker_sim::plate::HarmonicPlate;
 use shaker_sim::shaker::SimShaker;
 
-/// What the simulated rig needs from its shaker beyond the instrument traits: the simulator's
-/// clock, idling, the block length and the true plate motion (implemented by [`SimShaker`]; the
-/// daemon implements it for its guarded shaker).
-pub trait SimPlant: DriveSource + Accelerometer {
+use crate::rig::setpoint::LawPlant;
+
+/// What the simulated rig needs from its shaker beyond what the set-point law holds Γ on (the
+/// instrument traits and the Γ its guard watches, [`LawPlant`]): the simulator's clock, idling,
+/// the block length and the true plate motion (implemented by [`SimShaker`]; the daemon
+/// implements it for its guarded shaker).
+pub trait SimPlant: LawPlant {
     /// The simulator's clock, s.
     fn time_s(&self) -> f64;
     /// Lets `dt_s` pass without reading the accelerometer (the drive as it is).
@@ -18,15 +19,15 @@ pub trait SimPlant: DriveSource + Accelerometer {
     fn true_plate(&self) -> HarmonicPlate;
     /// The true fundamental now, g.
     fn true_fundamental_g(&self) -> f64;
-    /// Told after every control update of the rig's loop (the daemon watches Γ against the
-    /// loop's setpoint here).
-    fn loop_updated(&mut self, _out: &ControlOutput) {}
     /// The simulated layer is about to be advanced (compute time that is not the control
     /// task's: the shaker's virtual clock stands still meanwhile).
     fn world_begin(&mut self) {}
     /// The layer caught up.
     fn world_end(&mut self) {}
 }
+
+/// The bare simulated shaker has no guard to tell.
+impl LawPlant for SimShaker {}
 
 impl SimPlant for SimShaker {
     fn time_s(&self) -> f64 {
