@@ -1,16 +1,20 @@
 //! The stress campaign (`shaker_sim::layer::campaign`): every scene of the grid (coverage 0.03–0.8,
 //! restitution 0.5–0.999, 20–200 Hz, 0.3–5 g, tilt and kicks on/off: 1024 scenes) from seeds
 //! 1..=`seeds`, counting stalls, runaways, non-finite numbers, overlaps beyond tolerance and energy
-//! gains with the drive off; prints every failed case and the counts.
+//! gains with the drive off; prints every failed case and the counts. `rough` as the fourth
+//! argument runs the same cases with rotating beads (`campaign::rough_cases`: a `[friction]`
+//! table on every scene, μ ∈ [0.1, 0.3] and β0 ∈ [0.3, 0.45] drawn per case, one case in five
+//! β0 = −1).
 //!
 //! Run: `cargo run --release -p shaker-sim --example layer_stress_campaign -- [seeds] [workers]
-//! [every]` (defaults 20, 1, 1; `every` = k takes every k-th scene of the grid).
+//! [every] [smooth|rough]` (defaults 20, 1, 1, smooth; `every` = k takes every k-th scene of the
+//! grid).
 
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
-use shaker_sim::layer::campaign::{CampaignScene, Tally, grid, run_case};
+use shaker_sim::layer::campaign::{CampaignScene, Tally, grid, rough_cases, run_case};
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -27,11 +31,23 @@ fn main() {
     let seeds = arg(1, 20);
     let workers = arg(2, 1).max(1) as usize;
     let every = arg(3, 1).max(1) as usize;
+    let rough = match args.get(4).map(String::as_str) {
+        None | Some("smooth") => false,
+        Some("rough") => true,
+        Some(other) => {
+            eprintln!("argument 4 ({other:?}) is neither smooth nor rough");
+            std::process::exit(2)
+        }
+    };
     let scenes: Vec<CampaignScene> = grid().into_iter().step_by(every).collect();
-    let cases: Vec<(CampaignScene, u64)> = scenes
-        .iter()
-        .flat_map(|s| (1..=seeds).map(move |seed| (*s, seed)))
-        .collect();
+    let cases: Vec<(CampaignScene, u64)> = if rough {
+        rough_cases(seeds, every)
+    } else {
+        scenes
+            .iter()
+            .flat_map(|s| (1..=seeds).map(move |seed| (*s, seed)))
+            .collect()
+    };
     let next = AtomicUsize::new(0);
     let tally = Mutex::new(Tally::new());
     let start = Instant::now();
@@ -63,9 +79,10 @@ fn main() {
     });
     let t = tally.into_inner().unwrap_or_else(|e| e.into_inner());
     println!(
-        "{} scenes x {seeds} seeds = {} cases ({}-{} beads), {} events, {:.1} s wall ({workers} \
-         workers)",
+        "{} {} scenes x {seeds} seeds = {} cases ({}-{} beads), {} events, {:.1} s wall \
+         ({workers} workers)",
         scenes.len(),
+        if rough { "rough" } else { "smooth" },
         t.cases,
         t.beads.0,
         t.beads.1,

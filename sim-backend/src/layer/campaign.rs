@@ -21,10 +21,17 @@
 //! - **energy gain**: with the drive off (the plate still), Σ(½v² + g z) over the beads rises
 //!   between two checks by more than [`energy_gain_bound`]: what the engine's contact rules may
 //!   give by design (see there) plus round-off. Rises above round-off but within that bound are
-//!   counted too ([`CaseResult::floor_gain`]), as a diagnostic.
+//!   counted too ([`CaseResult::floor_gain`]), as a diagnostic. With rotating beads the sum
+//!   includes the rotational energy ½·q·r²·ω² (`Layer::specific_energy_with_spin_sum`).
+//!
+//! **Rotating beads** ([`rough_cases`]): the same grid with a `[friction]` table on every
+//! scene, (μ, β0) drawn per case from the bracket measured for small hard spheres (μ ∈ [0.1, 0.3],
+//! β0 ∈ [0.3, 0.45]; Foerster et al., Phys. Fluids 6, 1108 (1994)) for bead–bead, bead–plate and
+//! bead–wall contacts, and one case in [`SMOOTH_LIMIT_SHARE`] with β0 = −1 (the table on, the
+//! smooth limit).
 
 use super::engine::Layer;
-use super::scene::Scene;
+use super::scene::{Friction, Scene};
 use super::types::{MIN_HOP_PERIODS, SEPARATION_FLOOR_M_PER_S};
 use crate::G;
 
@@ -53,6 +60,12 @@ pub const WALL_TOL_M: f64 = 1e-12;
 pub const KICK_RATE_AT_1G_HZ: f64 = 20.0;
 pub const KICK_WIDTH_G: f64 = 0.5;
 
+/// The rough campaign's bracket of μ and β0 (drawn uniformly), and the share of its cases that
+/// draw β0 = −1 (rough table, smooth limit) instead.
+pub const MU_RANGE: (f64, f64) = (0.1, 0.3);
+pub const BETA0_RANGE: (f64, f64) = (0.3, 0.45);
+pub const SMOOTH_LIMIT_SHARE: u64 = 5;
+
 /// The campaign's axes.
 pub const COVERAGES: [f64; 4] = [0.03, 0.2, 0.5, 0.8];
 pub const RESTITUTIONS: [f64; 4] = [0.5, 0.9, 0.99, 0.999];
@@ -71,6 +84,9 @@ pub struct CampaignScene {
     pub tilt: bool,
     /// Roughness kicks of resting beads at [`KICK_RATE_AT_1G_HZ`].
     pub kicks: bool,
+    /// Rotating beads: (μ, β0) of every contact (bead, plate, wall); None: smooth spheres (no
+    /// `[friction]` table).
+    pub friction: Option<(f64, f64)>,
 }
 
 impl std::fmt::Display for CampaignScene {
@@ -84,7 +100,11 @@ impl std::fmt::Display for CampaignScene {
             self.accel_g,
             if self.tilt { "on" } else { "off" },
             if self.kicks { "on" } else { "off" }
-        )
+        )?;
+        if let Some((mu, beta0)) = self.friction {
+            write!(f, " mu {mu} beta0 {beta0}")?;
+        }
+        Ok(())
     }
 }
 
@@ -105,8 +125,65 @@ impl CampaignScene {
         } else {
             s.roughness.rate_at_1g_hz = 0.0;
         }
+        s.friction = self.friction.map(|(mu, beta0)| Friction {
+            mu_bead: mu,
+            beta0_bead: beta0,
+            mu_plate: mu,
+            beta0_plate: beta0,
+            mu_wall: None,
+            beta0_wall: None,
+        });
         s
     }
+}
+
+/// SplitMix64: the rough campaign's draws (a pure function of its input, so a case is named by
+/// its scene index and seed).
+fn splitmix(mut x: u64) -> u64 {
+    x = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    x = (x ^ (x >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    x = (x ^ (x >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    x ^ (x >> 31)
+}
+
+/// (μ, β0) of the rough case of grid scene `index` from seed `seed`: μ and β0 uniform in
+/// [`MU_RANGE`] and [`BETA0_RANGE`]; one case in [`SMOOTH_LIMIT_SHARE`] has β0 = −1 (the smooth
+/// limit of the rough table).
+pub fn friction_draw(index: usize, seed: u64) -> (f64, f64) {
+    let a = splitmix(((index as u64) << 32) ^ seed);
+    let b = splitmix(a);
+    let c = splitmix(b);
+    let unit = |x: u64| (x >> 11) as f64 / (1u64 << 53) as f64;
+    let mu = MU_RANGE.0 + (MU_RANGE.1 - MU_RANGE.0) * unit(a);
+    let beta0 = if c.is_multiple_of(SMOOTH_LIMIT_SHARE) {
+        -1.0
+    } else {
+        BETA0_RANGE.0 + (BETA0_RANGE.1 - BETA0_RANGE.0) * unit(b)
+    };
+    // Three significant digits: a case's Display names its scene exactly.
+    let round = |x: f64| (x * 1000.0).round() / 1000.0;
+    (round(mu), round(beta0))
+}
+
+/// The rough campaign's cases: every `every`-th scene of [`grid`] from seeds 1..=`seeds`, each
+/// with its [`friction_draw`].
+pub fn rough_cases(seeds: u64, every: usize) -> Vec<(CampaignScene, u64)> {
+    grid()
+        .into_iter()
+        .enumerate()
+        .step_by(every.max(1))
+        .flat_map(|(k, sc)| {
+            (1..=seeds).map(move |seed| {
+                (
+                    CampaignScene {
+                        friction: Some(friction_draw(k, seed)),
+                        ..sc
+                    },
+                    seed,
+                )
+            })
+        })
+        .collect()
 }
 
 /// Every scene of the campaign: the product of the axes (4 × 4 × 4 × 4 × 2 × 2 = 1024), in a
@@ -126,6 +203,7 @@ pub fn grid() -> Vec<CampaignScene> {
                                 accel_g,
                                 tilt,
                                 kicks,
+                                friction: None,
                             });
                         }
                     }
@@ -218,8 +296,19 @@ fn horizontal_speeds(layer: &Layer) -> Vec<f64> {
         .collect()
 }
 
+/// The energy sum the drive-off check follows: Σ(½v² + g z), with rotating beads plus the
+/// rotational energy (J/kg).
+fn energy_sum(layer: &Layer, rough: bool) -> f64 {
+    if rough {
+        layer.specific_energy_with_spin_sum()
+    } else {
+        layer.specific_energy_sum()
+    }
+}
+
 /// Runs one case (see the module doc) from layer seed `seed`.
 pub fn run_case(sc: &CampaignScene, seed: u64) -> CaseResult {
+    let rough = sc.friction.is_some();
     let mut layer = Layer::new(&sc.scene(), seed);
     layer.set_stall_guard(STALL_GUARD.0, STALL_GUARD.1);
     layer.set_drive(sc.freq_hz, sc.accel_g);
@@ -242,7 +331,10 @@ pub fn run_case(sc: &CampaignScene, seed: u64) -> CaseResult {
     };
     let check = |layer: &Layer, r: &mut CaseResult| {
         let finite = layer.positions_m().iter().flatten().all(|c| c.is_finite())
-            && (0..layer.len()).all(|i| layer.velocity_m_per_s(i).iter().all(|c| c.is_finite()));
+            && (0..layer.len()).all(|i| {
+                layer.velocity_m_per_s(i).iter().all(|c| c.is_finite())
+                    && layer.spin_rad_per_s(i).iter().all(|c| c.is_finite())
+            });
         r.non_finite |= !finite;
         r.overlap_m = r.overlap_m.max(layer.max_overlap_m());
         r.penetration_m = r.penetration_m.max(layer.max_plate_penetration_m());
@@ -263,7 +355,7 @@ pub fn run_case(sc: &CampaignScene, seed: u64) -> CaseResult {
         // The drive goes off at the end of a step: the energy is measured from the first
         // check on the still plate (switching off lowers the plate's surface under the beads).
         layer.set_drive(sc.freq_hz, 0.0);
-        let mut energy = layer.specific_energy_sum();
+        let mut energy = energy_sum(&layer, rough);
         let mut speeds = horizontal_speeds(&layer);
         r.non_finite |= !energy.is_finite();
         for _ in 0..COOL_STEPS {
@@ -273,7 +365,7 @@ pub fn run_case(sc: &CampaignScene, seed: u64) -> CaseResult {
             }
             simulated += COOL_STEP_S;
             check(&layer, &mut r);
-            let e = layer.specific_energy_sum();
+            let e = energy_sum(&layer, rough);
             r.non_finite |= !e.is_finite();
             let gain = e - energy;
             let bound = energy_gain_bound(&layer, &speeds, energy);
@@ -379,6 +471,7 @@ mod tests {
             accel_g: 2.0,
             tilt: true,
             kicks: true,
+            friction: None,
         };
         let (a, b) = (run_case(&sc, 3), run_case(&sc, 3));
         assert_eq!(a, b);
@@ -396,6 +489,7 @@ mod tests {
             accel_g: 0.3,
             tilt: false,
             kicks: false,
+            friction: None,
         };
         let mut layer = Layer::new(&sc.scene(), 1);
         layer.set_drive(sc.freq_hz, 0.0);
@@ -423,6 +517,7 @@ mod tests {
                 accel_g,
                 tilt: false,
                 kicks: true,
+                friction: None,
             };
             let r = run_case(&sc, seed);
             assert!(r.stall.is_none() && !r.failed(), "{sc} seed {seed}: {r:?}");
@@ -441,6 +536,56 @@ mod tests {
             let r = run_case(&sc, 1);
             if r.failed() {
                 failed.push(format!("{sc} seed 1: {r:?}"));
+            }
+            tally.add(&r);
+        }
+        eprintln!("{tally:?}");
+        assert!(
+            failed.is_empty(),
+            "{} failed cases:\n{}",
+            failed.len(),
+            failed.join("\n")
+        );
+        assert_eq!(tally.cases, 1024);
+    }
+
+    #[test]
+    fn rough_cases_draw_inside_the_bracket_and_the_smooth_limit() {
+        let cases = rough_cases(3, 1);
+        assert_eq!(cases.len(), 3 * 1024);
+        let mut limit = 0;
+        for (sc, _) in &cases {
+            let (mu, beta0) = sc.friction.unwrap();
+            assert!((MU_RANGE.0..=MU_RANGE.1).contains(&mu), "{sc}");
+            if beta0 == -1.0 {
+                limit += 1;
+            } else {
+                assert!((BETA0_RANGE.0..=BETA0_RANGE.1).contains(&beta0), "{sc}");
+            }
+        }
+        // One in five draws β0 = −1: 614 expected, binomial sd 22.
+        assert!((520..=710).contains(&limit), "{limit} smooth-limit cases");
+        assert_eq!(
+            rough_cases(3, 1),
+            cases,
+            "draws are a function of (scene, seed)"
+        );
+        assert_eq!(rough_cases(1, 4).len(), 256);
+    }
+
+    /// The rough campaign's bounded slice: every scene of the grid from seed 1 with its drawn
+    /// friction (1024 cases; `.ci/run` runs it with the smooth slice). The whole campaign is
+    /// `cargo run --release -p shaker-sim --example layer_stress_campaign -- SEEDS 1 1 rough`
+    /// (docs/benchmarks.md).
+    #[test]
+    #[ignore = "the rough stress campaign's slice (~20 s): .ci/run runs it"]
+    fn rough_stress_campaign_slice() {
+        let mut tally = Tally::new();
+        let mut failed = Vec::new();
+        for (sc, seed) in rough_cases(1, 1) {
+            let r = run_case(&sc, seed);
+            if r.failed() {
+                failed.push(format!("{sc} seed {seed}: {r:?}"));
             }
             tally.add(&r);
         }
