@@ -29,6 +29,14 @@
 //! every `*-a<Γ>-s<seed>.json` there as a trial of `EARLY_IMPORT_KIND` [a_l] (rig = seed;
 //! sample wall times unknown, so only rig time is compared) and prints the same tables.
 //!
+//! A scan's own trials can be the calibration set: `EARLY_JOURNAL=FILE` reads the trials of a
+//! scan journal that carry their observation's trace (each its own rig, so the error rate is
+//! leave-one-trial-out; `EARLY_JOURNAL_FREQ` keeps one frequency). Those trials stopped where
+//! the standing stops decided, so only the rows with standing stops are printed:
+//!
+//!     EARLY_FILE=examples/hysteresis-paper.toml EARLY_JOURNAL=docs/data/paper-scale/journal.jsonl \
+//!         cargo bench -p shaker-daemon --bench early_decisions
+//!
 //! Settings (environment; defaults in brackets): `EARLY_FILE` [examples/hysteresis.toml],
 //! `EARLY_SCENE` (overrides the file's `[sim] scene`), `EARLY_FREQ` [80], `EARLY_AL_GRID`
 //! [0.850:0.885:0.005], `EARLY_AC_GRID` [0.950:0.975:0.005] (lo:hi:step g; empty skips),
@@ -46,7 +54,7 @@ use rand::{SeedableRng, rngs::StdRng, seq::SliceRandom};
 use serde::{Deserialize, Serialize};
 use shaker_daemon::rig::sim::factory::layer_factory;
 use shaker_protocols::rig::Rig;
-use shaker_protocols::scan::{RigFactory, ScanPlan, load_scan};
+use shaker_protocols::scan::{RigFactory, ScanPlan, TrialKind, TrialRecord, load_scan};
 use shaker_protocols::step_runner::execute;
 use shaker_protocols::steps::{FrontWon, Limits, Observable, Step};
 
@@ -74,6 +82,11 @@ struct Line {
     positive: bool,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     error: Option<String>,
+    /// For a trial read from a scan's journal: whether its recorded verdict was early. Its
+    /// samples end at that verdict, which the standing stops (gas, at rest) gave or the window's
+    /// end, so a replay can only move a decision earlier (front won) or keep it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    recorded_early: Option<bool>,
 }
 
 /// What the definitions need from the plan.
@@ -237,6 +250,7 @@ fn run_trials(file: &Path, freq_hz: f64, out: &Path) -> Result<(), String> {
                     setup_wall_s: 0.0,
                     positive: false,
                     error: None,
+                    recorded_early: None,
                 };
                 match full_length(&mut rig, &steps, kind, &d) {
                     Ok((samples, setup, positive)) => {
@@ -409,6 +423,15 @@ fn replay(
 ) -> (bool, bool, usize) {
     let window = d.window(&line.kind);
     let n = line.samples.len();
+    if let Some(recorded_early) = line.recorded_early {
+        // A scan's trial: its standing stops are in the recording, only front won is replayed.
+        for (i, s) in line.samples.iter().enumerate().take(n.saturating_sub(1)) {
+            if s[0] < window - 1e-9 && won.is_some_and(|w| w.decides(s[1], s[0], window)) {
+                return (true, true, i);
+            }
+        }
+        return (line.positive, recorded_early, n.saturating_sub(1));
+    }
     for (i, s) in line.samples.iter().enumerate() {
         let (t, frac, asleep) = (s[0], s[1], s[2] > 0.5);
         let before_end = t < window - 1e-9;
@@ -459,6 +482,54 @@ fn calibrate(lines: &[&Line], d: &Definitions) -> Option<FrontWon> {
         moving_fraction: f_star,
         growth_s: 1.5 * growth,
     })
+}
+
+/// Trials of a scan's journal that carry their observation's trace (`EARLY_JOURNAL`): each its
+/// own rig, so leaving one rig out leaves one trial out. `EARLY_JOURNAL_FREQ` keeps one
+/// frequency's trials.
+fn import_journal(path: &Path) -> Vec<Line> {
+    let only_freq: Option<f64> = std::env::var("EARLY_JOURNAL_FREQ")
+        .ok()
+        .and_then(|f| f.parse().ok());
+    let records = read_lines::<TrialRecord>(path);
+    let mut out = Vec::new();
+    for (rig, rec) in records.into_iter().enumerate() {
+        let kind = match rec.kind {
+            TrialKind::ALTrial => "a_l",
+            TrialKind::ACTrial => "a_c",
+            _ => continue,
+        };
+        if only_freq.is_some_and(|f| (f - rec.freq_hz).abs() > 1e-9) {
+            continue;
+        }
+        let (Some(trace), Some(accel_g)) = (rec.trace, rec.accel_g) else {
+            continue;
+        };
+        let last = trace.decided_index.min(trace.len().saturating_sub(1));
+        let samples: Vec<[f64; 4]> = (0..trace.len().min(last + 1))
+            .map(|i| {
+                [
+                    trace.elapsed_s[i],
+                    trace.moving_fraction[i],
+                    f64::from(u8::from(trace.all_asleep.get(i).copied().unwrap_or(false))),
+                    0.0,
+                ]
+            })
+            .collect();
+        out.push(Line {
+            kind: kind.to_string(),
+            freq_hz: rec.freq_hz,
+            accel_g,
+            rig,
+            beads: 0,
+            samples,
+            setup_wall_s: 0.0,
+            positive: rec.positive,
+            error: None,
+            recorded_early: Some(rec.early),
+        });
+    }
+    out
 }
 
 /// Trials from `shaker sim layer --json` outputs named `*-a<Γ>-s<seed>.json` in `dir`.
@@ -535,15 +606,20 @@ fn import_sim_layer(dir: &Path, kind: &str, d: &Definitions) -> Vec<Line> {
             setup_wall_s: 0.0,
             positive,
             error: None,
+            recorded_early: None,
         });
     }
     out
 }
 
 fn summary(out: &Path, d: &Definitions) {
-    let imported = std::env::var("EARLY_IMPORT_DIR")
-        .ok()
-        .map(|dir| import_sim_layer(Path::new(&dir), &env_or("EARLY_IMPORT_KIND", "a_l"), d));
+    let journal = std::env::var("EARLY_JOURNAL").ok().map(PathBuf::from);
+    let imported = match &journal {
+        Some(j) => Some(import_journal(j)),
+        None => std::env::var("EARLY_IMPORT_DIR")
+            .ok()
+            .map(|dir| import_sim_layer(Path::new(&dir), &env_or("EARLY_IMPORT_KIND", "a_l"), d)),
+    };
     let from_file = imported.is_none();
     let raw = imported.unwrap_or_else(|| read_lines::<Line>(out));
     let lines: Vec<Line> = raw
@@ -554,6 +630,8 @@ fn summary(out: &Path, d: &Definitions) {
     let errors = raw.iter().filter(|l| l.error.is_some()).count();
     let out = if from_file {
         out.to_path_buf()
+    } else if let Some(j) = journal {
+        j
     } else {
         PathBuf::from(env_or("EARLY_IMPORT_DIR", ""))
     };
@@ -593,6 +671,10 @@ fn summary(out: &Path, d: &Definitions) {
             ("front won only", false, true),
             ("standing stops + front won", true, true),
         ] {
+            if of[0].recorded_early.is_some() && !standing {
+                // A scan's trials stopped where the standing rules decided: no full length.
+                continue;
+            }
             let (mut early, mut wrong, mut rig_s, mut wall_s) = (0, 0, 0.0, 0.0);
             for &r in &rigs {
                 let calib: Vec<&Line> = of.iter().copied().filter(|l| l.rig != r).collect();
@@ -638,7 +720,11 @@ fn summary(out: &Path, d: &Definitions) {
             .filter(|l| !l.positive)
             .map(|l| {
                 let peak = l.samples.iter().map(|s| s[1]).fold(0.0, f64::max);
-                format!("{:.3}@{:.3}g", peak, l.accel_g)
+                if l.freq_hz > 0.0 {
+                    format!("{:.4}@{:.3}g/{}Hz", peak, l.accel_g, l.freq_hz)
+                } else {
+                    format!("{:.3}@{:.3}g", peak, l.accel_g)
+                }
             })
             .collect();
         println!(
@@ -675,6 +761,7 @@ fn main() {
     let d = Definitions::of(&plan);
     if std::env::var("EARLY_SUMMARY_ONLY").is_err()
         && std::env::var("EARLY_IMPORT_DIR").is_err()
+        && std::env::var("EARLY_JOURNAL").is_err()
         && let Err(e) = run_trials(&file, freq_hz, &out)
     {
         eprintln!("early_decisions: {e}");

@@ -3,7 +3,9 @@
 //! is decided, because trials are what a scan spends its time on.
 
 use crate::rig::{Observation, Rig, RigError};
-use crate::steps::{Executed, Observable, OutcomeRule, PerturbKick, Step, Verdict};
+use crate::steps::{
+    Executed, Observable, ObservationTrace, OutcomeRule, PerturbKick, Step, Verdict,
+};
 
 /// Runs `steps` (already checked) against `rig`.
 ///
@@ -70,7 +72,9 @@ pub fn execute_with<R: Rig + ?Sized>(
                 rule,
                 sample_every_s,
             } => {
-                out.verdict = Some(observe(rig, *observable, rule, *sample_every_s)?);
+                let (verdict, trace) = observe(rig, *observable, rule, *sample_every_s)?;
+                out.verdict = Some(verdict);
+                out.trace = Some(trace);
             }
             Step::DriveOff => rig.drive_off()?,
         }
@@ -90,8 +94,9 @@ fn observe<R: Rig + ?Sized>(
     what: Observable,
     rule: &OutcomeRule,
     sample_every_s: f64,
-) -> Result<Verdict, RigError> {
+) -> Result<(Verdict, ObservationTrace), RigError> {
     let t0 = rig.time_s();
+    let mut trace = ObservationTrace::default();
     let window_s = match *rule {
         OutcomeRule::GasPersists { persist_s, .. } => persist_s,
         OutcomeRule::SpontaneousMelt { window_s, .. } => window_s,
@@ -106,9 +111,11 @@ fn observe<R: Rig + ?Sized>(
         }
         let obs = rig.observe(what)?;
         let elapsed = rig.time_s() - t0;
+        trace.push(elapsed, &obs);
         if decided.is_none()
             && let Some((positive, early)) = decide(rule, &obs, elapsed, window_s)
         {
+            trace.decided_index = trace.len() - 1;
             decided = Some(Verdict {
                 positive,
                 early,
@@ -127,7 +134,7 @@ fn observe<R: Rig + ?Sized>(
             && (truth.is_some() || true_obs.is_none() || elapsed >= window_s - 1e-9)
         {
             v.truth_positive = truth;
-            return Ok(v);
+            return Ok((v, trace));
         }
     }
 }
@@ -221,6 +228,28 @@ mod tests {
         let v = high.verdict.unwrap();
         assert!(v.positive && v.early, "{v:?}");
         assert_eq!(rig.commanded_accel_g(), 0.0, "drive off at the end");
+    }
+
+    #[test]
+    fn the_trace_holds_every_sample_up_to_the_deciding_one() {
+        let mut rig = PsychometricRig::paper_like(3);
+        let ex = execute(&mut rig, &a_l_trial(0.91)).unwrap();
+        let (v, trace) = (ex.verdict.unwrap(), ex.trace.unwrap());
+        // The truth decides: its verdict comes at the last sample, every 0.5 s from 0.5 s on.
+        assert!(!trace.is_empty());
+        assert_eq!(trace.decided_index, trace.len() - 1);
+        for (i, t) in trace.elapsed_s.iter().enumerate() {
+            assert!(
+                (t - 0.5 * (i + 1) as f64).abs() < 1e-3,
+                "sample {i} at {t} s"
+            );
+        }
+        assert_eq!(trace.moving_fraction.len(), trace.len());
+        assert_eq!(trace.all_asleep.len(), trace.len());
+        let last = trace.moving_fraction[trace.decided_index];
+        assert!((last - v.moving_fraction).abs() <= 1e-6, "{last} vs {v:?}");
+        // No camera: no cover and no truth beside it.
+        assert!(trace.gas_cover.is_empty() && trace.truth_moving_fraction.is_empty());
     }
 
     /// A layer whose kicked front grows as 1 % · e^(t/5 s) (capped at 1).

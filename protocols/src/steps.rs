@@ -499,6 +499,55 @@ pub struct Executed {
     pub ramp_watched: bool,
     /// Rig time spent, s.
     pub duration_s: f64,
+    /// Every sample the (last) observe step took, as its rule saw them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trace: Option<ObservationTrace>,
+}
+
+/// The samples an observation took, in order, as the outcome rule saw them: what an early
+/// decision rule is calibrated on and replayed against (`daemon/benches/early_decisions.rs`).
+/// Fractions are kept to 1e-6 and times to 1 ms, which keeps a journal line a few kB and is
+/// finer than one bead of the paper's layer (1/18,367 = 5.4e-5).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct ObservationTrace {
+    /// Time since the observation began, s.
+    pub elapsed_s: Vec<f64>,
+    /// The deciding observable's moving fraction.
+    pub moving_fraction: Vec<f64>,
+    /// The gaseous region's share of the plate, where the observable measures it (camera).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub gas_cover: Vec<f64>,
+    /// Whether the observable saw every bead at rest.
+    pub all_asleep: Vec<bool>,
+    /// The simulator's ground-truth moving fraction beside a camera reading.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub truth_moving_fraction: Vec<f64>,
+    /// Index of the sample at which the verdict was decided.
+    pub decided_index: usize,
+}
+
+impl ObservationTrace {
+    /// Appends one sample taken `elapsed_s` into the observation.
+    pub fn push(&mut self, elapsed_s: f64, obs: &crate::rig::Observation) {
+        let micro = |x: f64| (x * 1e6).round() / 1e6;
+        self.elapsed_s.push((elapsed_s * 1e3).round() / 1e3);
+        self.moving_fraction.push(micro(obs.moving_fraction));
+        if let Some(c) = obs.gas_cover_fraction {
+            self.gas_cover.push(micro(c));
+        }
+        self.all_asleep.push(obs.all_asleep);
+        if let Some(t) = obs.truth_observation() {
+            self.truth_moving_fraction.push(micro(t.moving_fraction));
+        }
+    }
+    /// Samples taken.
+    pub fn len(&self) -> usize {
+        self.elapsed_s.len()
+    }
+    /// No sample taken.
+    pub fn is_empty(&self) -> bool {
+        self.elapsed_s.is_empty()
+    }
 }
 
 #[cfg(test)]

@@ -184,7 +184,9 @@ max_trials = 3
             early: false,
             rig_time_s: 1.0,
             wall_s: Some(wall_s),
+            cpu_s: None,
             truth_positive: None,
+            trace: None,
         }
     }
 

@@ -29,10 +29,35 @@ pub struct TrialRecord {
     /// absent in journals written before it was recorded).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub wall_s: Option<f64>,
+    /// CPU time the trial took on the thread that ran it, s (what a trial costs a core whatever
+    /// else the machine does; absent where the platform does not say, and in older journals).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cpu_s: Option<f64>,
     /// The simulator's ground truth's verdict beside a camera decision (see
     /// [`crate::truth_check`]); absent when the truth decided or on a physical rig.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub truth_positive: Option<bool>,
+    /// The observation's samples (what an early-decision rule is calibrated on and replayed
+    /// against); absent for ramps and in journals written before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trace: Option<crate::steps::ObservationTrace>,
+}
+
+/// CPU time of the calling thread, s (a trial runs on one thread: its rig, layer and camera).
+#[cfg(unix)]
+fn thread_cpu_s() -> Option<f64> {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec through the valid pointer it is given.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    (rc == 0).then_some(ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9)
+}
+
+#[cfg(not(unix))]
+fn thread_cpu_s() -> Option<f64> {
+    None
 }
 
 /// Why a scan stopped without a result.
@@ -86,6 +111,7 @@ pub fn run_trial_steps<R: Rig + ?Sized>(
             })
         })?;
     let wall = std::time::Instant::now();
+    let cpu0 = thread_cpu_s();
     let ex = match execute_with(rig, &steps, on_step) {
         Ok(ex) => ex,
         Err(error) => {
@@ -121,7 +147,9 @@ pub fn run_trial_steps<R: Rig + ?Sized>(
         early,
         rig_time_s: ex.duration_s,
         wall_s: Some(wall.elapsed().as_secs_f64()),
+        cpu_s: cpu0.zip(thread_cpu_s()).map(|(a, b)| b - a),
         truth_positive,
+        trace: ex.trace,
     })
 }
 
@@ -146,6 +174,58 @@ pub(super) fn first_error(errors: impl IntoIterator<Item = ScanError>) -> Option
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn journal_lines_with_and_without_a_trace_read_back() {
+        // A line as journals wrote it before traces were recorded.
+        let old = r#"{"accel_g":0.824,"early":true,"freq_hz":120.0,"index":0,"kind":"a_l_trial","positive":false,"rig_time_s":94.1,"truth_positive":false,"wall_s":846.3}"#;
+        let rec: TrialRecord = serde_json::from_str(old).unwrap();
+        assert!(rec.trace.is_none() && rec.truth_positive == Some(false));
+        let mut with = rec.clone();
+        with.trace = Some(crate::steps::ObservationTrace {
+            elapsed_s: vec![0.5, 1.0],
+            moving_fraction: vec![0.001234, 0.0],
+            all_asleep: vec![false, true],
+            decided_index: 1,
+            ..Default::default()
+        });
+        let line = serde_json::to_string(&with).unwrap();
+        assert!(
+            line.contains(r#""moving_fraction":[0.001234,0.0]"#),
+            "{line}"
+        );
+        let back: TrialRecord = serde_json::from_str(&line).unwrap();
+        assert_eq!(back, with);
+        // Unmeasured series stay out of the line.
+        assert!(
+            !line.contains("gas_cover") && !line.contains("truth_moving"),
+            "{line}"
+        );
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn the_thread_clock_counts_this_threads_work_and_not_anothers() {
+        fn spin(s: f64) -> u64 {
+            let t = std::time::Instant::now();
+            let mut x = 0u64;
+            while t.elapsed().as_secs_f64() < s {
+                x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+            }
+            x
+        }
+        let a = thread_cpu_s().unwrap();
+        // Another thread busy for 0.3 s while this one waits for it.
+        std::thread::spawn(|| spin(0.3)).join().unwrap();
+        let waited = thread_cpu_s().unwrap() - a;
+        spin(0.2);
+        let worked = thread_cpu_s().unwrap() - a - waited;
+        // Busy-spinning for 0.2 s of wall time takes at most 0.2 s of this thread's CPU, and
+        // most of it unless the machine is starved; waiting for the other thread takes ~none.
+        assert!(waited < 0.05, "{waited} s counted while waiting");
+        assert!(worked <= 0.2 + 0.01, "{worked} s in 0.2 s of wall time");
+        assert!(worked > 0.02, "{worked} s counted for 0.2 s of spinning");
+    }
 
     #[test]
     fn a_rig_error_is_said_once_when_the_chain_is_printed() {
