@@ -198,54 +198,6 @@ impl Calendar {
         self.tournament.set(owner, NEVER);
     }
 
-    /// Renumbers the bead owners: the owner that was `order[k]` becomes `k`, for the first
-    /// `order.len()` owners (the others, the kicks', keep theirs); bead partners of pair events
-    /// are renamed by `new_of` (old → new). The events and their times are unchanged; the
-    /// tournament is rebuilt, so only ties between owners (the lowest owner first) can come
-    /// out in another order.
-    pub(super) fn renumber(&mut self, order: &[u32], new_of: &[u32]) {
-        let n = order.len();
-        let rename = |s: &mut Slot| {
-            if EventKind::from_bits((s.partner_kind >> KIND_SHIFT) as u8) == EventKind::Pair {
-                let j = (s.partner_kind & PARTNER_MASK) as usize;
-                s.partner_kind = (s.partner_kind & !PARTNER_MASK) | new_of[j];
-            }
-        };
-        let lists: Vec<List> = order.iter().map(|&o| self.lists[o as usize]).collect();
-        let heads: Vec<Head> = order.iter().map(|&o| self.heads[o as usize]).collect();
-        let mut overflow: Vec<Vec<Slot>> = order
-            .iter()
-            .map(|&o| std::mem::take(&mut self.overflow[o as usize]))
-            .collect();
-        self.lists[..n].copy_from_slice(&lists);
-        self.heads[..n].copy_from_slice(&heads);
-        for (k, o) in overflow.drain(..).enumerate() {
-            self.overflow[k] = o;
-        }
-        for k in 0..n {
-            let len = self.heads[k].len as usize;
-            for s in &mut self.lists[k].slot[..len.min(INLINE)] {
-                rename(s);
-            }
-            if len > INLINE {
-                for s in &mut self.overflow[k] {
-                    rename(s);
-                }
-            }
-        }
-        let keys: Vec<i64> = (0..self.heads.len())
-            .map(|k| {
-                let h = self.heads[k];
-                if h.len == 0 {
-                    NEVER
-                } else {
-                    order_key(self.slot(k, h.min_at as usize).t)
-                }
-            })
-            .collect();
-        self.tournament.rebuild(&keys);
-    }
-
     /// Number of events held (diagnostic; O(owners)).
     #[cfg(test)]
     pub(super) fn len(&self) -> usize {
@@ -326,26 +278,6 @@ impl Tournament {
                 for s in 0..W {
                     let child = W * g + s;
                     group.index[s] = below.get(child).map_or(0, |c| c.min().1);
-                }
-            }
-        }
-    }
-
-    /// Sets every owner's key at once (`keys[k]` for owner `k`) and recomputes the levels.
-    fn rebuild(&mut self, keys: &[i64]) {
-        for (g, group) in self.levels[0].iter_mut().enumerate() {
-            for s in 0..W {
-                group.key[s] = keys.get(W * g + s).copied().unwrap_or(NEVER);
-                group.index[s] = (W * g + s) as u32;
-            }
-        }
-        for l in 1..self.levels.len() {
-            let (below, here) = self.levels.split_at_mut(l);
-            let below = &below[l - 1];
-            for (g, group) in here[0].iter_mut().enumerate() {
-                for s in 0..W {
-                    (group.key[s], group.index[s]) =
-                        below.get(W * g + s).map_or((NEVER, 0), Group::min);
                 }
             }
         }

@@ -59,21 +59,6 @@ impl CellGrid {
         }
     }
 
-    /// Renames every member by `new_of` (old → new), each cell's order kept.
-    pub(super) fn rename(&mut self, new_of: &[u32]) {
-        for cell in &mut self.cells {
-            let n = (cell.n as usize).min(INLINE);
-            for b in &mut cell.inline[..n] {
-                *b = new_of[*b as usize];
-            }
-        }
-        for o in &mut self.overflow {
-            for b in o.iter_mut() {
-                *b = new_of[*b as usize];
-            }
-        }
-    }
-
     #[inline]
     pub(super) fn insert(&mut self, c: usize, bead: u32) {
         let cell = &mut self.cells[c];

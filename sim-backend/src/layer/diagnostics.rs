@@ -8,11 +8,8 @@ impl Layer {
     /// Σ (½ v² + g z) over the beads at the current time (J/kg per bead mass; z from the plate's
     /// mean surface): conserved on a still plate when every restitution is 1.
     pub fn specific_energy_sum(&self) -> f64 {
-        // In original order: the same sum, to the bit, however the engine numbers the beads.
-        self.bead_slot
-            .iter()
-            .map(|&i| {
-                let i = i as usize;
+        (0..self.len())
+            .map(|i| {
                 let p = self.pos_at(i, self.now);
                 let v = self.vel_at(i, self.now);
                 0.5 * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) + G * p[2]
@@ -26,8 +23,6 @@ impl Layer {
         let mut worst = 0.0f64;
         for i in 0..p.len() {
             self.for_neighbours(p[i][0], p[i][1], |j| {
-                // `p` is in original order, the cell lists in the engine's.
-                let j = self.bead_id[j] as usize;
                 if j > i {
                     let d2 = (0..3).map(|k| (p[i][k] - p[j][k]).powi(2)).sum::<f64>();
                     worst = worst.max(self.diameter_m - d2.sqrt());

@@ -99,14 +99,6 @@ pub struct Layer {
     pub(super) stall_guard: (u64, f64),
     pub(super) stall: Option<StallError>,
     pub(super) scratch_pairs: Vec<(f64, usize)>,
-    /// The original number (`Layer::new`'s, the one the public API speaks in) of the bead the
-    /// engine numbers `k`, and the engine's number of original bead `k` (see `layer::renumber`).
-    pub(super) bead_id: Vec<u32>,
-    pub(super) bead_slot: Vec<u32>,
-    /// The event count at which the beads are renumbered next.
-    pub(super) renumber_at: u64,
-    /// Renumberings so far (a diagnostic).
-    pub(super) renumbered: u64,
 }
 
 impl Layer {
@@ -167,12 +159,7 @@ impl Layer {
             stall_guard: (STALL_WINDOW_EVENTS, STALL_EVENTS_PER_BEAD_S),
             stall: None,
             scratch_pairs: Vec::new(),
-            bead_id: (0..pos.len() as u32).collect(),
-            bead_slot: (0..pos.len() as u32).collect(),
-            renumber_at: u64::MAX,
-            renumbered: 0,
         };
-        layer.renumber_at = layer.next_renumber_at();
         for i in 0..layer.kin.len() {
             let c = layer.cell_index(layer.kin[i].pos[0], layer.kin[i].pos[1]);
             layer.cell_of[i] = c as u32;
@@ -279,9 +266,7 @@ impl Layer {
         let now = self.now;
         let mut best = None;
         let mut best_d2 = f64::INFINITY;
-        // In original order, so that of two beads at one distance the lower number is kicked.
-        for &i in &self.bead_slot {
-            let i = i as usize;
+        for i in 0..self.kin.len() {
             let p = self.pos_at(i, now);
             let d2 = (p[0] - x).powi(2) + (p[1] - y).powi(2);
             if d2 < best_d2 {
@@ -294,7 +279,7 @@ impl Layer {
         let phi = self.rng.random_range(0.0..std::f64::consts::TAU);
         self.positions_cache = OnceLock::new();
         self.kick(i, now, c, [c * phi.cos(), c * phi.sin()]);
-        Some(self.bead_id[i] as usize)
+        Some(i)
     }
 
     /// Number of beads.
@@ -312,20 +297,18 @@ impl Layer {
     }
 
     /// Bead centres at the current time: x, y from the plate centre, z above the plate's mean
-    /// surface (m), bead `k` at index `k` (the numbering of [`Layer::new`], kept for the
-    /// layer's life). Computed on first call after each change.
+    /// surface (m). Computed on first call after each change.
     pub fn positions_m(&self) -> &[[f64; 3]] {
         self.positions_cache.get_or_init(|| {
-            self.bead_slot
-                .iter()
-                .map(|&i| self.pos_at(i as usize, self.now))
+            (0..self.kin.len())
+                .map(|i| self.pos_at(i, self.now))
                 .collect()
         })
     }
 
     /// True unless bead `i` is asleep.
     pub fn is_moving(&self, i: usize) -> bool {
-        self.mode[self.bead_slot[i] as usize] != Mode::Asleep
+        self.mode[i] != Mode::Asleep
     }
 
     pub fn bead_diameter_m(&self) -> f64 {
@@ -390,6 +373,6 @@ impl Layer {
 
     /// Velocity of bead `i` at the current time (m/s).
     pub fn velocity_m_per_s(&self, i: usize) -> [f64; 3] {
-        self.vel_at(self.bead_slot[i] as usize, self.now)
+        self.vel_at(i, self.now)
     }
 }

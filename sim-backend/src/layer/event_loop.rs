@@ -34,14 +34,7 @@ impl Layer {
         let (window_events, per_bead_s) = self.stall_guard;
         let min_span_s = window_events as f64 / (per_bead_s * self.len().max(1) as f64);
         let (mut w_events, mut w_t) = (self.events, self.now);
-        loop {
-            if self.events >= self.renumber_at {
-                self.renumber();
-                self.renumber_at = self.next_renumber_at();
-            }
-            let Some((owner, ev)) = self.calendar.peek() else {
-                break;
-            };
+        while let Some((owner, ev)) = self.calendar.peek() {
             if ev.t > t_end {
                 break;
             }
@@ -115,15 +108,11 @@ impl Layer {
                 "t={:.15} kind={} i={} (mode {}, pos {:?}, vel {:?}) j={} (mode {})",
                 ev.t,
                 ev.kind.name(),
-                self.bead_id.get(i).copied().unwrap_or(ev.i),
+                ev.i,
                 mode(i),
                 zi,
                 vi,
-                if ev.kind == EventKind::Pair {
-                    self.bead_id.get(j).copied().unwrap_or(ev.j)
-                } else {
-                    ev.j
-                },
+                ev.j,
                 if ev.kind == EventKind::Pair {
                     mode(j)
                 } else {

@@ -50,7 +50,7 @@ impl Layer {
             return;
         }
         // Thinning: a uniformly chosen bead accepts with its local rate over the maximum rate.
-        let i = self.bead_slot[self.rng.random_range(0..n)] as usize;
+        let i = self.rng.random_range(0..n);
         let accept: f64 = self.rng.random_range(0.0..1.0);
         if self.mode[i] == Mode::Free
             || accept * self.kick_rate_max_hz >= self.kick_rate_hz(self.kin[i].pos[0])

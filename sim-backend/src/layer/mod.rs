@@ -30,7 +30,6 @@
 //! | `roots` | root searches for gaps that start at a contact |
 //! | `kicks` | roughness kicks and the kick of a perturbation |
 //! | `placement` | the initial positions |
-//! | `renumber` | the engine's bead numbers along the cells' Z-order, redone as the gas mixes them; the original numbers outside |
 //! | `diagnostics` | overlap, penetration and energy checks; the XYZ export |
 //! | `campaign` | the stress campaign: scenes over the engine's ranges, checked for stalls, NaN, overlaps and energy gain |
 //! | `calendar`, `cells`, `drive`, `scene` | event queue, cell lists, plate motion, scene file |
@@ -49,7 +48,6 @@ mod kinematics;
 mod laws;
 mod placement;
 mod predict;
-mod renumber;
 mod roots;
 pub mod scene;
 mod sleep;
@@ -73,8 +71,6 @@ use {
 
 #[cfg(test)]
 mod friction_tests;
-#[cfg(test)]
-mod renumber_tests;
 #[cfg(test)]
 mod stall_tests;
 #[cfg(test)]

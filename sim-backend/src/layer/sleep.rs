@@ -106,10 +106,7 @@ impl Layer {
                 self.counter[i] = self.counter[i].wrapping_add(1);
             }
         }
-        // In original order: a prediction reads its partners' horizons, which this loop
-        // sets, so the calendar it leaves depends on the order (not on the engine's numbers).
-        for k in 0..self.len() {
-            let i = self.bead_slot[k] as usize;
+        for i in 0..self.len() {
             if self.mode[i] != Mode::Asleep {
                 self.predict(i, now);
             }

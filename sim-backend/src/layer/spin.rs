@@ -179,11 +179,8 @@ impl Layer {
     pub fn specific_energy_with_spin_sum(&self) -> f64 {
         let q = crate::impact::SPHERE_INERTIA_FACTOR;
         let r2 = self.radius_m * self.radius_m;
-        // In original order: the same sum, to the bit, however the engine numbers the beads.
-        self.bead_slot
-            .iter()
-            .map(|&i| {
-                let i = i as usize;
+        (0..self.len())
+            .map(|i| {
                 let p = self.pos_at(i, self.now);
                 let v = self.vel_at(i, self.now);
                 let w = self.spin_at(i);
@@ -196,6 +193,6 @@ impl Layer {
 
     /// Spin of bead `i` at the current time (rad/s).
     pub fn spin_rad_per_s(&self, i: usize) -> [f64; 3] {
-        self.spin_at(self.bead_slot[i] as usize)
+        self.spin_at(i)
     }
 }
