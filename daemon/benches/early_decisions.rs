@@ -42,7 +42,8 @@
 //! [0.850:0.885:0.005], `EARLY_AC_GRID` [0.950:0.975:0.005] (lo:hi:step g; empty skips),
 //! `EARLY_RIGS` [6] (seeds `EARLY_SEED` [200] + r), `EARLY_WORKERS` [1], `EARLY_OUT`
 //! [target/early_decisions.jsonl] (one JSON line per trial, appended; an interrupted run
-//! resumes), `EARLY_SUMMARY_ONLY` (only read `EARLY_OUT` and print the tables).
+//! resumes), `EARLY_SUMMARY_ONLY` (only read `EARLY_OUT` and print the tables). Relative paths
+//! are of the workspace root.
 
 use std::collections::HashSet;
 use std::io::Write;
@@ -187,7 +188,7 @@ fn run_trials(file: &Path, freq_hz: f64, out: &Path) -> Result<(), String> {
         .clone()
         .ok_or_else(|| format!("{}: no [sim] section", file.display()))?;
     let scene = match std::env::var("EARLY_SCENE") {
-        Ok(s) => PathBuf::from(s),
+        Ok(s) => from_workspace(&s),
         Err(_) => file.parent().unwrap_or(Path::new(".")).join(&sim.scene),
     };
     let grids = [
@@ -613,12 +614,18 @@ fn import_sim_layer(dir: &Path, kind: &str, d: &Definitions) -> Vec<Line> {
 }
 
 fn summary(out: &Path, d: &Definitions) {
-    let journal = std::env::var("EARLY_JOURNAL").ok().map(PathBuf::from);
+    let journal = std::env::var("EARLY_JOURNAL")
+        .ok()
+        .map(|j| from_workspace(&j));
     let imported = match &journal {
         Some(j) => Some(import_journal(j)),
-        None => std::env::var("EARLY_IMPORT_DIR")
-            .ok()
-            .map(|dir| import_sim_layer(Path::new(&dir), &env_or("EARLY_IMPORT_KIND", "a_l"), d)),
+        None => std::env::var("EARLY_IMPORT_DIR").ok().map(|dir| {
+            import_sim_layer(
+                &from_workspace(&dir),
+                &env_or("EARLY_IMPORT_KIND", "a_l"),
+                d,
+            )
+        }),
     };
     let from_file = imported.is_none();
     let raw = imported.unwrap_or_else(|| read_lines::<Line>(out));
@@ -633,7 +640,7 @@ fn summary(out: &Path, d: &Definitions) {
     } else if let Some(j) = journal {
         j
     } else {
-        PathBuf::from(env_or("EARLY_IMPORT_DIR", ""))
+        from_workspace(&env_or("EARLY_IMPORT_DIR", ""))
     };
     let out = out.as_path();
     println!(
@@ -734,12 +741,23 @@ fn summary(out: &Path, d: &Definitions) {
     }
 }
 
+/// A path from the environment: relative ones are of the workspace root (where the commands in
+/// the docs are typed), not of `daemon/`, where cargo runs a bench.
+fn from_workspace(p: &str) -> PathBuf {
+    let p = Path::new(p);
+    if p.is_absolute() {
+        p.to_path_buf()
+    } else {
+        Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/..")).join(p)
+    }
+}
+
 fn main() {
-    let file = PathBuf::from(env_or(
+    let file = from_workspace(&env_or(
         "EARLY_FILE",
         concat!(env!("CARGO_MANIFEST_DIR"), "/../examples/hysteresis.toml"),
     ));
-    let out = PathBuf::from(env_or(
+    let out = from_workspace(&env_or(
         "EARLY_OUT",
         concat!(
             env!("CARGO_MANIFEST_DIR"),
