@@ -1,6 +1,8 @@
 //! End-to-end tests of `shaker daemon`: each starts the real binary on a temp dir with the
 //! simulated backend, drives it over its socket (and with the `shaker` client commands), and
 //! checks the recordings and the journal it leaves.
+//! The suite is long because each test is one whole daemon session (start, requests, stop,
+//! files), sharing the helpers of `support/`; splitting it would only split that list.
 
 mod support;
 

@@ -1,5 +1,9 @@
 //! Stanford Research Systems SR830 DSP lock-in amplifier, over RS-232 or GPIB.
 //!
+//! One file for one instrument: the commands, their ranges and the lock and auto-range state
+//! they drive are one chapter of the manual, read together (with the driver's tests against
+//! the emulator at the end), hence its length.
+//!
 //! Commands used (SR830 manual, ch. 5; each documented with its range and reply in
 //! docs/instruments.md): `OUTX i` (0 RS-232, 1 GPIB: where replies go), `*IDN?`, `*CLS`,
 //! `ERRS?`, `*ESR?`, `*STB?`, `LIAS?`, and, each set and read back, `FMOD`, `HARM`, `ISRC`,
