@@ -49,6 +49,27 @@ impl CellGrid {
         }
     }
 
+    /// Calls `f` with every bead of cells `c0..=c1` (one run of a row), cell by cell, each cell's
+    /// beads in the order of [`CellGrid::beads`].
+    #[inline]
+    pub(super) fn for_each_in(&self, c0: usize, c1: usize, mut f: impl FnMut(u32)) {
+        for (k, cell) in self.cells[c0..=c1].iter().enumerate() {
+            let n = cell.n as usize;
+            if n <= INLINE {
+                for &b in &cell.inline[..n] {
+                    f(b);
+                }
+            } else {
+                for &b in &cell.inline {
+                    f(b);
+                }
+                for &b in &self.overflow[c0 + k] {
+                    f(b);
+                }
+            }
+        }
+    }
+
     /// Prefetches the three rows of the 3×3 block around cell `c` (`row` cells a row).
     #[inline]
     pub(super) fn prefetch(&self, c: usize, row: usize) {

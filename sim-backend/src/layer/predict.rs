@@ -152,46 +152,50 @@ impl Layer {
         let (cx, cy) = (c % n, c / n);
         let mut found = std::mem::take(&mut self.scratch_pairs);
         found.clear();
-        // Bead i's side of every pair, once.
-        let own = (self.pos_at(i, t), self.vel_at(i, t));
+        let i_asleep = self.mode[i] == Mode::Asleep;
+        let (x0, x1) = (cx.saturating_sub(1), (cx + 1).min(n - 1));
         for yy in cy.saturating_sub(1)..=(cy + 1).min(n - 1) {
-            for xx in cx.saturating_sub(1)..=(cx + 1).min(n - 1) {
-                if let Some((ox, oy)) = old
-                    && xx.abs_diff(ox) <= 1
-                    && yy.abs_diff(oy) <= 1
-                {
+            // The row's columns outside the old block (two runs, either possibly empty).
+            let runs = match old {
+                Some((ox, oy)) if yy.abs_diff(oy) <= 1 => [
+                    if ox >= 2 {
+                        (x0, x1.min(ox - 2))
+                    } else {
+                        (1, 0)
+                    },
+                    (x0.max(ox + 2), x1),
+                ],
+                _ => [(x0, x1), (1, 0)],
+            };
+            for (a, b) in runs {
+                if a > b {
                     continue;
                 }
-                let (a, b) = self.cells.beads(yy * n + xx);
-                for &j in a.iter().chain(b) {
+                self.cells.for_each_in(yy * n + a, yy * n + b, |j| {
                     let j = j as usize;
-                    if j == i || (self.mode[i] == Mode::Asleep && self.mode[j] == Mode::Asleep) {
-                        continue;
+                    if j == i || (i_asleep && self.mode[j] == Mode::Asleep) {
+                        return;
                     }
                     prefetch(&self.kin[j]);
-                    found.push((f64::NAN, j));
-                }
+                    found.push(j as u32);
+                });
             }
         }
         // The partners are gathered (and their kinematics fetched) first, so that the cache
-        // misses overlap instead of queueing behind each pair's prediction.
-        let mut kept = 0;
-        for k in 0..found.len() {
-            let j = found[k].1;
-            if let Some(tp) = self.pair_time(i, j, t, own) {
-                found[kept] = (tp, j);
-                kept += 1;
+        // misses overlap instead of queueing behind each pair's prediction. Bead i's side of
+        // every pair is computed once.
+        let own = (self.pos_at(i, t), self.vel_at(i, t));
+        for &j in &found {
+            if let Some(tp) = self.pair_time(i, j as usize, t, own) {
+                self.push(tp, i, j as usize, EventKind::Pair);
             }
-        }
-        found.truncate(kept);
-        for &(tp, j) in &found {
-            self.push(tp, i, j, EventKind::Pair);
         }
         self.scratch_pairs = found;
     }
 
     /// Time of the next contact of beads `i` and `j` after `t`, if before both horizons.
     /// `own` is bead i's (position, velocity) at `t`.
+    #[inline]
     pub(super) fn pair_time(
         &self,
         i: usize,
@@ -199,13 +203,29 @@ impl Layer {
         t: f64,
         own: ([f64; 3], [f64; 3]),
     ) -> Option<f64> {
-        let limit = self.kin[i].horizon.min(self.kin[j].horizon);
-        let ((pi, vi), pj, vj) = (own, self.pos_at(j, t), self.vel_at(j, t));
+        let kj = &self.kin[j];
+        let limit = self.kin[i].horizon.min(kj.horizon);
+        let fi = self.mode[i] == Mode::Free;
+        let fj = self.mode[j] == Mode::Free;
+        // A free partner's position and velocity at t, as `pos_at` and `vel_at` give them.
+        let (pj, vj) = if fj {
+            let (p, v) = (kj.pos, kj.vel);
+            let tau = t - kj.t_loc;
+            (
+                [
+                    p[0] + v[0] * tau,
+                    p[1] + v[1] * tau,
+                    p[2] + v[2] * tau - 0.5 * G * tau * tau,
+                ],
+                [v[0], v[1], v[2] - G * tau],
+            )
+        } else {
+            (self.pos_at(j, t), self.vel_at(j, t))
+        };
+        let (pi, vi) = own;
         let d = self.diameter_m;
         let dh = [pi[0] - pj[0], pi[1] - pj[1]];
         let dvh = [vi[0] - vj[0], vi[1] - vj[1]];
-        let fi = self.mode[i] == Mode::Free;
-        let fj = self.mode[j] == Mode::Free;
         if fi && fj {
             // Gravity cancels: |Δr + Δv τ| = d.
             let dr = [dh[0], dh[1], pi[2] - pj[2]];
