@@ -234,8 +234,7 @@ impl Layer {
                 self.kin[j].vel = [0.0; 3];
             }
         }
-        self.bump_and_predict(i, t);
-        self.bump_and_predict(j, t);
+        self.bump_and_predict_pair(i, j, t);
     }
 
     /// True if bead `i` (at `p`, moving at `v` at time `t`) is on the plate: riding it, or free

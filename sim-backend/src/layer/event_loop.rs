@@ -201,4 +201,18 @@ impl Layer {
             self.predict(i, t);
         }
     }
+
+    /// [`Layer::bump_and_predict`] of both beads of a collision, `i` then `j`. Bead i does not
+    /// predict the pair itself: that event would carry j's counter from before j's bump that
+    /// follows, so it would be stale before it could come due; j predicts the pair with both
+    /// new counters.
+    pub(super) fn bump_and_predict_pair(&mut self, i: usize, j: usize, t: f64) {
+        self.counter[i] = self.counter[i].wrapping_add(1);
+        if self.can_sleep(i) {
+            self.fall_asleep_but(i, t, j);
+        } else {
+            self.predict_but(i, t, j);
+        }
+        self.bump_and_predict(j, t);
+    }
 }

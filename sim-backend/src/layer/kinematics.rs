@@ -52,42 +52,64 @@ impl Layer {
     }
 
     /// Position of bead `i` at time `t` (≥ its local time), without changing it.
-    #[inline]
+    #[inline(always)]
     pub(super) fn pos_at(&self, i: usize, t: f64) -> [f64; 3] {
+        if self.mode[i] == Mode::Free {
+            let k = &self.kin[i];
+            let (p, v) = (k.pos, k.vel);
+            let tau = t - k.t_loc;
+            [
+                p[0] + v[0] * tau,
+                p[1] + v[1] * tau,
+                p[2] + v[2] * tau - 0.5 * G * tau * tau,
+            ]
+        } else {
+            self.pos_on_plate_at(i, t)
+        }
+    }
+
+    /// [`Layer::pos_at`] of a bead riding the plate or asleep on it.
+    #[inline(never)]
+    fn pos_on_plate_at(&self, i: usize, t: f64) -> [f64; 3] {
         let p = self.kin[i].pos;
         let v = self.kin[i].vel;
         let tau = t - self.kin[i].t_loc;
         match self.mode[i] {
-            Mode::Free => [
-                p[0] + v[0] * tau,
-                p[1] + v[1] * tau,
-                p[2] + v[2] * tau - 0.5 * G * tau * tau,
-            ],
-            Mode::Riding => {
-                let x = p[0] + v[0] * tau;
-                let (zp, _) = self.drive.zv(t);
-                [x, p[1] + v[1] * tau, self.radius_m + self.rock(x) * zp]
-            }
             Mode::Asleep => {
                 let (zp, _) = self.drive.zv(t);
                 [p[0], p[1], self.radius_m + self.rock(p[0]) * zp]
             }
+            _ => {
+                let x = p[0] + v[0] * tau;
+                let (zp, _) = self.drive.zv(t);
+                [x, p[1] + v[1] * tau, self.radius_m + self.rock(x) * zp]
+            }
         }
     }
 
-    #[inline]
+    #[inline(always)]
     pub(super) fn vel_at(&self, i: usize, t: f64) -> [f64; 3] {
+        if self.mode[i] == Mode::Free {
+            let k = &self.kin[i];
+            [k.vel[0], k.vel[1], k.vel[2] - G * (t - k.t_loc)]
+        } else {
+            self.vel_on_plate_at(i, t)
+        }
+    }
+
+    /// [`Layer::vel_at`] of a bead riding the plate or asleep on it.
+    #[inline(never)]
+    fn vel_on_plate_at(&self, i: usize, t: f64) -> [f64; 3] {
         let v = self.kin[i].vel;
         match self.mode[i] {
-            Mode::Free => [v[0], v[1], v[2] - G * (t - self.kin[i].t_loc)],
-            Mode::Riding => {
-                let (zp, vp) = self.drive.zv(t);
-                let x = self.kin[i].pos[0] + v[0] * (t - self.kin[i].t_loc);
-                [v[0], v[1], self.surface_vz(x, v[0], zp, vp)]
-            }
             Mode::Asleep => {
                 let (_, vp) = self.drive.zv(t);
                 [0.0, 0.0, self.rock(self.kin[i].pos[0]) * vp]
+            }
+            _ => {
+                let (zp, vp) = self.drive.zv(t);
+                let x = self.kin[i].pos[0] + v[0] * (t - self.kin[i].t_loc);
+                [v[0], v[1], self.surface_vz(x, v[0], zp, vp)]
             }
         }
     }
@@ -162,6 +184,6 @@ impl Layer {
         let n = self.n_cells;
         let (ox, oy) = (old % n, old / n);
         self.predict_cell(i, t);
-        self.predict_pairs(i, t, Some((ox, oy)));
+        self.predict_pairs(i, t, Some((ox, oy)), usize::MAX);
     }
 }

@@ -30,6 +30,12 @@ impl Layer {
 
     /// Predicts every event of awake bead `i` from time `t` (its state is at `t`).
     pub(super) fn predict(&mut self, i: usize, t: f64) {
+        self.predict_but(i, t, usize::MAX);
+    }
+
+    /// [`Layer::predict`] without the pair with bead `skip` (`usize::MAX`: none), which its
+    /// caller knows would be stale at once (see `bump_and_predict_pair`).
+    pub(super) fn predict_but(&mut self, i: usize, t: f64, skip: usize) {
         debug_assert!(self.mode[i] != Mode::Asleep);
         let mut horizon = f64::INFINITY;
         let mut own = None;
@@ -90,7 +96,7 @@ impl Layer {
             self.push(tw, i, i, EventKind::Wall);
         }
         self.predict_cell(i, t);
-        self.predict_pairs(i, t, None);
+        self.predict_pairs(i, t, None, skip);
     }
 
     pub(super) fn wall_time(&self, i: usize, t: f64) -> Option<f64> {
@@ -145,8 +151,15 @@ impl Layer {
     }
 
     /// Pair predictions of `i` with the beads of its 3×3 block (minus the block around `old`, if
-    /// given: after a cell crossing only new neighbours need predicting).
-    pub(super) fn predict_pairs(&mut self, i: usize, t: f64, old: Option<(usize, usize)>) {
+    /// given: after a cell crossing only new neighbours need predicting), but bead `skip`
+    /// (`usize::MAX`: none).
+    pub(super) fn predict_pairs(
+        &mut self,
+        i: usize,
+        t: f64,
+        old: Option<(usize, usize)>,
+        skip: usize,
+    ) {
         let n = self.n_cells;
         let c = self.cell_of[i] as usize;
         let (cx, cy) = (c % n, c / n);
@@ -173,7 +186,7 @@ impl Layer {
                 }
                 self.cells.for_each_in(yy * n + a, yy * n + b, |j| {
                     let j = j as usize;
-                    if j == i || (i_asleep && self.mode[j] == Mode::Asleep) {
+                    if j == i || j == skip || (i_asleep && self.mode[j] == Mode::Asleep) {
                         return;
                     }
                     prefetch(&self.kin[j]);
@@ -203,25 +216,10 @@ impl Layer {
         t: f64,
         own: ([f64; 3], [f64; 3]),
     ) -> Option<f64> {
-        let kj = &self.kin[j];
-        let limit = self.kin[i].horizon.min(kj.horizon);
+        let limit = self.kin[i].horizon.min(self.kin[j].horizon);
         let fi = self.mode[i] == Mode::Free;
         let fj = self.mode[j] == Mode::Free;
-        // A free partner's position and velocity at t, as `pos_at` and `vel_at` give them.
-        let (pj, vj) = if fj {
-            let (p, v) = (kj.pos, kj.vel);
-            let tau = t - kj.t_loc;
-            (
-                [
-                    p[0] + v[0] * tau,
-                    p[1] + v[1] * tau,
-                    p[2] + v[2] * tau - 0.5 * G * tau * tau,
-                ],
-                [v[0], v[1], v[2] - G * tau],
-            )
-        } else {
-            (self.pos_at(j, t), self.vel_at(j, t))
-        };
+        let (pj, vj) = (self.pos_at(j, t), self.vel_at(j, t));
         let (pi, vi) = own;
         let d = self.diameter_m;
         let dh = [pi[0] - pj[0], pi[1] - pj[1]];
