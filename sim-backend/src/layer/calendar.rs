@@ -235,85 +235,133 @@ impl Group {
     }
 }
 
+/// `a` before `b`: the earlier key, the lower owner among equal keys. Within a group the
+/// indices rise with the slot (see `Tournament::clear`), so this is the order of `Group::min`.
+#[inline]
+fn before(a: (i64, u32), b: (i64, u32)) -> bool {
+    a.0 < b.0 || (a.0 == b.0 && a.1 < b.1)
+}
+
 /// An 8-ary tournament over owners' keys: level 0 holds the owners in groups of `W`, each higher
-/// level the minima of the groups below, up to one group; a change climbs until a minimum comes
-/// out unchanged. A group is two adjacent cache lines, so the 18,368-owner paper scene has 5
-/// levels to climb (a binary tree: 15 of two scattered lines each; measured: 4-ary 2–4 % slower,
-/// 16-ary 3–6 % slower than 8-ary, binary ~7 % slower on the paper scene).
+/// level the minima of the groups below, up to one group, whose minimum is kept apart (the
+/// winner). A group is two adjacent cache lines, so the 18,368-owner paper scene has 5 levels
+/// (a binary tree: 15 of two scattered lines each; measured: 4-ary 2–4 % slower, 16-ary 3–6 %
+/// slower than 8-ary, binary ~7 % slower on the paper scene).
+///
+/// A change climbs until a minimum comes out unchanged, and a group is rescanned only when the
+/// entry that changed was its minimum and did not come out earlier: an entry that comes out
+/// earlier than the group's minimum is the new minimum, and one that was not the minimum and
+/// comes out later leaves it as it is. So a key that moves earlier (most pushes) costs one
+/// comparison a level; a popped winner whose next key is later rescans its groups.
 #[derive(Debug, Clone)]
 struct Tournament {
-    levels: Vec<Vec<Group>>,
+    /// The levels' groups one after the other, level 0 first, the top group last.
+    groups: Vec<Group>,
+    /// Where each level starts in `groups` (`depth` of them).
+    base: [usize; MAX_DEPTH],
+    depth: usize,
+    /// The top group's minimum: (key, owner) of the earliest owner.
+    top: (i64, u32),
 }
+
+/// Levels enough for 8¹¹ owners (more than the 2²⁹ partners an event can name).
+const MAX_DEPTH: usize = 11;
 
 impl Tournament {
     fn new(owners: usize) -> Self {
-        let mut levels = Vec::new();
+        let mut base = [0; MAX_DEPTH];
+        let mut depth = 0;
+        let mut total = 0;
         let mut n = owners.max(1);
         loop {
             let groups = n.div_ceil(W);
-            levels.push(vec![Group::EMPTY; groups]);
+            assert!(depth < MAX_DEPTH, "calendar: too many owners ({owners})");
+            base[depth] = total;
+            depth += 1;
+            total += groups;
             if groups == 1 {
                 break;
             }
             n = groups;
         }
-        let mut t = Self { levels };
+        let mut t = Self {
+            groups: vec![Group::EMPTY; total],
+            base,
+            depth,
+            top: (NEVER, 0),
+        };
         t.clear();
         t
     }
 
     fn clear(&mut self) {
-        for level in &mut self.levels {
-            for (g, group) in level.iter_mut().enumerate() {
+        // Every key +∞. An entry's index is the owner winning it: with every key +∞, the lowest
+        // owner below it — for a slot past the last group below (a partial level), the first
+        // owner it would cover, so that indices rise with the slot in every group.
+        let mut span = 1usize; // owners below one entry of this level
+        for l in 0..self.depth {
+            let end = if l + 1 < self.depth {
+                self.base[l + 1]
+            } else {
+                self.groups.len()
+            };
+            for (g, group) in self.groups[self.base[l]..end].iter_mut().enumerate() {
                 group.key = [NEVER; W];
-                group.index = std::array::from_fn(|s| (W * g + s) as u32);
+                group.index = std::array::from_fn(|s| {
+                    u32::try_from((W * g + s).saturating_mul(span)).unwrap_or(u32::MAX)
+                });
             }
+            span = span.saturating_mul(W);
         }
-        // Above level 0 an entry's index is the owner winning it: with every key +∞, the
-        // lowest owner below it.
-        for l in 1..self.levels.len() {
-            let (below, here) = self.levels.split_at_mut(l);
-            let below = &below[l - 1];
-            for (g, group) in here[0].iter_mut().enumerate() {
-                for s in 0..W {
-                    let child = W * g + s;
-                    group.index[s] = below.get(child).map_or(0, |c| c.min().1);
-                }
-            }
-        }
+        self.top = (NEVER, 0);
     }
 
     /// Owner `k`'s key.
     #[inline]
     fn key(&self, k: usize) -> i64 {
-        self.levels[0][k / W].key[k % W]
+        self.groups[k / W].key[k % W]
     }
 
     /// The owner with the earliest key (the lowest among equal keys).
     #[inline]
     fn winner(&self) -> usize {
-        match self.levels.last() {
-            Some(top) => top[0].min().1 as usize,
-            None => 0,
-        }
+        self.top.1 as usize
     }
 
     /// Sets owner `k`'s key and replays the levels above it until a group's minimum is what the
     /// level above already holds.
     #[inline]
     fn set(&mut self, k: usize, key: i64) {
-        let mut pos = k;
-        self.levels[0][pos / W].key[pos % W] = key;
-        for l in 1..self.levels.len() {
-            let (key, index) = self.levels[l - 1][pos / W].min();
-            pos /= W;
-            let up = &mut self.levels[l][pos / W];
-            let s = pos % W;
-            if up.key[s] == key && up.index[s] == index {
+        // The group being replayed (its place in `groups`, and in its level), and its changed
+        // entry before and after.
+        let (mut at, mut g) = (k / W, k / W);
+        let leaf = &mut self.groups[at].key[k % W];
+        let mut old = (*leaf, k as u32);
+        let mut new = (key, k as u32);
+        *leaf = key;
+        for l in 1..self.depth {
+            let (up, s) = (self.base[l] + g / W, g % W);
+            let held = (self.groups[up].key[s], self.groups[up].index[s]);
+            let min = if before(new, held) {
+                new
+            } else if held == old {
+                self.groups[at].min()
+            } else {
+                return;
+            };
+            if min == held {
                 return;
             }
-            up.key[s] = key;
-            up.index[s] = index;
+            self.groups[up].key[s] = min.0;
+            self.groups[up].index[s] = min.1;
+            (old, new) = (held, min);
+            (at, g) = (up, g / W);
+        }
+        let held = self.top;
+        if before(new, held) {
+            self.top = new;
+        } else if held == old {
+            self.top = self.groups[at].min();
         }
     }
 }
