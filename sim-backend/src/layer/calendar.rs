@@ -185,7 +185,11 @@ impl Calendar {
         let h = &mut self.heads[owner];
         h.len = n as u32;
         h.min_at = best_at as u32;
-        self.tournament.set(owner, best_t);
+        if self.tournament.winner() == owner {
+            self.tournament.set_winner(owner, best_t);
+        } else {
+            self.tournament.set(owner, best_t);
+        }
     }
 
     /// Drops all of `owner`'s events (its counter moved on).
@@ -242,78 +246,72 @@ fn before(a: (i64, u32), b: (i64, u32)) -> bool {
     a.0 < b.0 || (a.0 == b.0 && a.1 < b.1)
 }
 
-/// An 8-ary tournament over owners' keys: level 0 holds the owners in groups of `W`, each higher
-/// level the minima of the groups below, up to one group, whose minimum is kept apart (the
-/// winner). A group is two adjacent cache lines, so the 18,368-owner paper scene has 5 levels
-/// (a binary tree: 15 of two scattered lines each; measured: 4-ary 2–4 % slower, 16-ary 3–6 %
-/// slower than 8-ary, binary ~7 % slower on the paper scene).
-///
-/// A change climbs until a minimum comes out unchanged, and a group is rescanned only when the
-/// entry that changed was its minimum and did not come out earlier: an entry that comes out
-/// earlier than the group's minimum is the new minimum, and one that was not the minimum and
-/// comes out later leaves it as it is. So a key that moves earlier (most pushes) costs one
-/// comparison a level; a popped winner whose next key is later rescans its groups.
-#[derive(Debug, Clone)]
-struct Tournament {
-    /// The levels' groups one after the other, level 0 first, the top group last.
-    groups: Vec<Group>,
-    /// Where each level starts in `groups` (`depth` of them).
-    base: [usize; MAX_DEPTH],
-    depth: usize,
-    /// The top group's minimum: (key, owner) of the earliest owner.
-    top: (i64, u32),
+/// A node of the binary tree above the leaf groups: the earliest (key, owner) below it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(C)]
+struct Node {
+    key: i64,
+    index: u32,
 }
 
-/// Levels enough for 8¹¹ owners (more than the 2²⁹ partners an event can name).
-const MAX_DEPTH: usize = 11;
+/// A tournament over owners' keys: the owners in groups of `W` (two adjacent cache lines each),
+/// and a binary tree over the groups' minima (the root the earliest owner of all).
+///
+/// A change of an owner's key rescans its group only when the owner was the group's minimum and
+/// does not come out earlier (an owner that comes out earlier than the minimum is the new one;
+/// one that was not the minimum and comes out later leaves it as it is), then climbs the binary
+/// tree, one comparison with the sibling a level, until a node comes out unchanged. A key that
+/// moves earlier (most pushes) costs one comparison for the group; a popped winner, whose next
+/// key is later, rescans its group and compares with one sibling at each of the tree's levels
+/// (12 on the paper scene's 18,368 owners) — an 8-ary tree of groups rescanned 8 entries at each
+/// of its 5 levels, 1.6× the instructions of this one per event. (The 8-ary tree measured
+/// faster in time than 4-ary, 16-ary and binary trees over single owners, whose leaves are
+/// scattered lines.)
+#[derive(Debug, Clone)]
+struct Tournament {
+    groups: Vec<Group>,
+    /// The binary tree: node 1 the root, node n's children 2n and 2n + 1, group g's minimum at
+    /// `leaves + g`.
+    tree: Vec<Node>,
+    leaves: usize,
+}
 
 impl Tournament {
     fn new(owners: usize) -> Self {
-        let mut base = [0; MAX_DEPTH];
-        let mut depth = 0;
-        let mut total = 0;
-        let mut n = owners.max(1);
-        loop {
-            let groups = n.div_ceil(W);
-            assert!(depth < MAX_DEPTH, "calendar: too many owners ({owners})");
-            base[depth] = total;
-            depth += 1;
-            total += groups;
-            if groups == 1 {
-                break;
-            }
-            n = groups;
-        }
+        let groups = owners.max(1).div_ceil(W);
+        let leaves = groups.next_power_of_two();
+        let never = Node {
+            key: NEVER,
+            index: 0,
+        };
         let mut t = Self {
-            groups: vec![Group::EMPTY; total],
-            base,
-            depth,
-            top: (NEVER, 0),
+            groups: vec![Group::EMPTY; groups],
+            tree: vec![never; 2 * leaves],
+            leaves,
         };
         t.clear();
         t
     }
 
     fn clear(&mut self) {
-        // Every key +∞. An entry's index is the owner winning it: with every key +∞, the lowest
-        // owner below it — for a slot past the last group below (a partial level), the first
-        // owner it would cover, so that indices rise with the slot in every group.
-        let mut span = 1usize; // owners below one entry of this level
-        for l in 0..self.depth {
-            let end = if l + 1 < self.depth {
-                self.base[l + 1]
-            } else {
-                self.groups.len()
-            };
-            for (g, group) in self.groups[self.base[l]..end].iter_mut().enumerate() {
-                group.key = [NEVER; W];
-                group.index = std::array::from_fn(|s| {
-                    u32::try_from((W * g + s).saturating_mul(span)).unwrap_or(u32::MAX)
-                });
-            }
-            span = span.saturating_mul(W);
+        // Every key +∞; an entry's index is the owner winning it, with every key +∞ the lowest
+        // owner below it (for the tree's leaves past the last group, the first owner they would
+        // hold), so that the order of `before` is the order of the slots everywhere.
+        let index = |owner: usize| u32::try_from(owner).unwrap_or(u32::MAX);
+        for (g, group) in self.groups.iter_mut().enumerate() {
+            group.key = [NEVER; W];
+            group.index = std::array::from_fn(|s| index(W * g + s));
         }
-        self.top = (NEVER, 0);
+        for n in (1..2 * self.leaves).rev() {
+            self.tree[n] = if n >= self.leaves {
+                Node {
+                    key: NEVER,
+                    index: index(W * (n - self.leaves)),
+                }
+            } else {
+                self.tree[2 * n]
+            };
+        }
     }
 
     /// Owner `k`'s key.
@@ -325,43 +323,65 @@ impl Tournament {
     /// The owner with the earliest key (the lowest among equal keys).
     #[inline]
     fn winner(&self) -> usize {
-        self.top.1 as usize
+        self.tree[1].index as usize
     }
 
-    /// Sets owner `k`'s key and replays the levels above it until a group's minimum is what the
-    /// level above already holds.
+    /// Sets owner `k`'s key and replays the tree above it until a node comes out unchanged.
     #[inline]
     fn set(&mut self, k: usize, key: i64) {
-        // The group being replayed (its place in `groups`, and in its level), and its changed
-        // entry before and after.
-        let (mut at, mut g) = (k / W, k / W);
-        let leaf = &mut self.groups[at].key[k % W];
-        let mut old = (*leaf, k as u32);
-        let mut new = (key, k as u32);
-        *leaf = key;
-        for l in 1..self.depth {
-            let (up, s) = (self.base[l] + g / W, g % W);
-            let held = (self.groups[up].key[s], self.groups[up].index[s]);
-            let min = if before(new, held) {
-                new
-            } else if held == old {
-                self.groups[at].min()
-            } else {
-                return;
-            };
-            if min == held {
+        let g = k / W;
+        let group = &mut self.groups[g];
+        let old = (group.key[k % W], k as u32);
+        let new = (key, k as u32);
+        group.key[k % W] = key;
+        let mut n = self.leaves + g;
+        let held = self.tree[n];
+        let min = if before(new, (held.key, held.index)) {
+            new
+        } else if (held.key, held.index) == old {
+            self.groups[g].min()
+        } else {
+            return;
+        };
+        let mut m = Node {
+            key: min.0,
+            index: min.1,
+        };
+        if m == held {
+            return;
+        }
+        self.tree[n] = m;
+        while n > 1 {
+            let sib = self.tree[n ^ 1];
+            if before((sib.key, sib.index), (m.key, m.index)) {
+                m = sib;
+            }
+            n /= 2;
+            if self.tree[n] == m {
                 return;
             }
-            self.groups[up].key[s] = min.0;
-            self.groups[up].index[s] = min.1;
-            (old, new) = (held, min);
-            (at, g) = (up, g / W);
+            self.tree[n] = m;
         }
-        let held = self.top;
-        if before(new, held) {
-            self.top = new;
-        } else if held == old {
-            self.top = self.groups[at].min();
+    }
+
+    /// [`Tournament::set`] for the winner `k` (its pop): every node on its path holds it, so
+    /// each takes the earlier of the owner's new minimum and the sibling's, without the checks.
+    #[inline]
+    fn set_winner(&mut self, k: usize, key: i64) {
+        debug_assert_eq!(self.winner(), k);
+        let g = k / W;
+        self.groups[g].key[k % W] = key;
+        let (key, index) = self.groups[g].min();
+        let mut m = Node { key, index };
+        let mut n = self.leaves + g;
+        self.tree[n] = m;
+        while n > 1 {
+            let sib = self.tree[n ^ 1];
+            if before((sib.key, sib.index), (m.key, m.index)) {
+                m = sib;
+            }
+            n /= 2;
+            self.tree[n] = m;
         }
     }
 }
