@@ -51,7 +51,7 @@ impl CellGrid {
 
     /// Calls `f` with every bead of cells `c0..=c1` (one run of a row), cell by cell, each cell's
     /// beads in the order of [`CellGrid::beads`].
-    #[inline]
+    #[inline(always)]
     pub(super) fn for_each_in(&self, c0: usize, c1: usize, mut f: impl FnMut(u32)) {
         for (k, cell) in self.cells[c0..=c1].iter().enumerate() {
             let n = cell.n as usize;

@@ -98,7 +98,7 @@ pub struct Layer {
     /// (window events, max events per bead per simulated second) of the stall guard.
     pub(super) stall_guard: (u64, f64),
     pub(super) stall: Option<StallError>,
-    pub(super) scratch_pairs: Vec<u32>,
+    pub(super) scratch_pairs: Vec<(f64, u32)>,
 }
 
 impl Layer {

@@ -166,61 +166,63 @@ impl Layer {
         let mut found = std::mem::take(&mut self.scratch_pairs);
         found.clear();
         let i_asleep = self.mode[i] == Mode::Asleep;
+        let mut gather = |c0: usize, c1: usize| {
+            self.cells.for_each_in(c0, c1, |j| {
+                let j = j as usize;
+                if j == i || j == skip || (i_asleep && self.mode[j] == Mode::Asleep) {
+                    return;
+                }
+                prefetch(&self.kin[j]);
+                found.push((f64::NAN, j as u32));
+            });
+        };
         let (x0, x1) = (cx.saturating_sub(1), (cx + 1).min(n - 1));
         for yy in cy.saturating_sub(1)..=(cy + 1).min(n - 1) {
-            // The row's columns outside the old block (two runs, either possibly empty).
-            let runs = match old {
-                Some((ox, oy)) if yy.abs_diff(oy) <= 1 => [
-                    if ox >= 2 {
-                        (x0, x1.min(ox - 2))
-                    } else {
-                        (1, 0)
-                    },
-                    (x0.max(ox + 2), x1),
-                ],
-                _ => [(x0, x1), (1, 0)],
-            };
-            for (a, b) in runs {
-                if a > b {
-                    continue;
-                }
-                self.cells.for_each_in(yy * n + a, yy * n + b, |j| {
-                    let j = j as usize;
-                    if j == i || j == skip || (i_asleep && self.mode[j] == Mode::Asleep) {
-                        return;
+            let row = yy * n;
+            match old {
+                // The row's columns outside the old block: left and right of it.
+                Some((ox, oy)) if yy.abs_diff(oy) <= 1 => {
+                    if ox >= 2 && x0 <= x1.min(ox - 2) {
+                        gather(row + x0, row + x1.min(ox - 2));
                     }
-                    prefetch(&self.kin[j]);
-                    found.push(j as u32);
-                });
+                    if x0.max(ox + 2) <= x1 {
+                        gather(row + x0.max(ox + 2), row + x1);
+                    }
+                }
+                _ => gather(row + x0, row + x1),
             }
         }
         // The partners are gathered (and their kinematics fetched) first, so that the cache
-        // misses overlap instead of queueing behind each pair's prediction. Bead i's side of
-        // every pair is computed once.
-        let own = (self.pos_at(i, t), self.vel_at(i, t));
-        for &j in &found {
-            if let Some(tp) = self.pair_time(i, j as usize, t, own) {
-                self.push(tp, i, j as usize, EventKind::Pair);
+        // misses overlap instead of queueing behind each pair's prediction; the events are
+        // pushed once all are predicted. Bead i's side of every pair is computed once.
+        let own = Own {
+            pos: self.pos_at(i, t),
+            vel: self.vel_at(i, t),
+            horizon: self.kin[i].horizon,
+            free: self.mode[i] == Mode::Free,
+        };
+        let mut kept = 0;
+        for k in 0..found.len() {
+            let j = found[k].1;
+            if let Some(tp) = self.pair_time(i, j as usize, t, &own) {
+                found[kept] = (tp, j);
+                kept += 1;
             }
+        }
+        for &(tp, j) in &found[..kept] {
+            self.push(tp, i, j as usize, EventKind::Pair);
         }
         self.scratch_pairs = found;
     }
 
     /// Time of the next contact of beads `i` and `j` after `t`, if before both horizons.
-    /// `own` is bead i's (position, velocity) at `t`.
     #[inline]
-    pub(super) fn pair_time(
-        &self,
-        i: usize,
-        j: usize,
-        t: f64,
-        own: ([f64; 3], [f64; 3]),
-    ) -> Option<f64> {
-        let limit = self.kin[i].horizon.min(self.kin[j].horizon);
-        let fi = self.mode[i] == Mode::Free;
+    pub(super) fn pair_time(&self, i: usize, j: usize, t: f64, own: &Own) -> Option<f64> {
+        let limit = own.horizon.min(self.kin[j].horizon);
+        let fi = own.free;
         let fj = self.mode[j] == Mode::Free;
         let (pj, vj) = (self.pos_at(j, t), self.vel_at(j, t));
-        let (pi, vi) = own;
+        let (pi, vi) = (own.pos, own.vel);
         let d = self.diameter_m;
         let dh = [pi[0] - pj[0], pi[1] - pj[1]];
         let dvh = [vi[0] - vj[0], vi[1] - vj[1]];
@@ -411,6 +413,14 @@ impl Layer {
             s * drive.snap_max,
         )
     }
+}
+
+/// Bead i's side of its pair predictions at time t.
+pub(super) struct Own {
+    pos: [f64; 3],
+    vel: [f64; 3],
+    horizon: f64,
+    free: bool,
 }
 
 trait MinByTime {
