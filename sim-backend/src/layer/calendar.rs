@@ -263,7 +263,7 @@ struct Node {
 /// tree, one comparison with the sibling a level, until a node comes out unchanged. A key that
 /// moves earlier (most pushes) costs one comparison for the group; a popped winner, whose next
 /// key is later, rescans its group and compares with one sibling at each of the tree's levels
-/// (12 on the paper scene's 18,368 owners) — an 8-ary tree of groups rescanned 8 entries at each
+/// (11–12 on the paper scene's 18,368 owners) — an 8-ary tree of groups rescanned 8 entries at each
 /// of its 5 levels, 1.6× the instructions of this one per event. (The 8-ary tree measured
 /// faster in time than 4-ary, 16-ary and binary trees over single owners, whose leaves are
 /// scattered lines.)
@@ -271,23 +271,21 @@ struct Node {
 struct Tournament {
     groups: Vec<Group>,
     /// The binary tree: node 1 the root, node n's children 2n and 2n + 1, group g's minimum at
-    /// `leaves + g`.
+    /// `groups.len() + g` (every node but the root has a parent, so the root is the minimum of
+    /// all leaves for any number of them).
     tree: Vec<Node>,
-    leaves: usize,
 }
 
 impl Tournament {
     fn new(owners: usize) -> Self {
         let groups = owners.max(1).div_ceil(W);
-        let leaves = groups.next_power_of_two();
         let never = Node {
             key: NEVER,
             index: 0,
         };
         let mut t = Self {
             groups: vec![Group::EMPTY; groups],
-            tree: vec![never; 2 * leaves],
-            leaves,
+            tree: vec![never; 2 * groups],
         };
         t.clear();
         t
@@ -295,21 +293,26 @@ impl Tournament {
 
     fn clear(&mut self) {
         // Every key +∞; an entry's index is the owner winning it, with every key +∞ the lowest
-        // owner below it (for the tree's leaves past the last group, the first owner they would
-        // hold), so that the order of `before` is the order of the slots everywhere.
+        // owner below it, so that the order of `before` is the order of the slots everywhere.
         let index = |owner: usize| u32::try_from(owner).unwrap_or(u32::MAX);
         for (g, group) in self.groups.iter_mut().enumerate() {
             group.key = [NEVER; W];
             group.index = std::array::from_fn(|s| index(W * g + s));
         }
-        for n in (1..2 * self.leaves).rev() {
-            self.tree[n] = if n >= self.leaves {
+        let leaves = self.groups.len();
+        for n in (1..2 * leaves).rev() {
+            self.tree[n] = if n >= leaves {
                 Node {
                     key: NEVER,
-                    index: index(W * (n - self.leaves)),
+                    index: index(W * (n - leaves)),
                 }
             } else {
-                self.tree[2 * n]
+                let (a, b) = (self.tree[2 * n], self.tree[2 * n + 1]);
+                if before((b.key, b.index), (a.key, a.index)) {
+                    b
+                } else {
+                    a
+                }
             };
         }
     }
@@ -334,7 +337,7 @@ impl Tournament {
         let old = (group.key[k % W], k as u32);
         let new = (key, k as u32);
         group.key[k % W] = key;
-        let mut n = self.leaves + g;
+        let mut n = self.groups.len() + g;
         let held = self.tree[n];
         let min = if before(new, (held.key, held.index)) {
             new
@@ -373,7 +376,7 @@ impl Tournament {
         self.groups[g].key[k % W] = key;
         let (key, index) = self.groups[g].min();
         let mut m = Node { key, index };
-        let mut n = self.leaves + g;
+        let mut n = self.groups.len() + g;
         self.tree[n] = m;
         while n > 1 {
             let sib = self.tree[n ^ 1];
