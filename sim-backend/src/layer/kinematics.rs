@@ -183,7 +183,8 @@ impl Layer {
         // The trajectory is unchanged: keep the other predictions, add the new neighbours.
         let n = self.n_cells;
         let (ox, oy) = (old % n, old / n);
-        self.predict_cell(i, t);
-        self.predict_pairs(i, t, Some((ox, oy)), usize::MAX);
+        let p = self.pos_at(i, t);
+        self.predict_cell(i, t, p);
+        self.predict_pairs_from(i, t, Some((ox, oy)), usize::MAX, p);
     }
 }

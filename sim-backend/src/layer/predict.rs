@@ -89,18 +89,25 @@ impl Layer {
         if let Some((tt, kind)) = own {
             self.push(tt, i, i, kind);
         }
-        // Wall.
-        if let Some(tw) = self.wall_time(i, t)
+        // Wall, cell and pairs, from the bead's position now.
+        let p = self.pos_at(i, t);
+        if let Some(tw) = self.wall_time_from(i, t, p)
             && tw < horizon
         {
             self.push(tw, i, i, EventKind::Wall);
         }
-        self.predict_cell(i, t);
-        self.predict_pairs(i, t, None, skip);
+        self.predict_cell(i, t, p);
+        self.predict_pairs_from(i, t, None, skip, p);
     }
 
+    #[cfg(test)]
     pub(super) fn wall_time(&self, i: usize, t: f64) -> Option<f64> {
-        let p = self.pos_at(i, t);
+        self.wall_time_from(i, t, self.pos_at(i, t))
+    }
+
+    /// [`Layer::wall_time`] with bead `i`'s position at `t` given.
+    #[inline]
+    fn wall_time_from(&self, i: usize, t: f64, p: [f64; 3]) -> Option<f64> {
         let v = self.kin[i].vel;
         let a = v[0] * v[0] + v[1] * v[1];
         if a == 0.0 {
@@ -126,8 +133,8 @@ impl Layer {
         (tau.is_finite() && tau >= 0.0).then_some(t + tau.max(0.0))
     }
 
-    pub(super) fn predict_cell(&mut self, i: usize, t: f64) {
-        let p = self.pos_at(i, t);
+    /// The next cell crossing of bead `i`, at `p` at time `t`.
+    pub(super) fn predict_cell(&mut self, i: usize, t: f64, p: [f64; 3]) {
         let v = self.kin[i].vel;
         let n = self.n_cells;
         let c = self.cell_of[i] as usize;
@@ -159,6 +166,18 @@ impl Layer {
         t: f64,
         old: Option<(usize, usize)>,
         skip: usize,
+    ) {
+        self.predict_pairs_from(i, t, old, skip, self.pos_at(i, t));
+    }
+
+    /// [`Layer::predict_pairs`] with bead `i`'s position at `t` given.
+    pub(super) fn predict_pairs_from(
+        &mut self,
+        i: usize,
+        t: f64,
+        old: Option<(usize, usize)>,
+        skip: usize,
+        pos: [f64; 3],
     ) {
         let n = self.n_cells;
         let c = self.cell_of[i] as usize;
@@ -196,7 +215,7 @@ impl Layer {
         // misses overlap instead of queueing behind each pair's prediction; the events are
         // pushed once all are predicted. Bead i's side of every pair is computed once.
         let own = Own {
-            pos: self.pos_at(i, t),
+            pos,
             vel: self.vel_at(i, t),
             horizon: self.kin[i].horizon,
             free: self.mode[i] == Mode::Free,
