@@ -246,75 +246,111 @@ fn before(a: (i64, u32), b: (i64, u32)) -> bool {
     a.0 < b.0 || (a.0 == b.0 && a.1 < b.1)
 }
 
-/// A node of the binary tree above the leaf groups: the earliest (key, owner) below it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(C)]
-struct Node {
-    key: i64,
-    index: u32,
+/// `Q` entries (key, index) of a level above the owners' groups: the minima of `Q` nodes below
+/// (one cache line).
+#[derive(Debug, Clone, Copy)]
+#[repr(C, align(64))]
+struct Quad {
+    key: [i64; Q],
+    index: [u32; Q],
 }
 
+const Q: usize = 4;
+// `Quad::min` is written out for four entries.
+const _: () = assert!(Q == 4);
+
+impl Quad {
+    const EMPTY: Quad = Quad {
+        key: [NEVER; Q],
+        index: [0; Q],
+    };
+
+    /// The earliest entry (the lowest slot among equal keys), without branches.
+    #[inline]
+    fn min(&self) -> (i64, u32) {
+        let pick = |a: (i64, u32), b: (i64, u32)| if b.0 < a.0 { b } else { a };
+        let e = |s: usize| (self.key[s], self.index[s]);
+        pick(pick(e(0), e(1)), pick(e(2), e(3)))
+    }
+}
+
+/// Quad levels enough for 8·4¹⁵ owners (more than the 2²⁹ partners an event can name).
+const MAX_DEPTH: usize = 15;
+
 /// A tournament over owners' keys: the owners in groups of `W` (two adjacent cache lines each),
-/// and a binary tree over the groups' minima (the root the earliest owner of all).
+/// and above them a 4-ary tree of the groups' minima, one cache line a node, whose root's
+/// minimum (the earliest owner of all) is kept apart.
 ///
-/// A change of an owner's key rescans its group only when the owner was the group's minimum and
-/// does not come out earlier (an owner that comes out earlier than the minimum is the new one;
-/// one that was not the minimum and comes out later leaves it as it is), then climbs the binary
-/// tree, one comparison with the sibling a level, until a node comes out unchanged. A key that
-/// moves earlier (most pushes) costs one comparison for the group; a popped winner, whose next
-/// key is later, rescans its group and compares with one sibling at each of the tree's levels
-/// (11–12 on the paper scene's 18,368 owners) — an 8-ary tree of groups rescanned 8 entries at each
-/// of its 5 levels, 1.6× the instructions of this one per event. (The 8-ary tree measured
-/// faster in time than 4-ary, 16-ary and binary trees over single owners, whose leaves are
+/// A change of an owner's key rescans a node only when the entry that changed was the node's
+/// minimum and does not come out earlier (an entry that comes out earlier than the minimum is
+/// the new one; one that was not the minimum and comes out later leaves it as it is), and climbs
+/// until a node's minimum comes out unchanged: a key that moves earlier (most pushes) costs one
+/// comparison a level. A popped winner's next key is later, so it rescans its group (8 entries)
+/// and one node of 4 at each level above (6 on the paper scene's 18,368 owners); the 8-ary tree
+/// of groups this replaces rescanned 8 entries at each of its 5 levels, 1.6× the instructions
+/// per pop, and a binary tree above the groups (11–12 levels) took 1.3×. (Over single owners
+/// the 8-ary tree measured faster in time than 4-ary, 16-ary and binary trees, whose leaves are
 /// scattered lines.)
 #[derive(Debug, Clone)]
 struct Tournament {
     groups: Vec<Group>,
-    /// The binary tree: node 1 the root, node n's children 2n and 2n + 1, group g's minimum at
-    /// `groups.len() + g` (every node but the root has a parent, so the root is the minimum of
-    /// all leaves for any number of them).
-    tree: Vec<Node>,
+    /// The levels above the groups, one after the other, the lowest first: the entry of node
+    /// `n` of the level below (a group for the lowest) is slot `n % Q` of node `n / Q`.
+    quads: Vec<Quad>,
+    /// Where each quad level starts in `quads` (`depth` of them; the last has one node).
+    base: [usize; MAX_DEPTH],
+    depth: usize,
+    /// The root's minimum: (key, owner) of the earliest owner.
+    top: (i64, u32),
 }
 
 impl Tournament {
     fn new(owners: usize) -> Self {
-        let groups = owners.max(1).div_ceil(W);
-        let never = Node {
-            key: NEVER,
-            index: 0,
-        };
+        let mut base = [0; MAX_DEPTH];
+        let (mut depth, mut total) = (0, 0);
+        let mut n = owners.max(1).div_ceil(W);
+        while n > 1 {
+            assert!(depth < MAX_DEPTH, "calendar: too many owners ({owners})");
+            n = n.div_ceil(Q);
+            base[depth] = total;
+            depth += 1;
+            total += n;
+        }
         let mut t = Self {
-            groups: vec![Group::EMPTY; groups],
-            tree: vec![never; 2 * groups],
+            groups: vec![Group::EMPTY; owners.max(1).div_ceil(W)],
+            quads: vec![Quad::EMPTY; total],
+            base,
+            depth,
+            top: (NEVER, 0),
         };
         t.clear();
         t
     }
 
     fn clear(&mut self) {
-        // Every key +∞; an entry's index is the owner winning it, with every key +∞ the lowest
-        // owner below it, so that the order of `before` is the order of the slots everywhere.
+        // Every key +∞. An entry's index is the owner winning it: with every key +∞, the lowest
+        // owner below it — for a slot past the last node below (a partial level), the first
+        // owner it would cover, so that the indices rise with the slot in every node and the
+        // lowest slot among equal keys is the lowest owner.
         let index = |owner: usize| u32::try_from(owner).unwrap_or(u32::MAX);
         for (g, group) in self.groups.iter_mut().enumerate() {
             group.key = [NEVER; W];
             group.index = std::array::from_fn(|s| index(W * g + s));
         }
-        let leaves = self.groups.len();
-        for n in (1..2 * leaves).rev() {
-            self.tree[n] = if n >= leaves {
-                Node {
-                    key: NEVER,
-                    index: index(W * (n - leaves)),
-                }
+        let mut span = W; // owners below one entry of this level
+        for l in 0..self.depth {
+            let end = if l + 1 < self.depth {
+                self.base[l + 1]
             } else {
-                let (a, b) = (self.tree[2 * n], self.tree[2 * n + 1]);
-                if before((b.key, b.index), (a.key, a.index)) {
-                    b
-                } else {
-                    a
-                }
+                self.quads.len()
             };
+            for (q, quad) in self.quads[self.base[l]..end].iter_mut().enumerate() {
+                quad.key = [NEVER; Q];
+                quad.index = std::array::from_fn(|s| index((Q * q + s).saturating_mul(span)));
+            }
+            span = span.saturating_mul(Q);
         }
+        self.top = (NEVER, 0);
     }
 
     /// Owner `k`'s key.
@@ -326,66 +362,71 @@ impl Tournament {
     /// The owner with the earliest key (the lowest among equal keys).
     #[inline]
     fn winner(&self) -> usize {
-        self.tree[1].index as usize
+        self.top.1 as usize
     }
 
-    /// Sets owner `k`'s key and replays the tree above it until a node comes out unchanged.
+    /// The minimum of node `n` of level `l` (0: the groups; l ≥ 1: quad level l − 1).
+    #[inline]
+    fn node_min(&self, l: usize, n: usize) -> (i64, u32) {
+        if l == 0 {
+            self.groups[n].min()
+        } else {
+            self.quads[self.base[l - 1] + n].min()
+        }
+    }
+
+    /// Sets owner `k`'s key and replays the levels above it until a node's minimum is what the
+    /// level above already holds.
     #[inline]
     fn set(&mut self, k: usize, key: i64) {
-        let g = k / W;
-        let group = &mut self.groups[g];
-        let old = (group.key[k % W], k as u32);
-        let new = (key, k as u32);
-        group.key[k % W] = key;
-        let mut n = self.groups.len() + g;
-        let held = self.tree[n];
-        let min = if before(new, (held.key, held.index)) {
-            new
-        } else if (held.key, held.index) == old {
-            self.groups[g].min()
-        } else {
-            return;
-        };
-        let mut m = Node {
-            key: min.0,
-            index: min.1,
-        };
-        if m == held {
-            return;
-        }
-        self.tree[n] = m;
-        while n > 1 {
-            let sib = self.tree[n ^ 1];
-            if before((sib.key, sib.index), (m.key, m.index)) {
-                m = sib;
-            }
-            n /= 2;
-            if self.tree[n] == m {
+        let leaf = &mut self.groups[k / W].key[k % W];
+        // The changed entry of node `n` of level `l`, before and after.
+        let mut old = (*leaf, k as u32);
+        let mut new = (key, k as u32);
+        *leaf = key;
+        let mut n = k / W;
+        for l in 0..self.depth {
+            let (up, s) = (self.base[l] + n / Q, n % Q);
+            let held = (self.quads[up].key[s], self.quads[up].index[s]);
+            let min = if before(new, held) {
+                new
+            } else if held == old {
+                self.node_min(l, n)
+            } else {
+                return;
+            };
+            if min == held {
                 return;
             }
-            self.tree[n] = m;
+            self.quads[up].key[s] = min.0;
+            self.quads[up].index[s] = min.1;
+            (old, new) = (held, min);
+            n /= Q;
+        }
+        let held = self.top;
+        if before(new, held) {
+            self.top = new;
+        } else if held == old {
+            self.top = self.node_min(self.depth, n);
         }
     }
 
-    /// [`Tournament::set`] for the winner `k` (its pop): every node on its path holds it, so
-    /// each takes the earlier of the owner's new minimum and the sibling's, without the checks.
+    /// [`Tournament::set`] for the winner `k` (its pop): every node on its path has it as its
+    /// minimum, so each is rescanned, without the checks.
     #[inline]
     fn set_winner(&mut self, k: usize, key: i64) {
         debug_assert_eq!(self.winner(), k);
-        let g = k / W;
-        self.groups[g].key[k % W] = key;
-        let (key, index) = self.groups[g].min();
-        let mut m = Node { key, index };
-        let mut n = self.groups.len() + g;
-        self.tree[n] = m;
-        while n > 1 {
-            let sib = self.tree[n ^ 1];
-            if before((sib.key, sib.index), (m.key, m.index)) {
-                m = sib;
-            }
-            n /= 2;
-            self.tree[n] = m;
+        let mut n = k / W;
+        self.groups[n].key[k % W] = key;
+        let mut m = self.groups[n].min();
+        for l in 0..self.depth {
+            let quad = &mut self.quads[self.base[l] + n / Q];
+            quad.key[n % Q] = m.0;
+            quad.index[n % Q] = m.1;
+            m = quad.min();
+            n /= Q;
         }
+        self.top = m;
     }
 }
 
