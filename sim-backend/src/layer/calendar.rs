@@ -185,7 +185,11 @@ impl Calendar {
         let h = &mut self.heads[owner];
         h.len = n as u32;
         h.min_at = best_at as u32;
-        self.tournament.set(owner, best_t);
+        if self.tournament.winner() == owner {
+            self.tournament.set_winner(owner, best_t);
+        } else {
+            self.tournament.set(owner, best_t);
+        }
     }
 
     /// Drops all of `owner`'s events (its counter moved on).
@@ -235,86 +239,194 @@ impl Group {
     }
 }
 
-/// An 8-ary tournament over owners' keys: level 0 holds the owners in groups of `W`, each higher
-/// level the minima of the groups below, up to one group; a change climbs until a minimum comes
-/// out unchanged. A group is two adjacent cache lines, so the 18,368-owner paper scene has 5
-/// levels to climb (a binary tree: 15 of two scattered lines each; measured: 4-ary 2–4 % slower,
-/// 16-ary 3–6 % slower than 8-ary, binary ~7 % slower on the paper scene).
+/// `a` before `b`: the earlier key, the lower owner among equal keys. Within a group the
+/// indices rise with the slot (see `Tournament::clear`), so this is the order of `Group::min`.
+#[inline]
+fn before(a: (i64, u32), b: (i64, u32)) -> bool {
+    a.0 < b.0 || (a.0 == b.0 && a.1 < b.1)
+}
+
+/// `Q` entries (key, index) of a level above the owners' groups: the minima of `Q` nodes below
+/// (one cache line).
+#[derive(Debug, Clone, Copy)]
+#[repr(C, align(64))]
+struct Quad {
+    key: [i64; Q],
+    index: [u32; Q],
+}
+
+const Q: usize = 4;
+// `Quad::min` is written out for four entries.
+const _: () = assert!(Q == 4);
+
+impl Quad {
+    const EMPTY: Quad = Quad {
+        key: [NEVER; Q],
+        index: [0; Q],
+    };
+
+    /// The earliest entry (the lowest slot among equal keys), without branches.
+    #[inline]
+    fn min(&self) -> (i64, u32) {
+        let pick = |a: (i64, u32), b: (i64, u32)| if b.0 < a.0 { b } else { a };
+        let e = |s: usize| (self.key[s], self.index[s]);
+        pick(pick(e(0), e(1)), pick(e(2), e(3)))
+    }
+}
+
+/// Quad levels enough for 8·4¹⁵ owners (more than the 2²⁹ partners an event can name).
+const MAX_DEPTH: usize = 15;
+
+/// A tournament over owners' keys: the owners in groups of `W` (two adjacent cache lines each),
+/// and above them a 4-ary tree of the groups' minima, one cache line a node, whose root's
+/// minimum (the earliest owner of all) is kept apart.
+///
+/// A change of an owner's key rescans a node only when the entry that changed was the node's
+/// minimum and does not come out earlier (an entry that comes out earlier than the minimum is
+/// the new one; one that was not the minimum and comes out later leaves it as it is), and climbs
+/// until a node's minimum comes out unchanged: a key that moves earlier (most pushes) costs one
+/// comparison a level. A popped winner's next key is later, so it rescans its group (8 entries)
+/// and one node of 4 at each level above (6 on the paper scene's 18,368 owners); the 8-ary tree
+/// of groups this replaces rescanned 8 entries at each of its 5 levels, 1.6× the instructions
+/// per pop, and a binary tree above the groups (11–12 levels) took 1.3×. (Over single owners
+/// the 8-ary tree measured faster in time than 4-ary, 16-ary and binary trees, whose leaves are
+/// scattered lines.)
 #[derive(Debug, Clone)]
 struct Tournament {
-    levels: Vec<Vec<Group>>,
+    groups: Vec<Group>,
+    /// The levels above the groups, one after the other, the lowest first: the entry of node
+    /// `n` of the level below (a group for the lowest) is slot `n % Q` of node `n / Q`.
+    quads: Vec<Quad>,
+    /// Where each quad level starts in `quads` (`depth` of them; the last has one node).
+    base: [usize; MAX_DEPTH],
+    depth: usize,
+    /// The root's minimum: (key, owner) of the earliest owner.
+    top: (i64, u32),
 }
 
 impl Tournament {
     fn new(owners: usize) -> Self {
-        let mut levels = Vec::new();
-        let mut n = owners.max(1);
-        loop {
-            let groups = n.div_ceil(W);
-            levels.push(vec![Group::EMPTY; groups]);
-            if groups == 1 {
-                break;
-            }
-            n = groups;
+        let mut base = [0; MAX_DEPTH];
+        let (mut depth, mut total) = (0, 0);
+        let mut n = owners.max(1).div_ceil(W);
+        while n > 1 {
+            assert!(depth < MAX_DEPTH, "calendar: too many owners ({owners})");
+            n = n.div_ceil(Q);
+            base[depth] = total;
+            depth += 1;
+            total += n;
         }
-        let mut t = Self { levels };
+        let mut t = Self {
+            groups: vec![Group::EMPTY; owners.max(1).div_ceil(W)],
+            quads: vec![Quad::EMPTY; total],
+            base,
+            depth,
+            top: (NEVER, 0),
+        };
         t.clear();
         t
     }
 
     fn clear(&mut self) {
-        for level in &mut self.levels {
-            for (g, group) in level.iter_mut().enumerate() {
-                group.key = [NEVER; W];
-                group.index = std::array::from_fn(|s| (W * g + s) as u32);
-            }
+        // Every key +∞. An entry's index is the owner winning it: with every key +∞, the lowest
+        // owner below it — for a slot past the last node below (a partial level), the first
+        // owner it would cover, so that the indices rise with the slot in every node and the
+        // lowest slot among equal keys is the lowest owner.
+        let index = |owner: usize| u32::try_from(owner).unwrap_or(u32::MAX);
+        for (g, group) in self.groups.iter_mut().enumerate() {
+            group.key = [NEVER; W];
+            group.index = std::array::from_fn(|s| index(W * g + s));
         }
-        // Above level 0 an entry's index is the owner winning it: with every key +∞, the
-        // lowest owner below it.
-        for l in 1..self.levels.len() {
-            let (below, here) = self.levels.split_at_mut(l);
-            let below = &below[l - 1];
-            for (g, group) in here[0].iter_mut().enumerate() {
-                for s in 0..W {
-                    let child = W * g + s;
-                    group.index[s] = below.get(child).map_or(0, |c| c.min().1);
-                }
+        let mut span = W; // owners below one entry of this level
+        for l in 0..self.depth {
+            let end = if l + 1 < self.depth {
+                self.base[l + 1]
+            } else {
+                self.quads.len()
+            };
+            for (q, quad) in self.quads[self.base[l]..end].iter_mut().enumerate() {
+                quad.key = [NEVER; Q];
+                quad.index = std::array::from_fn(|s| index((Q * q + s).saturating_mul(span)));
             }
+            span = span.saturating_mul(Q);
         }
+        self.top = (NEVER, 0);
     }
 
     /// Owner `k`'s key.
     #[inline]
     fn key(&self, k: usize) -> i64 {
-        self.levels[0][k / W].key[k % W]
+        self.groups[k / W].key[k % W]
     }
 
     /// The owner with the earliest key (the lowest among equal keys).
     #[inline]
     fn winner(&self) -> usize {
-        match self.levels.last() {
-            Some(top) => top[0].min().1 as usize,
-            None => 0,
+        self.top.1 as usize
+    }
+
+    /// The minimum of node `n` of level `l` (0: the groups; l ≥ 1: quad level l − 1).
+    #[inline]
+    fn node_min(&self, l: usize, n: usize) -> (i64, u32) {
+        if l == 0 {
+            self.groups[n].min()
+        } else {
+            self.quads[self.base[l - 1] + n].min()
         }
     }
 
-    /// Sets owner `k`'s key and replays the levels above it until a group's minimum is what the
+    /// Sets owner `k`'s key and replays the levels above it until a node's minimum is what the
     /// level above already holds.
     #[inline]
     fn set(&mut self, k: usize, key: i64) {
-        let mut pos = k;
-        self.levels[0][pos / W].key[pos % W] = key;
-        for l in 1..self.levels.len() {
-            let (key, index) = self.levels[l - 1][pos / W].min();
-            pos /= W;
-            let up = &mut self.levels[l][pos / W];
-            let s = pos % W;
-            if up.key[s] == key && up.index[s] == index {
+        let leaf = &mut self.groups[k / W].key[k % W];
+        // The changed entry of node `n` of level `l`, before and after.
+        let mut old = (*leaf, k as u32);
+        let mut new = (key, k as u32);
+        *leaf = key;
+        let mut n = k / W;
+        for l in 0..self.depth {
+            let (up, s) = (self.base[l] + n / Q, n % Q);
+            let held = (self.quads[up].key[s], self.quads[up].index[s]);
+            let min = if before(new, held) {
+                new
+            } else if held == old {
+                self.node_min(l, n)
+            } else {
+                return;
+            };
+            if min == held {
                 return;
             }
-            up.key[s] = key;
-            up.index[s] = index;
+            self.quads[up].key[s] = min.0;
+            self.quads[up].index[s] = min.1;
+            (old, new) = (held, min);
+            n /= Q;
         }
+        let held = self.top;
+        if before(new, held) {
+            self.top = new;
+        } else if held == old {
+            self.top = self.node_min(self.depth, n);
+        }
+    }
+
+    /// [`Tournament::set`] for the winner `k` (its pop): every node on its path has it as its
+    /// minimum, so each is rescanned, without the checks.
+    #[inline]
+    fn set_winner(&mut self, k: usize, key: i64) {
+        debug_assert_eq!(self.winner(), k);
+        let mut n = k / W;
+        self.groups[n].key[k % W] = key;
+        let mut m = self.groups[n].min();
+        for l in 0..self.depth {
+            let quad = &mut self.quads[self.base[l] + n / Q];
+            quad.key[n % Q] = m.0;
+            quad.index[n % Q] = m.1;
+            m = quad.min();
+            n /= Q;
+        }
+        self.top = m;
     }
 }
 

@@ -30,6 +30,12 @@ impl Layer {
 
     /// Predicts every event of awake bead `i` from time `t` (its state is at `t`).
     pub(super) fn predict(&mut self, i: usize, t: f64) {
+        self.predict_but(i, t, usize::MAX);
+    }
+
+    /// [`Layer::predict`] without the pair with bead `skip` (`usize::MAX`: none), which its
+    /// caller knows would be stale at once (see `bump_and_predict_pair`).
+    pub(super) fn predict_but(&mut self, i: usize, t: f64, skip: usize) {
         debug_assert!(self.mode[i] != Mode::Asleep);
         let mut horizon = f64::INFINITY;
         let mut own = None;
@@ -83,18 +89,25 @@ impl Layer {
         if let Some((tt, kind)) = own {
             self.push(tt, i, i, kind);
         }
-        // Wall.
-        if let Some(tw) = self.wall_time(i, t)
+        // Wall, cell and pairs, from the bead's position now.
+        let p = self.pos_at(i, t);
+        if let Some(tw) = self.wall_time_from(i, t, p)
             && tw < horizon
         {
             self.push(tw, i, i, EventKind::Wall);
         }
-        self.predict_cell(i, t);
-        self.predict_pairs(i, t, None);
+        self.predict_cell(i, t, p);
+        self.predict_pairs_from(i, t, None, skip, p);
     }
 
+    #[cfg(test)]
     pub(super) fn wall_time(&self, i: usize, t: f64) -> Option<f64> {
-        let p = self.pos_at(i, t);
+        self.wall_time_from(i, t, self.pos_at(i, t))
+    }
+
+    /// [`Layer::wall_time`] with bead `i`'s position at `t` given.
+    #[inline]
+    fn wall_time_from(&self, i: usize, t: f64, p: [f64; 3]) -> Option<f64> {
         let v = self.kin[i].vel;
         let a = v[0] * v[0] + v[1] * v[1];
         if a == 0.0 {
@@ -120,8 +133,8 @@ impl Layer {
         (tau.is_finite() && tau >= 0.0).then_some(t + tau.max(0.0))
     }
 
-    pub(super) fn predict_cell(&mut self, i: usize, t: f64) {
-        let p = self.pos_at(i, t);
+    /// The next cell crossing of bead `i`, at `p` at time `t`.
+    pub(super) fn predict_cell(&mut self, i: usize, t: f64, p: [f64; 3]) {
         let v = self.kin[i].vel;
         let n = self.n_cells;
         let c = self.cell_of[i] as usize;
@@ -145,67 +158,93 @@ impl Layer {
     }
 
     /// Pair predictions of `i` with the beads of its 3×3 block (minus the block around `old`, if
-    /// given: after a cell crossing only new neighbours need predicting).
-    pub(super) fn predict_pairs(&mut self, i: usize, t: f64, old: Option<(usize, usize)>) {
+    /// given: after a cell crossing only new neighbours need predicting), but bead `skip`
+    /// (`usize::MAX`: none).
+    pub(super) fn predict_pairs(
+        &mut self,
+        i: usize,
+        t: f64,
+        old: Option<(usize, usize)>,
+        skip: usize,
+    ) {
+        self.predict_pairs_from(i, t, old, skip, self.pos_at(i, t));
+    }
+
+    /// [`Layer::predict_pairs`] with bead `i`'s position at `t` given.
+    pub(super) fn predict_pairs_from(
+        &mut self,
+        i: usize,
+        t: f64,
+        old: Option<(usize, usize)>,
+        skip: usize,
+        pos: [f64; 3],
+    ) {
         let n = self.n_cells;
         let c = self.cell_of[i] as usize;
         let (cx, cy) = (c % n, c / n);
         let mut found = std::mem::take(&mut self.scratch_pairs);
         found.clear();
-        // Bead i's side of every pair, once.
-        let own = (self.pos_at(i, t), self.vel_at(i, t));
+        let i_asleep = self.mode[i] == Mode::Asleep;
+        let mut gather = |c0: usize, c1: usize| {
+            self.cells.for_each_in(c0, c1, |j| {
+                let j = j as usize;
+                if j == i || j == skip || (i_asleep && self.mode[j] == Mode::Asleep) {
+                    return;
+                }
+                prefetch(&self.kin[j]);
+                found.push((f64::NAN, j as u32));
+            });
+        };
+        let (x0, x1) = (cx.saturating_sub(1), (cx + 1).min(n - 1));
         for yy in cy.saturating_sub(1)..=(cy + 1).min(n - 1) {
-            for xx in cx.saturating_sub(1)..=(cx + 1).min(n - 1) {
-                if let Some((ox, oy)) = old
-                    && xx.abs_diff(ox) <= 1
-                    && yy.abs_diff(oy) <= 1
-                {
-                    continue;
-                }
-                let (a, b) = self.cells.beads(yy * n + xx);
-                for &j in a.iter().chain(b) {
-                    let j = j as usize;
-                    if j == i || (self.mode[i] == Mode::Asleep && self.mode[j] == Mode::Asleep) {
-                        continue;
+            let row = yy * n;
+            match old {
+                // The row's columns outside the old block: left and right of it.
+                Some((ox, oy)) if yy.abs_diff(oy) <= 1 => {
+                    if ox >= 2 && x0 <= x1.min(ox - 2) {
+                        gather(row + x0, row + x1.min(ox - 2));
                     }
-                    prefetch(&self.kin[j]);
-                    found.push((f64::NAN, j));
+                    if x0.max(ox + 2) <= x1 {
+                        gather(row + x0.max(ox + 2), row + x1);
+                    }
                 }
+                _ => gather(row + x0, row + x1),
             }
         }
         // The partners are gathered (and their kinematics fetched) first, so that the cache
-        // misses overlap instead of queueing behind each pair's prediction.
+        // misses overlap instead of queueing behind each pair's prediction; the events are
+        // pushed once all are predicted. Bead i's side of every pair is computed once.
+        let own = Own {
+            pos,
+            vel: self.vel_at(i, t),
+            horizon: self.kin[i].horizon,
+            free: self.mode[i] == Mode::Free,
+        };
         let mut kept = 0;
         for k in 0..found.len() {
             let j = found[k].1;
-            if let Some(tp) = self.pair_time(i, j, t, own) {
+            if let Some(tp) = self.pair_time(i, j as usize, t, &own) {
                 found[kept] = (tp, j);
                 kept += 1;
             }
         }
-        found.truncate(kept);
-        for &(tp, j) in &found {
-            self.push(tp, i, j, EventKind::Pair);
+        for &(tp, j) in &found[..kept] {
+            self.push(tp, i, j as usize, EventKind::Pair);
         }
         self.scratch_pairs = found;
     }
 
     /// Time of the next contact of beads `i` and `j` after `t`, if before both horizons.
-    /// `own` is bead i's (position, velocity) at `t`.
-    pub(super) fn pair_time(
-        &self,
-        i: usize,
-        j: usize,
-        t: f64,
-        own: ([f64; 3], [f64; 3]),
-    ) -> Option<f64> {
-        let limit = self.kin[i].horizon.min(self.kin[j].horizon);
-        let ((pi, vi), pj, vj) = (own, self.pos_at(j, t), self.vel_at(j, t));
+    #[inline]
+    pub(super) fn pair_time(&self, i: usize, j: usize, t: f64, own: &Own) -> Option<f64> {
+        let limit = own.horizon.min(self.kin[j].horizon);
+        let fi = own.free;
+        let fj = self.mode[j] == Mode::Free;
+        let (pj, vj) = (self.pos_at(j, t), self.vel_at(j, t));
+        let (pi, vi) = (own.pos, own.vel);
         let d = self.diameter_m;
         let dh = [pi[0] - pj[0], pi[1] - pj[1]];
         let dvh = [vi[0] - vj[0], vi[1] - vj[1]];
-        let fi = self.mode[i] == Mode::Free;
-        let fj = self.mode[j] == Mode::Free;
         if fi && fj {
             // Gravity cancels: |Δr + Δv τ| = d.
             let dr = [dh[0], dh[1], pi[2] - pj[2]];
@@ -393,6 +432,14 @@ impl Layer {
             s * drive.snap_max,
         )
     }
+}
+
+/// Bead i's side of its pair predictions at time t.
+pub(super) struct Own {
+    pos: [f64; 3],
+    vel: [f64; 3],
+    horizon: f64,
+    free: bool,
 }
 
 trait MinByTime {
