@@ -168,8 +168,8 @@ impl Layer {
             }
         }
         if let Some(w) = new_w {
-            self.set_spin_after_pair(i, w[0], !within_tc);
-            self.set_spin_after_pair(j, w[1], !within_tc);
+            self.set_spin_after_pair(i, w[0]);
+            self.set_spin_after_pair(j, w[1]);
         }
         if jammed {
             // Jammed: two beads on the plate (`on_plate_level`) meet within `JAM_PERIODS` of
@@ -457,18 +457,37 @@ impl Layer {
         let rate = |k: usize| -> f64 {
             n[k][0] * vs[k][0] + n[k][1] * vs[k][1] + n[k][2] * (vs[k][2] - frame)
         };
-        let c_bare: [f64; MAX_CONTACTS] =
+        let mut c_bare: [f64; MAX_CONTACTS] =
             std::array::from_fn(|k| if k < m { rate(k) } else { 0.0 });
+        let Some(mut bare) = nearest_separating(w, &n[..m], &c_bare[..m]) else {
+            return;
+        };
+        let norm2 = |x: [f64; 3]| x[0] * x[0] + x[1] * x[1] + x[2] * x[2];
+        if norm2(bare) > norm2(w) {
+            // Supports closing in on the bead: separating from all of them at once needs more
+            // speed than it has — without bound for nearly opposite normals (a support rate c
+            // and a wall opposite it need |v_z| ≥ c/|n_z|: 1e5 times the bead's energy at
+            // n_z ≈ 1e-3, `pair_energy`; the 3.3e5 m/s bead of a 40 Hz rough scan's stall).
+            // The supports have the bead's mass, not the plate's: the bead leaves no faster
+            // than it came (the projection onto a set holding the plate frame's rest is
+            // non-expansive), and a support that still closes on it meets it in a pair event,
+            // which exchanges momentum.
+            for c in &mut c_bare[..m] {
+                *c = c.min(0.0);
+            }
+            bare = match nearest_separating(w, &n[..m], &c_bare[..m]) {
+                Some(b) => b,
+                None => return,
+            };
+        }
         let c_floor: [f64; MAX_CONTACTS] = std::array::from_fn(|k| {
             if k < m {
-                rate(k) + (0.5 * h * n[k][2].abs() * stack_window).max(SEPARATION_FLOOR_M_PER_S)
+                c_bare[k]
+                    + (0.5 * h * n[k][2].abs() * stack_window).max(SEPARATION_FLOOR_M_PER_S)
             } else {
                 0.0
             }
         });
-        let Some(bare) = nearest_separating(w, &n[..m], &c_bare[..m]) else {
-            return;
-        };
         let out = match nearest_separating(w, &n[..m], &c_floor[..m]) {
             Some(floored) => {
                 // Between the two both stay separating (the constraints are linear in c).

@@ -594,3 +594,190 @@ fn replay_rough_case() {
         panic!("{e}");
     }
 }
+
+/// A pair event with a bead on the plate (`collide`) against the oracle of issue 29: no contact
+/// rule adds energy. At one instant the plate, infinitely massive, does no work in the frame of
+/// its own vertical motion, so there Σ ½|v − v_p ẑ|² + ½·q·r²·|ω|² over the beads can only fall,
+/// except for the floors (separation floor, stacking hop), which add at most their own speed.
+mod pair_energy {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Σ ½|v − v_p ẑ|² + ½·q·r²·|ω|² at `t` (J/kg; no rocking: every surface moves at v_p).
+    fn plate_frame_energy(l: &Layer, t: f64) -> f64 {
+        let (_, vp) = l.drive.zv(t);
+        let q = SPHERE_INERTIA_FACTOR;
+        let r2 = l.radius_m * l.radius_m;
+        (0..l.len())
+            .map(|i| {
+                let v = l.vel_at(i, t);
+                let w = l.spin_at(i);
+                0.5 * (v[0] * v[0] + v[1] * v[1] + (v[2] - vp) * (v[2] - vp))
+                    + 0.5 * q * r2 * (w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+            })
+            .sum()
+    }
+
+    /// One free bead (0) touching a bead on the plate (1) along a normal of height `nz`, and a
+    /// second bead on the plate (2) touching bead 0 on the far side (angle `spread` off the
+    /// line, |spread| ≤ 2 so that it stays ≥ 65° from bead 1, which it cannot overlap; far away
+    /// if `wedge` is false), bead 0 having just collided with bead 2 if `recent`.
+    pub(super) struct Case {
+        pub(super) gamma: f64,
+        pub(super) freq: f64,
+        pub(super) phase: f64,
+        pub(super) alpha: f64,
+        pub(super) mu: f64,
+        pub(super) beta0: f64,
+        pub(super) nz: f64,
+        pub(super) phi: f64,
+        pub(super) spread: f64,
+        pub(super) wedge: bool,
+        pub(super) recent: bool,
+        pub(super) asleep: [bool; 2],
+        pub(super) v0: [f64; 3],
+        pub(super) w0: [f64; 3],
+        pub(super) v1: [f64; 2],
+        pub(super) v2: [f64; 2],
+        pub(super) wz: [f64; 2],
+        pub(super) wall: bool,
+    }
+
+    /// The layer of `c` at the instant of the pair event and the energy before it.
+    pub(super) fn layer_of(c: &Case) -> (Layer, f64, f64) {
+        let mut s = Scene::default();
+        s.plate.radius_cm = 1.2;
+        s.plate.rocking = 0.0;
+        s.plate.harmonics.clear();
+        s.beads.count = Some(3);
+        s.materials.alpha_bead = c.alpha;
+        s.materials.alpha_plate = c.alpha;
+        s.materials.alpha_wall = c.alpha;
+        s.roughness.rate_at_1g_hz = 0.0;
+        s.friction = Some(friction(c.mu, c.beta0));
+        let mut l = Layer::new(&s, 1);
+        l.set_drive(c.freq, c.gamma);
+        l.advance(c.phase / c.freq + 1.0);
+        let t = l.now;
+        let (zp, _) = l.drive.zv(t);
+        let (r, d) = (l.radius_m, l.diameter_m);
+        let z0 = r + zp;
+        let nh = (1.0 - c.nz * c.nz).sqrt();
+        // Bead 1 at the centre (or a diameter from the wall's reach, bead 0 against it).
+        let x1 = if c.wall {
+            l.wall_radius_m - nh * d
+        } else {
+            0.0
+        };
+        let (cp, sp) = (c.phi.cos(), c.phi.sin());
+        let p1 = [x1, 0.0, z0];
+        let n = if c.wall {
+            [nh, 0.0, c.nz]
+        } else {
+            [nh * cp, nh * sp, c.nz]
+        };
+        let p0 = [p1[0] + d * n[0], p1[1] + d * n[1], z0 + d * c.nz];
+        let a = n[1].atan2(n[0]) + c.spread;
+        let p2 = if c.wedge {
+            [p0[0] + d * nh * a.cos(), p0[1] + d * nh * a.sin(), z0]
+        } else {
+            [p1[0] - 3.0 * d * n[0], p1[1] - 3.0 * d * n[1], z0]
+        };
+        let pos = [p0, p1, p2];
+        for (i, p) in pos.iter().enumerate() {
+            l.kin[i].pos = *p;
+            l.kin[i].t_loc = t;
+            l.roll_t[i] = t;
+            l.last_coll[i] = f64::NEG_INFINITY;
+            l.last_partner[i] = u32::MAX;
+            l.chatter_exit[i] = f64::NAN;
+            l.search_from[i] = f64::NEG_INFINITY;
+        }
+        l.mode[0] = Mode::Free;
+        // Approaching bead 1.
+        let (_, vp) = l.drive.zv(t);
+        let mut v0 = c.v0;
+        let v1 = [c.v1[0], c.v1[1], vp];
+        let vn: f64 = (0..3).map(|k| (v0[k] - v1[k]) * n[k]).sum();
+        if vn >= 0.0 {
+            for k in 0..3 {
+                v0[k] -= 2.0 * vn * n[k];
+            }
+        }
+        l.kin[0].vel = v0;
+        l.spin[0] = c.w0;
+        for (k, b) in [1usize, 2].into_iter().enumerate() {
+            if c.asleep[k] {
+                l.mode[b] = Mode::Asleep;
+                l.kin[b].vel = [0.0; 3];
+            } else {
+                l.mode[b] = Mode::Riding;
+                let v = if k == 0 { c.v1 } else { c.v2 };
+                l.kin[b].vel = [v[0], v[1], 0.0];
+            }
+            l.spin[b] = [0.0, 0.0, c.wz[k]];
+        }
+        if c.recent {
+            l.last_coll[0] = t;
+            l.last_partner[0] = 2;
+            l.last_coll[2] = t;
+            l.last_partner[2] = 0;
+        }
+        l.moving = l.mode.iter().filter(|&&m| m != Mode::Asleep).count();
+        rebuild_cells(&mut l);
+        let e = plate_frame_energy(&l, t);
+        (l, t, e)
+    }
+
+    /// The energy after the pair event of `c`, its energy before, and the largest floor speed
+    /// a rule may add (the stacking hop of a vertical normal, ½(g + a_max)·window).
+    pub(super) fn pair_event(c: &Case) -> (f64, f64, f64, f64) {
+        let (mut l, t, before) = layer_of(c);
+        l.collide(0, 1, t);
+        let after = plate_frame_energy(&l, t);
+        let hop = 0.5 * (crate::G + l.drive.a_max) * crate::layer::types::MIN_HOP_PERIODS * l.drive.period_s();
+        let speed = (2.0 * before).sqrt();
+        (before, after, hop, speed)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 2000, ..ProptestConfig::default() })]
+        #[test]
+        fn pair_events_with_a_bead_on_the_plate_never_gain_energy(
+            gamma in 0.1f64..0.99,
+            freq in 30.0f64..150.0,
+            phase in 0.0f64..1.0,
+            alpha in 0.5f64..=1.0,
+            mu in 0.0f64..1.0,
+            beta0 in -1.0f64..=1.0,
+            nz_u in 0.0f64..1.0,
+            phi in 0.0f64..std::f64::consts::TAU,
+            spread_u in 0.0f64..1.0,
+            spread_left in any::<bool>(),
+            wedge in any::<bool>(),
+            recent in any::<bool>(),
+            asleep in any::<[bool; 2]>(),
+            v0 in prop::array::uniform3(-1.0f64..1.0),
+            w0 in prop::array::uniform3(-500.0f64..500.0),
+            v1 in prop::array::uniform2(-0.2f64..0.2),
+            v2 in prop::array::uniform2(-0.2f64..0.2),
+            wz in prop::array::uniform2(-200.0f64..200.0),
+            wall in any::<bool>(),
+        ) {
+            // At the wall bead 0's far side is outside: bead 2 stays inside, |a| > 1.7 (the
+            // wall's reach is ~7 d: |a| > 94° keeps a bead touching bead 0 within it).
+            let lo = if wall { 1.7 } else { 0.0 };
+            let spread = (lo + spread_u * (2.0 - lo)) * if spread_left { 1.0 } else { -1.0 };
+            let c = Case {
+                gamma, freq, phase, alpha, mu, beta0,
+                nz: 0.5 * nz_u.powi(4), phi, spread, wedge, recent, asleep, v0, w0, v1, v2, wz, wall,
+            };
+            let (before, after, hop, speed) = pair_event(&c);
+            prop_assert!(after.is_finite());
+            prop_assert!(
+                after <= before * (1.0 + 1e-12) + 2.0 * hop * (speed + hop),
+                "energy {before} -> {after} (ratio {}, hop {hop})", after / before
+            );
+        }
+    }
+}

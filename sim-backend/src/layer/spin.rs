@@ -161,15 +161,17 @@ impl Layer {
         Some(w)
     }
 
-    /// After a bead–bead collision: bead `b`'s spin is `w`; on the plate it rolls on, sliding
-    /// into rolling after an impact, at once for a collision under the TC rule (`impact` false:
-    /// a sustained contact, which hard spheres represent as floor-speed collisions; the sliding
-    /// impulse there took 2/7 of a woken bead's floor speed at every one of them).
-    pub(super) fn set_spin_after_pair(&mut self, b: usize, w: [f64; 3], impact: bool) {
+    /// After a bead–bead collision: bead `b`'s spin is `w`; on the plate it slides into rolling
+    /// (`roll_on_plate`), under the TC rule too. The plate's friction cannot act during the
+    /// collision (its normal force is finite), so the collision changes the bead's velocity and
+    /// not its spin, whatever rule gives the impulse; a riding bead's stored state is its
+    /// rolling velocity, its horizontal spin implied by it (`spin_at`), so leaving it unrolled
+    /// gave it the rolling spin of the new velocity for nothing: ½·q·|Δv|² of energy per unit
+    /// mass (a free bead stopped by an elastic TC-rule collision with a riding bead at rest
+    /// left it 1.4 times the energy it came with, `pair_energy`).
+    pub(super) fn set_spin_after_pair(&mut self, b: usize, w: [f64; 3]) {
         self.spin[b] = w;
-        if impact {
-            self.roll_on_plate(b);
-        }
+        self.roll_on_plate(b);
     }
 }
 
