@@ -598,30 +598,41 @@ fn replay_rough_case() {
 /// A pair event with a bead on the plate (`collide`) against the oracle of issue 29: no contact
 /// rule adds energy. At one instant the plate, infinitely massive, does no work in the frame of
 /// its own vertical motion, so there Σ ½|v − v_p ẑ|² + ½·q·r²·|ω|² over the beads can only fall,
-/// except for the floors (separation floor, stacking hop), which add at most their own speed.
+/// except for the floors (separation floor, stacking hop), which add at most their own speed,
+/// and, on a rocking plate, for the spread of the surface's speeds under the beads.
 mod pair_energy {
     use super::*;
     use proptest::prelude::*;
 
-    /// Σ ½|v − v_p ẑ|² + ½·q·r²·|ω|² at `t` (J/kg; no rocking: every surface moves at v_p).
-    fn plate_frame_energy(l: &Layer, t: f64) -> f64 {
-        let (_, vp) = l.drive.zv(t);
+    /// Σ ½|v − v_f ẑ|² + ½·q·r²·|ω|² at `t` (J/kg), v_f the vertical speed of the plate's
+    /// surface under bead 0 (every surface's on a plate without rocking), and the spread of the
+    /// surface speeds under the beads about it, max |v_surface,k − v_f|.
+    pub(super) fn plate_frame_energy(l: &Layer, t: f64) -> (f64, f64) {
+        let (zp, vp) = l.drive.zv(t);
+        let surface = |k: usize| l.surface_vz(l.pos_at(k, t)[0], l.vel_at(k, t)[0], zp, vp);
+        let vf = surface(0);
         let q = SPHERE_INERTIA_FACTOR;
         let r2 = l.radius_m * l.radius_m;
-        (0..l.len())
+        let e = (0..l.len())
             .map(|i| {
                 let v = l.vel_at(i, t);
                 let w = l.spin_at(i);
-                0.5 * (v[0] * v[0] + v[1] * v[1] + (v[2] - vp) * (v[2] - vp))
+                0.5 * (v[0] * v[0] + v[1] * v[1] + (v[2] - vf) * (v[2] - vf))
                     + 0.5 * q * r2 * (w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
             })
-            .sum()
+            .sum();
+        let spread = (0..l.len())
+            .map(|k| (surface(k) - vf).abs())
+            .fold(0.0, f64::max);
+        (e, spread)
     }
 
-    /// One free bead (0) touching a bead on the plate (1) along a normal of height `nz`, and a
-    /// second bead on the plate (2) touching bead 0 on the far side (angle `spread` off the
-    /// line, |spread| ≤ 2 so that it stays ≥ 65° from bead 1, which it cannot overlap; far away
-    /// if `wedge` is false), bead 0 having just collided with bead 2 if `recent`.
+    /// One free bead (0) touching a bead on the plate (1), its centre `lift`·d above the higher
+    /// of its own plate level and bead 1's centre, and a second bead on the plate (2) touching
+    /// bead 0 on the far side (angle `spread` off the line, |spread| ≤ 2 so that it stays ≥ 65°
+    /// from bead 1, which it cannot overlap; far away if `wedge` is false), bead 0 having just
+    /// collided with bead 2 if `recent`. On a rocking plate (`rocking`) beads on the plate stand
+    /// at different heights, so that bead 0 can be above one support and below the other.
     pub(super) struct Case {
         pub(super) gamma: f64,
         pub(super) freq: f64,
@@ -629,7 +640,8 @@ mod pair_energy {
         pub(super) alpha: f64,
         pub(super) mu: f64,
         pub(super) beta0: f64,
-        pub(super) nz: f64,
+        pub(super) rocking: f64,
+        pub(super) lift: f64,
         pub(super) phi: f64,
         pub(super) spread: f64,
         pub(super) wedge: bool,
@@ -643,11 +655,11 @@ mod pair_energy {
         pub(super) wall: bool,
     }
 
-    /// The layer of `c` at the instant of the pair event and the energy before it.
-    pub(super) fn layer_of(c: &Case) -> (Layer, f64, f64) {
+    /// The layer of `c` at the instant of the pair event.
+    pub(super) fn layer_of(c: &Case) -> (Layer, f64) {
         let mut s = Scene::default();
         s.plate.radius_cm = 1.2;
-        s.plate.rocking = 0.0;
+        s.plate.rocking = c.rocking;
         s.plate.harmonics.clear();
         s.beads.count = Some(3);
         s.materials.alpha_bead = c.alpha;
@@ -661,28 +673,33 @@ mod pair_energy {
         let t = l.now;
         let (zp, _) = l.drive.zv(t);
         let (r, d) = (l.radius_m, l.diameter_m);
-        let z0 = r + zp;
-        let nh = (1.0 - c.nz * c.nz).sqrt();
-        // Bead 1 at the centre (or a diameter from the wall's reach, bead 0 against it).
-        let x1 = if c.wall {
-            l.wall_radius_m - nh * d
+        let level = |l: &Layer, x: f64| r + l.rock(x) * zp;
+        // Bead 0 along `u` from bead 1 (at the wall's reach, bead 1 inside it, if `wall`).
+        let u = if c.wall {
+            [1.0, 0.0]
         } else {
-            0.0
+            [c.phi.cos(), c.phi.sin()]
         };
-        let (cp, sp) = (c.phi.cos(), c.phi.sin());
-        let p1 = [x1, 0.0, z0];
-        let n = if c.wall {
-            [nh, 0.0, c.nz]
-        } else {
-            [nh * cp, nh * sp, c.nz]
-        };
-        let p0 = [p1[0] + d * n[0], p1[1] + d * n[1], z0 + d * c.nz];
-        let a = n[1].atan2(n[0]) + c.spread;
-        let p2 = if c.wedge {
-            [p0[0] + d * nh * a.cos(), p0[1] + d * nh * a.sin(), z0]
-        } else {
-            [p1[0] - 3.0 * d * n[0], p1[1] - 3.0 * d * n[1], z0]
-        };
+        let mut x1 = if c.wall { l.wall_radius_m - d } else { 0.0 };
+        let (mut p0, mut p1) = ([0.0; 3], [0.0; 3]);
+        for _ in 0..3 {
+            p1 = [x1, 0.0, level(&l, x1)];
+            let z0 = p1[2].max(level(&l, p0[0])) + c.lift * d;
+            let rho = (d * d - (z0 - p1[2]).powi(2)).sqrt();
+            p0 = [p1[0] + rho * u[0], p1[1] + rho * u[1], z0];
+            if c.wall {
+                x1 += l.wall_radius_m - p0[0];
+            }
+        }
+        let a = u[1].atan2(u[0]) + c.spread;
+        let mut p2 = [p1[0] - 3.0 * d * u[0], p1[1] - 3.0 * d * u[1], 0.0];
+        for _ in 0..3 {
+            p2[2] = level(&l, p2[0]);
+            if c.wedge {
+                let rho = (d * d - (p0[2] - p2[2]).powi(2)).sqrt();
+                p2 = [p0[0] + rho * a.cos(), p0[1] + rho * a.sin(), p2[2]];
+            }
+        }
         let pos = [p0, p1, p2];
         for (i, p) in pos.iter().enumerate() {
             l.kin[i].pos = *p;
@@ -694,18 +711,6 @@ mod pair_energy {
             l.search_from[i] = f64::NEG_INFINITY;
         }
         l.mode[0] = Mode::Free;
-        // Approaching bead 1.
-        let (_, vp) = l.drive.zv(t);
-        let mut v0 = c.v0;
-        let v1 = [c.v1[0], c.v1[1], vp];
-        let vn: f64 = (0..3).map(|k| (v0[k] - v1[k]) * n[k]).sum();
-        if vn >= 0.0 {
-            for k in 0..3 {
-                v0[k] -= 2.0 * vn * n[k];
-            }
-        }
-        l.kin[0].vel = v0;
-        l.spin[0] = c.w0;
         for (k, b) in [1usize, 2].into_iter().enumerate() {
             if c.asleep[k] {
                 l.mode[b] = Mode::Asleep;
@@ -717,6 +722,18 @@ mod pair_energy {
             }
             l.spin[b] = [0.0, 0.0, c.wz[k]];
         }
+        // Approaching bead 1.
+        let n: [f64; 3] = std::array::from_fn(|k| (p0[k] - p1[k]) / d);
+        let v1 = l.vel_at(1, t);
+        let mut v0 = c.v0;
+        let vn: f64 = (0..3).map(|k| (v0[k] - v1[k]) * n[k]).sum();
+        if vn >= 0.0 {
+            for k in 0..3 {
+                v0[k] -= 2.0 * vn * n[k];
+            }
+        }
+        l.kin[0].vel = v0;
+        l.spin[0] = c.w0;
         if c.recent {
             l.last_coll[0] = t;
             l.last_partner[0] = 2;
@@ -725,19 +742,26 @@ mod pair_energy {
         }
         l.moving = l.mode.iter().filter(|&&m| m != Mode::Asleep).count();
         rebuild_cells(&mut l);
-        let e = plate_frame_energy(&l, t);
-        (l, t, e)
+        (l, t)
     }
 
-    /// The energy after the pair event of `c`, its energy before, and the largest floor speed
-    /// a rule may add (the stacking hop of a vertical normal, ½(g + a_max)·window).
-    pub(super) fn pair_event(c: &Case) -> (f64, f64, f64, f64) {
-        let (mut l, t, before) = layer_of(c);
+    /// The energy before the pair event of `c` and after it, and the most its rules may add:
+    /// the floors, at most the stacking hop of a vertical normal, h = ½(g + s·a_max)·window,
+    /// on one bead; and the plate's rebounds of beads whose surface moves at Δ ≤ `spread`
+    /// relative to the frame, each at most 2Δ|u| (½[(Δ − αu)² − (Δ + u)²] for an approach at
+    /// u), at most 16 of them (two beads, 8 rounds), |u| ≤ the speed allowance.
+    pub(super) fn pair_event(c: &Case) -> (f64, f64, f64) {
+        let (mut l, t) = layer_of(c);
+        let (before, spread) = plate_frame_energy(&l, t);
         l.collide(0, 1, t);
-        let after = plate_frame_energy(&l, t);
-        let hop = 0.5 * (crate::G + l.drive.a_max) * crate::layer::types::MIN_HOP_PERIODS * l.drive.period_s();
-        let speed = (2.0 * before).sqrt();
-        (before, after, hop, speed)
+        let (after, _) = plate_frame_energy(&l, t);
+        let s_max = 1.0 + l.scene.plate.rocking;
+        let hop = 0.5
+            * (crate::G + s_max * l.drive.a_max)
+            * crate::layer::types::MIN_HOP_PERIODS
+            * l.drive.period_s();
+        let speed = (2.0 * before).sqrt() + hop + spread;
+        (before, after, hop * (speed + 0.5 * hop) + 32.0 * spread * speed)
     }
 
     proptest! {
@@ -750,7 +774,8 @@ mod pair_energy {
             alpha in 0.5f64..=1.0,
             mu in 0.0f64..1.0,
             beta0 in -1.0f64..=1.0,
-            nz_u in 0.0f64..1.0,
+            rocking in prop_oneof![Just(0.0), 0.0f64..0.1],
+            lift_u in 0.0f64..1.0,
             phi in 0.0f64..std::f64::consts::TAU,
             spread_u in 0.0f64..1.0,
             spread_left in any::<bool>(),
@@ -768,15 +793,17 @@ mod pair_energy {
             // wall's reach is ~7 d: |a| > 94° keeps a bead touching bead 0 within it).
             let lo = if wall { 1.7 } else { 0.0 };
             let spread = (lo + spread_u * (2.0 - lo)) * if spread_left { 1.0 } else { -1.0 };
+            // Lifts from 0 to d/2, most of them tiny (plate level: the wedges of the stalls).
             let c = Case {
-                gamma, freq, phase, alpha, mu, beta0,
-                nz: 0.5 * nz_u.powi(4), phi, spread, wedge, recent, asleep, v0, w0, v1, v2, wz, wall,
+                gamma, freq, phase, alpha, mu, beta0, rocking, lift: 0.5 * lift_u.powi(4), phi,
+                spread, wedge, recent, asleep, v0, w0, v1, v2, wz, wall,
             };
-            let (before, after, hop, speed) = pair_event(&c);
+            let (before, after, allowed) = pair_event(&c);
             prop_assert!(after.is_finite());
+            // 1e-12: rounding of the sums.
             prop_assert!(
-                after <= before * (1.0 + 1e-12) + 2.0 * hop * (speed + hop),
-                "energy {before} -> {after} (ratio {}, hop {hop})", after / before
+                after <= before * (1.0 + 1e-12) + allowed,
+                "energy {before} -> {after} (ratio {}, allowed {allowed})", after / before
             );
         }
     }

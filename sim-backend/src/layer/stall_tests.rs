@@ -1229,3 +1229,180 @@ fn nearest_separating_is_the_projection_onto_the_contacts_cone() {
     let v = nearest_separating([-1.0, -1.0, -1.0], &[x, y, z], &[0.1, 0.2, 0.3]).unwrap();
     assert!(close(v, [0.1, 0.2, 0.3]), "{v:?}");
 }
+
+/// The small rough scene (scenes/small-rough.toml: Walton's law, μ 0.2, β0 0.375) with `n`
+/// beads and no spontaneous kicks.
+fn small_rough_scene(n: usize) -> Scene {
+    let mut s = Scene::from_file(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../scenes/small-rough.toml"
+    ))
+    .expect("scenes/small-rough.toml");
+    s.beads.count = Some(n);
+    s.roughness.rate_at_1g_hz = 0.0;
+    s
+}
+
+/// Σ ½|v − v_f ẑ|² + ½·q·r²·|ω|² over the beads at `t` (J/kg): the energy in the frame that
+/// moves with the plate's surface under bead 0 (v_f = its vertical speed), where the plate,
+/// infinitely massive, does no work at one instant but through the rocking mode's spread of
+/// surface speeds, and that spread (the largest |s(x_k)·v_p − v_f| over the beads).
+fn surface_frame_energy(l: &Layer, t: f64) -> (f64, f64) {
+    let (zp, vp) = l.drive.zv(t);
+    let surface = |k: usize| l.surface_vz(l.pos_at(k, t)[0], l.vel_at(k, t)[0], zp, vp);
+    let vf = surface(0);
+    let q = crate::impact::SPHERE_INERTIA_FACTOR;
+    let r2 = l.radius_m * l.radius_m;
+    let e = (0..l.len())
+        .map(|i| {
+            let v = l.vel_at(i, t);
+            let w = l.spin_at(i);
+            0.5 * (v[0] * v[0] + v[1] * v[1] + (v[2] - vf) * (v[2] - vf))
+                + 0.5 * q * r2 * (w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+        })
+        .sum();
+    let spread = (0..l.len())
+        .map(|k| (surface(k) - vf).abs())
+        .fold(0.0, f64::max);
+    (e, spread)
+}
+
+/// A 40 Hz plate at Γ = 0.74 (the a_l trials of the stalled scan ran at 0.72–0.75 g) with the
+/// scene's second harmonic (0.5 %), phased so that at the logged time of the rough 40 Hz stall
+/// (t = 55.169232579156905 s) the plate is where the logged height of the free bead puts it:
+/// z_p = 1.9965e-5 m, rising at 0.029 m/s, its acceleration −1.16 m/s² (above −g: it holds
+/// beads). The phase was solved for (bisection on A·cos θ + 0.005·A·cos 2θ = z_p) outside the
+/// test; the log has no waveform.
+fn plate_40hz_rough_stall() -> HarmonicPlate {
+    let a = 0.00011492671883331045;
+    let phi = 0.05807272034551403;
+    HarmonicPlate {
+        freq_hz: 40.0,
+        harmonics: vec![
+            Harmonic {
+                order: 1,
+                amplitude_m: a,
+                phase_rad: phi,
+            },
+            Harmonic {
+                order: 2,
+                amplitude_m: 0.005 * a,
+                phase_rad: 2.0 * phi,
+            },
+        ],
+    }
+}
+
+const T_ROUGH_40HZ: f64 = 55.169232579156905;
+
+/// The first rough 40 Hz stall (docs/data/crystal-rough/stall-40hz.txt) before its energy gain:
+/// free bead 1477 (here 0) at plate level beside riding bead 1762 (here 1), both at their logged
+/// horizontal positions (1.3e-11 d short of a diameter apart: touching only with 1477 8.0 nm
+/// above 1762's centre), 1762 at its logged velocity; and the neighbour the mechanism needs,
+/// a riding bead (2) touching 1477 on its far side, 1e-3 rad off the line through the two (a
+/// crystal row), which 1477 has just met (`last_coll`, `last_partner`) and now leaves towards 1762 at
+/// `v0` (m/s), while bead 2 follows it at 2·v0 (pushed on from behind; the log has neither).
+/// The rocking mode puts bead 2's centre 8 nm above 1477's: 1477 is wedged at plate level
+/// between nearly opposite contact normals (n_z = +5e-6 and −5e-6).
+fn wedge_at_plate_level_40hz(v0: f64) -> Layer {
+    let s = small_rough_scene(3);
+    let t = T_ROUGH_40HZ;
+    let plate = plate_40hz_rough_stall();
+    let mut l = Layer::new(&s, 1);
+    l.drive = Drive::new(plate.clone());
+    let (zp, vp) = l.drive.zv(t);
+    let (r, d) = (l.radius_m, l.diameter_m);
+    let q: [f64; 2] = [0.047643259447717766, 0.01531136075834215];
+    let f = [0.04835242383485901, 0.016734451012664187];
+    let h = (f[0] - q[0]).hypot(f[1] - q[1]);
+    let zq = r + l.rock(q[0]) * zp;
+    let zf = zq + (d * d - h * h).sqrt();
+    // The logged height of 1477, but for the offset's rounding (8.0 nm) in the phase's solution.
+    assert!((zf - 0.0008155110434787371).abs() < 1e-10, "z_f {zf}");
+    let u = [(f[0] - q[0]) / h, (f[1] - q[1]) / h];
+    // Bead 2 1e-3 rad off the line.
+    let (ca, sa) = (1e-3f64.cos(), 1e-3f64.sin());
+    let e = [ca * u[0] - sa * u[1], sa * u[0] + ca * u[1]];
+    let mut p = [f[0] + d * e[0], f[1] + d * e[1], 0.0];
+    for _ in 0..3 {
+        p[2] = r + l.rock(p[0]) * zp;
+        let rho = (d * d - (p[2] - zf).powi(2)).sqrt();
+        p = [f[0] + rho * e[0], f[1] + rho * e[1], p[2]];
+    }
+    let vf = [-v0 * u[0], -v0 * u[1], l.surface_vz(f[0], -v0 * u[0], zp, vp)];
+    let bead = |mode, pos, vel, last_coll, last_partner| Bead {
+        mode,
+        pos,
+        vel,
+        t_loc: t,
+        last_coll,
+        last_partner,
+        chatter_exit: f64::NAN,
+        roll_t: t,
+        search_from: f64::NEG_INFINITY,
+    };
+    let beads = [
+        bead(Mode::Free, [f[0], f[1], zf], vf, t, 2),
+        bead(
+            Mode::Riding,
+            [q[0], q[1], zq],
+            [-0.002023402730586414, 0.00104434589783051, 0.0],
+            f64::NEG_INFINITY,
+            u32::MAX,
+        ),
+        bead(
+            Mode::Riding,
+            p,
+            [-2.0 * v0 * e[0], -2.0 * v0 * e[1], 0.0],
+            t,
+            0,
+        ),
+    ];
+    layer_from_beads(&s, plate, t, RNG, &beads)
+}
+
+#[test]
+fn free_bead_wedged_at_plate_level_between_rough_beads_gains_no_energy() {
+    // The first rough 40 Hz stall (stall-40hz.txt: bead 1477 free at v_z = 3.3e5 m/s beside
+    // riding bead 1762, 1e6 events in 0 s). 1477 meets 1762 just after its partner on the far
+    // side (`wedge_at_plate_level_40hz`): held between them, it leaves the wedge by
+    // `leave_wedge`, whose projection onto the separating cone asked n₂·v ≥ c₂ (bead 2 closes
+    // in at c₂ = 2·v0) and n₁·v ≥ c₁ = −v0 (1762 leaves with 1477's normal velocity, an elastic
+    // TC-rule exchange) with n₁ ≈ −n₂: |v| ≥ (c₁ + c₂)/|n₁ + n₂| = v0/2e-8 here, unbounded as
+    // the row straightens. Now no pair event adds energy in the plate's frame but for the
+    // floors (≤ the stacking hop ½(g + s·a_max)·window on one bead) and the rocking plate's
+    // spread of surface speeds, and the layer goes on: the beads come to rest (Γ = 0.74 cannot
+    // lift them) without a stall. Without the bound in `leave_wedge` 1477 leaves at ~1e4·v0/1e-4
+    // m/s and the layer stalls.
+    for v0 in [1e-6, 1e-4, 1e-2] {
+        let mut l = wedge_at_plate_level_40hz(v0);
+        let t = l.now;
+        let (before, spread) = surface_frame_energy(&l, t);
+        l.collide(0, 1, t);
+        let (after, _) = surface_frame_energy(&l, t);
+        // What may be added: the floors, at most the stacking hop on one bead; a plate rebound
+        // off a surface moving at Δ ≤ `spread` in this frame, at most 2Δ on that bead's speed
+        // (½[(Δ − αu)² − (Δ + u)²] ≤ 2Δ|u|). Every bead is slower than `speed` before.
+        let rock = l.rock(l.kin[2].pos[0]);
+        let hop =
+            0.5 * (G + rock * l.drive.a_max) * super::types::MIN_HOP_PERIODS * l.drive.period_s();
+        let speed = (2.0 * before).sqrt();
+        let add = hop + 2.0 * spread;
+        eprintln!(
+            "v0 {v0:e}: energy {before:e} -> {after:e} J/kg, bead 0 at {:?} m/s",
+            l.vel_at(0, t)
+        );
+        assert!(
+            after <= before + add * (speed + 0.5 * add),
+            "v0 {v0:e}: energy {before:e} -> {after:e} J/kg (hop {hop:e}, spread {spread:e} m/s)"
+        );
+        l.set_stall_guard(100_000, STALL_EVENTS_PER_BEAD_S);
+        let r = l.try_advance(0.5);
+        assert!(r.is_ok(), "v0 {v0:e}: {r:?}");
+        assert!(l.max_overlap_m() < 1e-10, "overlap {}", l.max_overlap_m());
+        assert!(l.max_plate_penetration_m() < 1e-10);
+        for k in 0..l.len() {
+            assert!(!l.is_moving(k), "v0 {v0:e}: bead {k} ({:?}) moving", l.mode[k]);
+        }
+    }
+}
