@@ -1329,7 +1329,11 @@ fn wedge_at_plate_level_40hz(v0: f64) -> Layer {
         let rho = (d * d - (p[2] - zf).powi(2)).sqrt();
         p = [f[0] + rho * e[0], f[1] + rho * e[1], p[2]];
     }
-    let vf = [-v0 * u[0], -v0 * u[1], l.surface_vz(f[0], -v0 * u[0], zp, vp)];
+    let vf = [
+        -v0 * u[0],
+        -v0 * u[1],
+        l.surface_vz(f[0], -v0 * u[0], zp, vp),
+    ];
     let bead = |mode, pos, vel, last_coll, last_partner| Bead {
         mode,
         pos,
@@ -1402,7 +1406,645 @@ fn free_bead_wedged_at_plate_level_between_rough_beads_gains_no_energy() {
         assert!(l.max_overlap_m() < 1e-10, "overlap {}", l.max_overlap_m());
         assert!(l.max_plate_penetration_m() < 1e-10);
         for k in 0..l.len() {
-            assert!(!l.is_moving(k), "v0 {v0:e}: bead {k} ({:?}) moving", l.mode[k]);
+            assert!(
+                !l.is_moving(k),
+                "v0 {v0:e}: bead {k} ({:?}) moving",
+                l.mode[k]
+            );
         }
     }
+}
+
+/// The plate of the 40 Hz crystal rig of the rough scan at its stall (Γ ≈ 0.88; the simulated
+/// shaker's waveform, as the layer held it).
+fn plate_40hz_rough_crystal() -> HarmonicPlate {
+    let h = |order, amplitude_m, phase_rad| Harmonic {
+        order,
+        amplitude_m,
+        phase_rad,
+    };
+    HarmonicPlate {
+        freq_hz: 40.0,
+        harmonics: vec![
+            h(1, 0.0001364807286626459, 1.68936667687219),
+            h(2, 3.979458816362722e-8, 0.07534929713882921),
+            h(3, 1.070338451245408e-9, 4.782835437619124),
+        ],
+    }
+}
+
+/// The second rough 40 Hz stall (docs/data/crystal-rough/stall-40hz.txt): the 29 beads within
+/// 5 mm (horizontally) of bead 1152 at the stall, t = 380.9195368583029 s of the seed-1 40 Hz
+/// crystal rig of `shaker scan examples/hysteresis-crystal-rough.toml --backend sim --seed 1`
+/// (restricted to 40 Hz and resumed from the scan's journal, it stalls there deterministically),
+/// engine state and spins as the engine held them, dumped at the stall; the calendar is rebuilt.
+/// Engine numbers, in order: 1152, 1443, 1085, 962, 1295, 727, 225, 763, 1076, 79, 1392, 1483,
+/// 1618, 770, 998, 1682, 1341, 1617, 162, 1238, 1598, 1178, 437, 781, 925, 1179, 1106, 1302,
+/// 1984 (last partners outside the set are dropped).
+fn rough_crystal_stall_40hz() -> Layer {
+    let beads: [(Bead, [f64; 3]); 29] = [
+        (
+            Bead {
+                mode: Mode::Asleep,
+                pos: [
+                    -0.049925363470050776,
+                    -0.008403702347659867,
+                    0.0009050088601553379,
+                ],
+                vel: [0.0, 0.0, 0.0],
+                t_loc: 380.9195368583029,
+                last_coll: 380.9195368583029,
+                last_partner: 2,
+                chatter_exit: f64::NAN,
+                roll_t: 380.9195368583029,
+                search_from: f64::NEG_INFINITY,
+            },
+            [0.0, 0.0, 0.20753325569598693],
+        ), // 1152
+        (
+            Bead {
+                mode: Mode::Free,
+                pos: [
+                    -0.05151419655595287,
+                    -0.008464607385735796,
+                    0.0009209714135797503,
+                ],
+                vel: [
+                    3.5749103293928276e-6,
+                    -2.1750143862371784e-5,
+                    0.06497949853110063,
+                ],
+                t_loc: 380.9195368583029,
+                last_coll: 380.9195368583029,
+                last_partner: 0,
+                chatter_exit: f64::NAN,
+                roll_t: 380.9195351939439,
+                search_from: f64::NEG_INFINITY,
+            },
+            [12.835197967505728, -35.83102472723249, -5.765379323088115],
+        ), // 1443
+        (
+            Bead {
+                mode: Mode::Asleep,
+                pos: [
+                    -0.048482352832167064,
+                    -0.009071400107843648,
+                    0.0009141957901728688,
+                ],
+                vel: [0.0, 0.0, 0.0],
+                t_loc: 380.9195368583029,
+                last_coll: 380.9195368583029,
+                last_partner: 0,
+                chatter_exit: f64::NAN,
+                roll_t: 380.9195368583029,
+                search_from: f64::NEG_INFINITY,
+            },
+            [0.0, 0.0, -0.12741943946101464],
+        ), // 1085
+        (
+            Bead {
+                mode: Mode::Asleep,
+                pos: [
+                    -0.04877174899168041,
+                    -0.007309469466602788,
+                    0.0008669519685085191,
+                ],
+                vel: [0.0, 0.0, 0.0],
+                t_loc: 380.9093563502674,
+                last_coll: 380.9093563502674,
+                last_partner: 5,
+                chatter_exit: f64::NAN,
+                roll_t: 380.9093563502674,
+                search_from: f64::NEG_INFINITY,
+            },
+            [
+                0.004920676856167405,
+                0.017710452345520496,
+                0.6070714818908927,
+            ],
+        ), // 962
+        (
+            Bead {
+                mode: Mode::Asleep,
+                pos: [
+                    -0.049647423361165094,
+                    -0.010154168377820304,
+                    0.0009273480221764243,
+                ],
+                vel: [0.0, 0.0, 0.0],
+                t_loc: 380.9195352382916,
+                last_coll: 380.9195352382916,
+                last_partner: 6,
+                chatter_exit: f64::NAN,
+                roll_t: 380.9195352382916,
+                search_from: f64::NEG_INFINITY,
+            },
+            [0.0, 0.0, -0.5344099792296003],
+        ), // 1295
+        (
+            Bead {
+                mode: Mode::Asleep,
+                pos: [
+                    -0.050187856487132254,
+                    -0.006586462162818722,
+                    0.0008751866954052455,
+                ],
+                vel: [0.0, 0.0, 0.0],
+                t_loc: 380.9093563502674,
+                last_coll: 380.9093563502674,
+                last_partner: 3,
+                chatter_exit: f64::NAN,
+                roll_t: 380.9093563502674,
+                search_from: f64::NEG_INFINITY,
+            },
+            [
+                0.040183970429537176,
+                -0.011734472470201325,
+                -0.22937118211046637,
+            ],
+        ), // 727
+        (
+            Bead {
+                mode: Mode::Asleep,
+                pos: [
+                    -0.051232526074995864,
+                    -0.010029471198200874,
+                    0.0007075353603903352,
+                ],
+                vel: [0.0, 0.0, 0.0],
+                t_loc: 380.9195352382916,
+                last_coll: 380.9195352382916,
+                last_partner: 4,
+                chatter_exit: f64::NAN,
+                roll_t: 380.9195352382916,
+                search_from: f64::NEG_INFINITY,
+            },
+            [0.0, 0.0, -87.0685286477315],
+        ), // 225
+        (
+            Bead {
+                mode: Mode::Free,
+                pos: [
+                    -0.05174802111137189,
+                    -0.00689233291549162,
+                    0.000958107211690056,
+                ],
+                vel: [
+                    0.17427726971197774,
+                    0.023697206102662825,
+                    0.12444949440681617,
+                ],
+                t_loc: 380.9195368583029,
+                last_coll: 380.9195368583029,
+                last_partner: 16,
+                chatter_exit: f64::NAN,
+                roll_t: 346.4435502530418,
+                search_from: f64::NEG_INFINITY,
+            },
+            [290.9743088177746, 115.96416371422981, 9.7348500775474],
+        ), // 763
+        (
+            Bead {
+                mode: Mode::Asleep,
+                pos: [
+                    -0.04732867379111017,
+                    -0.00797705669269354,
+                    0.0009050047677256816,
+                ],
+                vel: [0.0, 0.0, 0.0],
+                t_loc: 380.9128746877421,
+                last_coll: 380.91238641938764,
+                last_partner: 19,
+                chatter_exit: f64::NAN,
+                roll_t: 380.9128746877421,
+                search_from: f64::NEG_INFINITY,
+            },
+            [
+                -0.11309423766592686,
+                0.04147596485856232,
+                0.7935060451311471,
+            ],
+        ), // 1076
+        (
+            Bead {
+                mode: Mode::Riding,
+                pos: [
+                    -0.04812808719844108,
+                    -0.0106229088440055,
+                    0.0007201610190729899,
+                ],
+                vel: [0.06647918452004936, -0.020509902823289374, 0.0],
+                t_loc: 380.91953519511844,
+                last_coll: 380.91953519511844,
+                last_partner: 4,
+                chatter_exit: f64::NAN,
+                roll_t: 380.91953519511844,
+                search_from: f64::NEG_INFINITY,
+            },
+            [-0.0, 0.0, -0.5280513623413199],
+        ), // 79
+        (
+            Bead {
+                mode: Mode::Asleep,
+                pos: [
+                    -0.04903719858019444,
+                    -0.005488967886575237,
+                    0.0008294457259975849,
+                ],
+                vel: [0.0, 0.0, 0.0],
+                t_loc: 380.90829502756196,
+                last_coll: 380.9072137038721,
+                last_partner: 13,
+                chatter_exit: f64::NAN,
+                roll_t: 380.90829502756196,
+                search_from: f64::NEG_INFINITY,
+            },
+            [0.22322835003981156, 0.14606875466664906, 0.5263941278245541],
+        ), // 1392
+        (
+            Bead {
+                mode: Mode::Free,
+                pos: [
+                    -0.05179249452679685,
+                    -0.006548393484960851,
+                    0.002510814820834557,
+                ],
+                vel: [0.33859266080194134, -1.529998759525038, 0.30844283151261376],
+                t_loc: 380.9195351089866,
+                last_coll: 380.9195351089866,
+                last_partner: 7,
+                chatter_exit: f64::NAN,
+                roll_t: 380.19582072150786,
+                search_from: f64::NEG_INFINITY,
+            },
+            [1618.5063436673713, 402.316380734083, -2219.261603249833],
+        ), // 1483
+        (
+            Bead {
+                mode: Mode::Asleep,
+                pos: [
+                    -0.04695870576058462,
+                    -0.009525932396309738,
+                    0.0008080871775631745,
+                ],
+                vel: [0.0, 0.0, 0.0],
+                t_loc: 380.91835032498057,
+                last_coll: 380.91835032498057,
+                last_partner: 20,
+                chatter_exit: f64::NAN,
+                roll_t: 380.91835032498057,
+                search_from: f64::NEG_INFINITY,
+            },
+            [0.0, 0.0, -1.316264238827184],
+        ), // 1618
+        (
+            Bead {
+                mode: Mode::Asleep,
+                pos: [
+                    -0.04762074580050501,
+                    -0.006212414063285922,
+                    0.0008128981735246241,
+                ],
+                vel: [0.0, 0.0, 0.0],
+                t_loc: 380.9092586449579,
+                last_coll: 380.9092586449579,
+                last_partner: 25,
+                chatter_exit: f64::NAN,
+                roll_t: 380.9092586449579,
+                search_from: f64::NEG_INFINITY,
+            },
+            [
+                0.025213647213733193,
+                0.019553777114197826,
+                -0.498936314132811,
+            ],
+        ), // 770
+        (
+            Bead {
+                mode: Mode::Asleep,
+                pos: [
+                    -0.05090322995504732,
+                    -0.011585081357872841,
+                    0.0008224832808481134,
+                ],
+                vel: [0.0, 0.0, 0.0],
+                t_loc: 380.9171243970208,
+                last_coll: 380.9164359366739,
+                last_partner: 6,
+                chatter_exit: f64::NAN,
+                roll_t: 380.9171243970208,
+                search_from: f64::NEG_INFINITY,
+            },
+            [-0.0, 0.0, -0.02970920038404573],
+        ), // 998
+        (
+            Bead {
+                mode: Mode::Riding,
+                pos: [
+                    -0.04929011488556982,
+                    -0.011711207360949738,
+                    0.0008286464193433329,
+                ],
+                vel: [0.0006476980330989112, 0.0001896293588489403, 0.0],
+                t_loc: 380.9191588986821,
+                last_coll: 380.9191588986821,
+                last_partner: 18,
+                chatter_exit: f64::NAN,
+                roll_t: 380.9191588986821,
+                search_from: f64::NEG_INFINITY,
+            },
+            [
+                -0.23852749540747206,
+                0.8147145070426556,
+                -0.6740588761320702,
+            ],
+        ), // 1682
+        (
+            Bead {
+                mode: Mode::Asleep,
+                pos: [
+                    -0.05193387067445046,
+                    -0.005313671213901792,
+                    0.000920867881874566,
+                ],
+                vel: [0.0, 0.0, 0.0],
+                t_loc: 380.9195368583029,
+                last_coll: 380.9195368583029,
+                last_partner: u32::MAX,
+                chatter_exit: f64::NAN,
+                roll_t: 380.9195368583029,
+                search_from: f64::NEG_INFINITY,
+            },
+            [0.0, 0.0, 0.8805927568806807],
+        ), // 1341
+        (
+            Bead {
+                mode: Mode::Asleep,
+                pos: [
+                    -0.050446379358067596,
+                    -0.004752004423342681,
+                    0.0009207488066092796,
+                ],
+                vel: [0.0, 0.0, 0.0],
+                t_loc: 380.9164411447372,
+                last_coll: 380.9164411447372,
+                last_partner: 16,
+                chatter_exit: f64::NAN,
+                roll_t: 380.9164411447372,
+                search_from: f64::NEG_INFINITY,
+            },
+            [0.0, 0.0, -0.8901781583904849],
+        ), // 1617
+        (
+            Bead {
+                mode: Mode::Free,
+                pos: [
+                    -0.050140920529515354,
+                    -0.012221884889718796,
+                    0.0021667519907938053,
+                ],
+                vel: [
+                    -0.00036823690904560624,
+                    8.6653815183482e-5,
+                    -0.0073684914141308394,
+                ],
+                t_loc: 380.9191588986821,
+                last_coll: 380.9191588986821,
+                last_partner: 15,
+                chatter_exit: f64::NAN,
+                roll_t: 376.58406758303636,
+                search_from: f64::NEG_INFINITY,
+            },
+            [0.02490523224531968, -0.612043600598178, -0.3529040359891041],
+        ), // 162
+        (
+            Bead {
+                mode: Mode::Asleep,
+                pos: [
+                    -0.04617364953217491,
+                    -0.006884172081116644,
+                    0.000664544415489006,
+                ],
+                vel: [0.0, 0.0, 0.0],
+                t_loc: 380.91340752117804,
+                last_coll: 380.91238641938764,
+                last_partner: 25,
+                chatter_exit: f64::NAN,
+                roll_t: 380.91340752117804,
+                search_from: f64::NEG_INFINITY,
+            },
+            [
+                -0.15305288517835372,
+                0.2390169488430537,
+                -1.2076107540384742,
+            ],
+        ), // 1238
+        (
+            Bead {
+                mode: Mode::Asleep,
+                pos: [
+                    -0.045802667963844045,
+                    -0.00843429298125219,
+                    0.0009274066568322688,
+                ],
+                vel: [0.0, 0.0, 0.0],
+                t_loc: 380.91835032498057,
+                last_coll: 380.91835032498057,
+                last_partner: 12,
+                chatter_exit: f64::NAN,
+                roll_t: 380.91835032498057,
+                search_from: f64::NEG_INFINITY,
+            },
+            [0.0, 0.0, -2.490437624202636],
+        ), // 1598
+        (
+            Bead {
+                mode: Mode::Asleep,
+                pos: [
+                    -0.046603631267200206,
+                    -0.011076817412139072,
+                    0.0009048590585577857,
+                ],
+                vel: [0.0, 0.0, 0.0],
+                t_loc: 380.91945402304356,
+                last_coll: 380.91716029452925,
+                last_partner: 12,
+                chatter_exit: f64::NAN,
+                roll_t: 380.91945402304356,
+                search_from: f64::NEG_INFINITY,
+            },
+            [0.5655128194424051, 0.02042575907371916, 1.3929730340218631],
+        ), // 1178
+        (
+            Bead {
+                mode: Mode::Asleep,
+                pos: [
+                    -0.04777802367062916,
+                    -0.012206376772473283,
+                    0.0009193579409831679,
+                ],
+                vel: [0.0, 0.0, 0.0],
+                t_loc: 380.9129434258431,
+                last_coll: 380.9126080493101,
+                last_partner: u32::MAX,
+                chatter_exit: f64::NAN,
+                roll_t: 380.9129434258431,
+                search_from: f64::NEG_INFINITY,
+            },
+            [
+                0.07933448170640324,
+                0.023494032899376047,
+                -0.07405046513040571,
+            ],
+        ), // 437
+        (
+            Bead {
+                mode: Mode::Asleep,
+                pos: [
+                    -0.04773474700141539,
+                    -0.004576864968526927,
+                    0.0009258016146946107,
+                ],
+                vel: [0.0, 0.0, 0.0],
+                t_loc: 380.9077032185564,
+                last_coll: 380.9077032185564,
+                last_partner: u32::MAX,
+                chatter_exit: f64::NAN,
+                roll_t: 380.9077032185564,
+                search_from: f64::NEG_INFINITY,
+            },
+            [-0.0, 0.0, -0.09823181903761163],
+        ), // 781
+        (
+            Bead {
+                mode: Mode::Asleep,
+                pos: [
+                    -0.049143804371919474,
+                    -0.003840193913718437,
+                    0.0008152059765858089,
+                ],
+                vel: [0.0, 0.0, 0.0],
+                t_loc: 380.9074849299584,
+                last_coll: 380.9074849299584,
+                last_partner: 17,
+                chatter_exit: f64::NAN,
+                roll_t: 380.9074849299584,
+                search_from: f64::NEG_INFINITY,
+            },
+            [-0.0, 0.0, 1.2791699897398485],
+        ), // 925
+        (
+            Bead {
+                mode: Mode::Asleep,
+                pos: [
+                    -0.04631806935514992,
+                    -0.005300719493138424,
+                    0.0009220224339790343,
+                ],
+                vel: [0.0, 0.0, 0.0],
+                t_loc: 380.9159180019263,
+                last_coll: 380.9155230490456,
+                last_partner: u32::MAX,
+                chatter_exit: f64::NAN,
+                roll_t: 380.9159180019263,
+                search_from: f64::NEG_INFINITY,
+            },
+            [0.09434631888494051, 0.02435069582298543, 1.259358890299867],
+        ), // 1179
+        (
+            Bead {
+                mode: Mode::Free,
+                pos: [
+                    -0.04543593108971703,
+                    -0.009985085043227586,
+                    0.0009227745290924833,
+                ],
+                vel: [
+                    -0.00012257389012339915,
+                    0.00020942467974392862,
+                    -0.008189376544833338,
+                ],
+                t_loc: 380.91939044192344,
+                last_coll: 380.9193057897807,
+                last_partner: u32::MAX,
+                chatter_exit: f64::NAN,
+                roll_t: 380.9150798673162,
+                search_from: f64::NEG_INFINITY,
+            },
+            [-0.22891842172039334, -0.5255891793055195, 6.419547109482064],
+        ), // 1106
+        (
+            Bead {
+                mode: Mode::Asleep,
+                pos: [
+                    -0.05052470184281272,
+                    -0.013138360475848921,
+                    0.0008778695094934467,
+                ],
+                vel: [0.0, 0.0, 0.0],
+                t_loc: 380.9176306596072,
+                last_coll: 380.9176306596072,
+                last_partner: 28,
+                chatter_exit: f64::NAN,
+                roll_t: 380.9176306596072,
+                search_from: f64::NEG_INFINITY,
+            },
+            [0.0, 0.0, 0.2768720806117416],
+        ), // 1302
+        (
+            Bead {
+                mode: Mode::Asleep,
+                pos: [
+                    -0.04894196649600555,
+                    -0.01329017886066192,
+                    0.0008888429921776982,
+                ],
+                vel: [0.0, 0.0, 0.0],
+                t_loc: 380.9176792832753,
+                last_coll: 380.9176792832753,
+                last_partner: u32::MAX,
+                chatter_exit: f64::NAN,
+                roll_t: 380.9176792832753,
+                search_from: f64::NEG_INFINITY,
+            },
+            [0.0, 0.0, 0.14813982352392374],
+        ), // 1984
+    ];
+    let s = small_rough_scene(beads.len());
+    let list: Vec<Bead> = beads.iter().map(|(b, _)| Bead { ..*b }).collect();
+    let mut l = layer_from_beads(
+        &s,
+        plate_40hz_rough_crystal(),
+        380.9195368583029,
+        RNG,
+        &list,
+    );
+    for (i, (_, w)) in beads.iter().enumerate() {
+        l.spin[i] = *w;
+    }
+    l
+}
+
+#[test]
+fn free_beads_jammed_at_the_wall_over_a_crystal_row_do_not_stall() {
+    // The second rough 40 Hz stall (stall-40hz.txt: 1e6 events in 4.9e-7 s), replayed from the
+    // engine's state at the stall (`rough_crystal_stall_40hz`). Free bead 1443 (here 1) rises
+    // at 7.5 cm/s relative to the plate at the wall, 78 nm above plate level, 38 nm below the
+    // centre of bead 1152 (0), which sits one diameter inside it in a crystal row (1085, 2,
+    // touching it horizontally); free bead 763 (7) slides over 1443 and 1341 (16), pressing 1443
+    // sideways. Rising, 1443 closes on 1152 along the contact normal (n_z = −2.4e-5) at
+    // 1.8e-6 m/s: every contact wakes 1152, which hits 1085 at once and stops with it (both
+    // slower than the hop window's rolling resistance, `rolls_to_rest`). Under the TC rule
+    // 1152 kept all of its new velocity without rolling, and the exchange took ~2 % of 1443's
+    // approach a round: 1e5 events in 6e-13 s under the guard below. Rolling after every pair
+    // event (`set_spin_after_pair`) keeps 5/7 of it: the sequence converges ×0.7 a round, and
+    // with 763's pushes it ends after ~9e4 events at that instant; the layer then goes on.
+    let mut l = rough_crystal_stall_40hz();
+    l.set_stall_guard(100_000, STALL_EVENTS_PER_BEAD_S);
+    let r = l.try_advance(0.5);
+    assert!(r.is_ok(), "{r:?}");
+    assert!(l.events() < 150_000, "{} events", l.events());
+    assert!(l.max_overlap_m() < 1e-10, "overlap {}", l.max_overlap_m());
+    assert!(l.max_plate_penetration_m() < 1e-10);
+    assert!(l.max_wall_excess_m() < 1e-12);
 }
