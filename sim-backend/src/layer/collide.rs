@@ -482,8 +482,7 @@ impl Layer {
         }
         let c_floor: [f64; MAX_CONTACTS] = std::array::from_fn(|k| {
             if k < m {
-                c_bare[k]
-                    + (0.5 * h * n[k][2].abs() * stack_window).max(SEPARATION_FLOOR_M_PER_S)
+                c_bare[k] + (0.5 * h * n[k][2].abs() * stack_window).max(SEPARATION_FLOOR_M_PER_S)
             } else {
                 0.0
             }

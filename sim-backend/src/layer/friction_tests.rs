@@ -761,7 +761,11 @@ mod pair_energy {
             * crate::layer::types::MIN_HOP_PERIODS
             * l.drive.period_s();
         let speed = (2.0 * before).sqrt() + hop + spread;
-        (before, after, hop * (speed + 0.5 * hop) + 32.0 * spread * speed)
+        (
+            before,
+            after,
+            hop * (speed + 0.5 * hop) + 32.0 * spread * speed,
+        )
     }
 
     proptest! {
