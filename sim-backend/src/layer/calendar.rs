@@ -1,5 +1,5 @@
 //! The event calendar: one short event list per owner (a bead, or the roughness kicks), and a
-//! 8-ary tournament over the owners' earliest times.
+//! tournament over the owners' earliest times (groups of eight owners under a 4-ary tree).
 //!
 //! A bead's predictions all carry its counter; when the counter moves on, every event the bead
 //! owns is stale at once, so its list is dropped whole (on the next push, or when it reaches the

@@ -4,7 +4,7 @@
 //! [`Scene`] (a TOML file) describes the plate, the beads, their materials and the plate's
 //! non-idealities; [`Layer`] simulates it. The engine is event-driven molecular dynamics with a
 //! local time per bead (Lubachevsky): an event touches only the beads it involves. Events sit in
-//! per-bead lists under an 8-ary tournament (`calendar`) and are invalidated lazily through
+//! per-bead lists under a tournament (`calendar`) and are invalidated lazily through
 //! per-bead counters; an x–y cell grid (the layer is a monolayer) limits pair predictions to
 //! neighbours, with cell-crossing events. Two free beads meet at a root of a quadratic (gravity
 //! cancels), as do beads riding the plate and a bead and the circular wall; a free bead meets the
