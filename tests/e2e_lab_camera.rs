@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 use shaker_drivers::genicam::fake_gv::{FakeGvCamera, Loopback};
 use support::emulators::Emulators;
 
-const BIN: &str = env!("CARGO_BIN_EXE_shaker");
+const BIN: &str = env!("CARGO_BIN_EXE_shaker-e2e");
 
 fn example(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))

@@ -25,7 +25,7 @@ use serde_json::Value;
 use shaker_drivers::genicam::fake_gv::{FakeGvCamera, Loopback};
 use support::emulators::Emulators;
 
-const BIN: &str = env!("CARGO_BIN_EXE_shaker");
+const BIN: &str = env!("CARGO_BIN_EXE_shaker-e2e");
 
 fn temp_dir(tag: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("shaker-e2e-hil-{tag}-{}", std::process::id()));
@@ -292,7 +292,7 @@ fn emulators_first(emu: &Emulators) {
 /// The longer run of docs/benchmarks.md ("Hardware in the loop"): examples/hil-scan-long.toml
 /// on the emulated layer until each 95 % interval is at most 0.02 g. The benchmark compares it
 /// with `shaker scan examples/hil-scan-long.toml --backend sim --seed 3` (the emulators' seed).
-/// It runs longer than nextest's slow-test limit (10 min): `cargo test -p shaker-daemon
+/// It runs longer than nextest's slow-test limit (10 min): `cargo test -p shaker-e2e
 /// --features genicam --test e2e_hil -- --ignored --exact
 /// the_long_hil_scan_narrows_both_intervals_to_0_02_g --nocapture`, as root.
 #[test]

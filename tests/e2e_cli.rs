@@ -3,7 +3,7 @@
 use std::process::Command;
 
 fn shaker() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_shaker"))
+    Command::new(env!("CARGO_BIN_EXE_shaker-e2e"))
 }
 
 /// The command names of a `--help` text: the first word of each line of its `Commands:` block.

@@ -195,7 +195,7 @@ fn fuzzed_messages_and_100_concurrent_clients_leave_the_daemon_running_and_the_r
 
 /// Figures for docs/benchmarks.md: a 20 s run paced to real time (one update per 50 ms) while 8
 /// threads hammer the API and the recorder writes every raw block into 16 KiB chunks.
-/// `cargo test -p shaker-daemon --test e2e_daemon_load -- --ignored --nocapture`
+/// `cargo test -p shaker-e2e --test e2e_daemon_load -- --ignored --nocapture`
 #[test]
 #[ignore]
 fn control_update_latency_under_load_figures() {

@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 use serde_json::Value;
 use support::emulators::Emulators;
 
-const BIN: &str = env!("CARGO_BIN_EXE_shaker");
+const BIN: &str = env!("CARGO_BIN_EXE_shaker-e2e");
 
 fn temp_dir(tag: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("shaker-e2e-serial-{tag}-{}", std::process::id()));

@@ -4,7 +4,7 @@
 //! Needs Debian's `slurm-wlm` and `munge` and root (slurmd runs the jobs); `.ci/run` installs
 //! them and runs this test as a step of its own:
 //!
-//!     cargo nextest run -p shaker-daemon --test slurm_scan --run-ignored only
+//!     cargo nextest run -p shaker-e2e --test slurm_scan --run-ignored only
 //!
 //! A small synthetic scan (known thresholds, trials of a few ms) runs as one Slurm job per
 //! trial, four trials a round; one job fails on purpose and must be retried; the same journal
@@ -114,7 +114,7 @@ fn a_scan_runs_as_slurm_jobs_retries_a_failed_job_resumes_and_cancels_on_abort()
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
     let cluster = Cluster::start(&dir.join("cluster"));
-    let shaker = env!("CARGO_BIN_EXE_shaker");
+    let shaker = env!("CARGO_BIN_EXE_shaker-e2e");
 
     // The first job of a_l trial 2 dies before writing its record, as a failed node would.
     let marker = dir.join("failed-once");

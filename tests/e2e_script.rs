@@ -20,7 +20,7 @@ impl Drop for Daemon {
 }
 
 fn shaker(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_shaker"))
+    Command::new(env!("CARGO_BIN_EXE_shaker-e2e"))
         .args(args)
         .output()
         .expect("run shaker")
@@ -44,7 +44,7 @@ fn start_daemon(dir: &Path) -> (Daemon, String) {
 fn tiny_scene() -> String {
     format!(
         "scene = {:?}\n",
-        concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/tiny.toml")
+        concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/tiny.toml")
     )
 }
 
@@ -55,7 +55,7 @@ fn start_daemon_with(dir: &Path, extra: &str) -> (Daemon, String) {
         format!("data_dir = {:?}\n{extra}\n", dir.join("data")),
     )
     .unwrap();
-    let child = Command::new(env!("CARGO_BIN_EXE_shaker"))
+    let child = Command::new(env!("CARGO_BIN_EXE_shaker-e2e"))
         .args(["daemon", "--config", cfg.to_str().unwrap()])
         .stdout(Stdio::null())
         .stderr(Stdio::null())

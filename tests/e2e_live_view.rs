@@ -58,7 +58,7 @@ fn a_foxglove_client_sees_the_run_as_it_is_recorded_and_cannot_command() {
     let uid = d.submit(&hold_protocol(3, 1.0), 1);
 
     let topics = ["/control", "/accel", "/protocol/trials"];
-    let tools = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/tools");
+    let tools = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools");
     let viewer = Command::new("node")
         .arg(tools.join("live_view_client.js"))
         .arg(&url)

@@ -3,7 +3,7 @@
 
 Usage: hold_connections.py SOCKET N
 Prints the first line the daemon sent on the last connection (a refusal, if it refused it),
-then "held N". Used by daemon/tests/e2e_safety.rs (a process has a limited number of files, so
+then "held N". Used by tests/e2e_safety.rs (a process has a limited number of files, so
 the test spreads its 20,000 connections over several of these).
 """
 import socket

@@ -222,7 +222,7 @@ fn node_modules() -> PathBuf {
 
 /// Runs tools/check_mcap.py on `files` (attempts in order); returns its per-file reports.
 fn check_with_python(files: &[PathBuf], expect: &[&str]) -> Option<Vec<Value>> {
-    let tools = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/tools");
+    let tools = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools");
     let nm = node_modules();
     if !external_checks_available(&nm, "@foxglove/schemas") {
         return None;

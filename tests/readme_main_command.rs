@@ -3,7 +3,7 @@
 //!
 //! A real scan on the bead layer (minutes of CPU), so ignored by default; `.ci/run` runs it
 //! explicitly on the dev build (dependencies optimised, the same results as release):
-//! `cargo nextest run -p shaker-daemon --test readme_main_command --run-ignored all`.
+//! `cargo nextest run -p shaker-e2e --test readme_main_command --run-ignored all`.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -11,7 +11,7 @@ use std::process::Command;
 fn workspace_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .parent()
-        .expect("daemon/ sits in the workspace")
+        .expect("tests/ sits in the workspace")
         .to_path_buf()
 }
 
@@ -41,7 +41,7 @@ fn the_readme_main_command_reports_converged_thresholds() {
     let out_arg = Path::new(&args[out_at + 1]).to_path_buf();
     let out = workspace_root().join(&out_arg);
     let _ = std::fs::remove_dir_all(&out);
-    let run = Command::new(env!("CARGO_BIN_EXE_shaker"))
+    let run = Command::new(env!("CARGO_BIN_EXE_shaker-e2e"))
         .args(&args)
         .current_dir(workspace_root())
         .output()

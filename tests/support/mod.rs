@@ -13,14 +13,14 @@ use serde_json::{Value, json};
 pub mod emulators;
 
 pub fn shaker() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_shaker"))
+    Command::new(env!("CARGO_BIN_EXE_shaker-e2e"))
 }
 
 /// The tiny bead scene of the tests (~290 beads on a 4 cm plate): a line for `[backend]`.
 pub fn tiny_scene() -> String {
     format!(
         "scene = {:?}\n",
-        concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/tiny.toml")
+        concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/tiny.toml")
     )
 }
 

@@ -61,8 +61,7 @@ fn plain_estop_takes_the_signal_path_by_itself_through_20000_idle_connections_an
     // The flood: 20,000 connections, all held open, none sending anything (in helper processes
     // of 5,000 each: a process may hold only so many files).
     let pid = d.child.as_ref().unwrap().id();
-    let tool =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/tools/hold_connections.py");
+    let tool = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/hold_connections.py");
     let t0 = Instant::now();
     let mut held = Vec::new();
     for _ in 0..4 {

@@ -32,7 +32,7 @@ impl Emulators {
 
     /// As [`Self::start`], with more arguments (`--layer SCENE --camera 127.0.0.1`).
     pub fn start_with(dir: &Path, extra: &[&str]) -> Self {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_shaker"))
+        let mut child = Command::new(env!("CARGO_BIN_EXE_shaker-e2e"))
             .args(["sim", "instruments", "--json", "--seed", "3", "--dir"])
             .arg(dir.join("dev"))
             .args(extra)

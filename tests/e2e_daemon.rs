@@ -245,6 +245,7 @@ fn a_small_scan_completes_and_its_mcap_has_every_channel_and_the_provenance() {
     assert_eq!(m.provenance["seed"], "3");
     assert_eq!(m.provenance["protocol"], SMALL_SCAN);
     assert!(m.provenance["config"].contains("chunk_bytes = 16384"));
+    // The workspace's version, which this package and the daemon share.
     assert_eq!(m.provenance["shaker_version"], env!("CARGO_PKG_VERSION"));
     assert_eq!(m.provenance["run_uid"], uid);
     assert_eq!(m.end["outcome"], "completed");

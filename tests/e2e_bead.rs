@@ -4,7 +4,7 @@
 use std::process::Command;
 
 fn shaker() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_shaker"))
+    Command::new(env!("CARGO_BIN_EXE_shaker-e2e"))
 }
 
 fn json(args: &[&str]) -> serde_json::Value {
