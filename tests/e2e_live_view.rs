@@ -5,6 +5,7 @@
 mod support;
 
 use std::collections::HashSet;
+use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -59,7 +60,7 @@ fn a_foxglove_client_sees_the_run_as_it_is_recorded_and_cannot_command() {
 
     let topics = ["/control", "/accel", "/protocol/trials"];
     let tools = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools");
-    let viewer = Command::new("node")
+    let mut viewer = Command::new("node")
         .arg(tools.join("live_view_client.js"))
         .arg(&url)
         .arg("3")
@@ -70,11 +71,20 @@ fn a_foxglove_client_sees_the_run_as_it_is_recorded_and_cannot_command() {
         .stderr(Stdio::piped())
         .spawn()
         .expect("node runs (see .ci/run)");
-    // The viewer is subscribed before the run starts: wait for its advertisement line.
-    std::thread::sleep(Duration::from_millis(500));
+    // The viewer is subscribed before the run starts: wait for its advertisement line (printed
+    // once it has sent its subscriptions). The run lasts well under a second here, so a viewer that
+    // node starts late (a loaded machine) would otherwise see none of it.
+    let mut stdout = String::new();
+    let mut viewer_out = BufReader::new(viewer.stdout.take().expect("piped"));
+    while !stdout.lines().any(|l| l.contains(r#""op":"advertise""#)) {
+        let n = viewer_out.read_line(&mut stdout).expect("viewer stdout");
+        assert!(n > 0, "the viewer ended before the advertisement: {stdout}");
+    }
     assert_eq!(d.call("queue_start", Value::Null)["success"], true);
+    viewer_out
+        .read_to_string(&mut stdout)
+        .expect("viewer stdout");
     let out = viewer.wait_with_output().expect("viewer ends");
-    let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),
         "viewer: {stdout}\n{}\n{}",

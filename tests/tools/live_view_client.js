@@ -28,14 +28,15 @@ client.on("error", (e) => {
   out({ op: "error", message: String(e && e.message ? e.message : e) });
 });
 client.on("serverInfo", (info) => out({ op: "serverInfo", name: info.name, capabilities: info.capabilities }));
+// The advertise line is printed once the subscriptions are sent: a caller may start the run then.
 client.on("advertise", (chs) => {
-  out({ op: "advertise", channels: chs.map((c) => ({ topic: c.topic, encoding: c.encoding, schemaName: c.schemaName, schemaEncoding: c.schemaEncoding })) });
   for (const c of chs) {
     if (seen.has(c.topic)) {
       const id = client.subscribe(c.id);
       channels.set(id, c);
     }
   }
+  out({ op: "advertise", channels: chs.map((c) => ({ topic: c.topic, encoding: c.encoding, schemaName: c.schemaName, schemaEncoding: c.schemaEncoding })) });
 });
 client.on("message", ({ subscriptionId, timestamp, data }) => {
   const c = channels.get(subscriptionId);
