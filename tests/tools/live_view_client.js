@@ -18,10 +18,18 @@ const client = new FoxgloveClient({ ws });
 const channels = new Map(); // subscription id -> channel
 const seen = new Map(topics.map((t) => [t, 0]));
 
+// Exits once stdout has drained: output past the pipe's 64 KiB that the reader has not yet taken
+// waits in node's queue, and process.exit() alone would drop it.
+let done = false;
+const finish = (code) => {
+  done = true;
+  clearTimeout(timer);
+  client.close();
+  process.stdout.write("", () => process.exit(code));
+};
 const timer = setTimeout(() => {
   out({ op: "timeout", seen: Object.fromEntries(seen) });
-  client.close();
-  process.exit(2);
+  finish(2);
 }, Number(timeoutArg) * 1000);
 
 client.on("error", (e) => {
@@ -40,7 +48,7 @@ client.on("advertise", (chs) => {
 });
 client.on("message", ({ subscriptionId, timestamp, data }) => {
   const c = channels.get(subscriptionId);
-  if (!c) return;
+  if (!c || done) return;
   out({
     op: "message",
     topic: c.topic,
@@ -52,8 +60,6 @@ client.on("message", ({ subscriptionId, timestamp, data }) => {
   });
   seen.set(c.topic, seen.get(c.topic) + 1);
   if ([...seen.values()].every((n) => n >= count)) {
-    clearTimeout(timer);
-    client.close();
-    process.exit(0);
+    finish(0);
   }
 });
