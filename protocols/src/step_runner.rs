@@ -7,6 +7,21 @@ use crate::steps::{
     Executed, Observable, ObservationTrace, OutcomeRule, PerturbKick, Step, Verdict,
 };
 
+/// Appends `obs`, taken `elapsed_s` into the observation, to `trace` (fractions to 1e-6, the time
+/// to 1 ms). Here, not in steps.rs: steps.rs names no rig type (rig.rs imports steps.rs).
+fn record(trace: &mut ObservationTrace, elapsed_s: f64, obs: &Observation) {
+    let micro = |x: f64| (x * 1e6).round() / 1e6;
+    trace.elapsed_s.push((elapsed_s * 1e3).round() / 1e3);
+    trace.moving_fraction.push(micro(obs.moving_fraction));
+    if let Some(c) = obs.gas_cover_fraction {
+        trace.gas_cover.push(micro(c));
+    }
+    trace.all_asleep.push(obs.all_asleep);
+    if let Some(t) = obs.truth_observation() {
+        trace.truth_moving_fraction.push(micro(t.moving_fraction));
+    }
+}
+
 /// Runs `steps` (already checked) against `rig`.
 ///
 /// The drive is left as the last step set it; callers end trials with [`Step::DriveOff`] or
@@ -111,7 +126,7 @@ fn observe<R: Rig + ?Sized>(
         }
         let obs = rig.observe(what)?;
         let elapsed = rig.time_s() - t0;
-        trace.push(elapsed, &obs);
+        record(&mut trace, elapsed, &obs);
         if decided.is_none()
             && let Some((positive, early)) = decide(rule, &obs, elapsed, window_s)
         {

@@ -527,19 +527,6 @@ pub struct ObservationTrace {
 }
 
 impl ObservationTrace {
-    /// Appends one sample taken `elapsed_s` into the observation.
-    pub fn push(&mut self, elapsed_s: f64, obs: &crate::rig::Observation) {
-        let micro = |x: f64| (x * 1e6).round() / 1e6;
-        self.elapsed_s.push((elapsed_s * 1e3).round() / 1e3);
-        self.moving_fraction.push(micro(obs.moving_fraction));
-        if let Some(c) = obs.gas_cover_fraction {
-            self.gas_cover.push(micro(c));
-        }
-        self.all_asleep.push(obs.all_asleep);
-        if let Some(t) = obs.truth_observation() {
-            self.truth_moving_fraction.push(micro(t.moving_fraction));
-        }
-    }
     /// Samples taken.
     pub fn len(&self) -> usize {
         self.elapsed_s.len()
