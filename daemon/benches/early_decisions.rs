@@ -60,7 +60,7 @@ use shaker_protocols::step_runner::execute;
 use shaker_protocols::steps::{FrontWon, Limits, Observable, Step};
 
 mod common;
-use common::{env_num, env_or, grid, read_lines};
+use common::{env_num, env_or, grid, read_lines, workspace_path};
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct Line {
@@ -188,7 +188,7 @@ fn run_trials(file: &Path, freq_hz: f64, out: &Path) -> Result<(), String> {
         .clone()
         .ok_or_else(|| format!("{}: no [sim] section", file.display()))?;
     let scene = match std::env::var("EARLY_SCENE") {
-        Ok(s) => from_workspace(&s),
+        Ok(s) => workspace_path(&s),
         Err(_) => file.parent().unwrap_or(Path::new(".")).join(&sim.scene),
     };
     let grids = [
@@ -616,12 +616,12 @@ fn import_sim_layer(dir: &Path, kind: &str, d: &Definitions) -> Vec<Line> {
 fn summary(out: &Path, d: &Definitions) {
     let journal = std::env::var("EARLY_JOURNAL")
         .ok()
-        .map(|j| from_workspace(&j));
+        .map(|j| workspace_path(&j));
     let imported = match &journal {
         Some(j) => Some(import_journal(j)),
         None => std::env::var("EARLY_IMPORT_DIR").ok().map(|dir| {
             import_sim_layer(
-                &from_workspace(&dir),
+                &workspace_path(&dir),
                 &env_or("EARLY_IMPORT_KIND", "a_l"),
                 d,
             )
@@ -640,7 +640,7 @@ fn summary(out: &Path, d: &Definitions) {
     } else if let Some(j) = journal {
         j
     } else {
-        from_workspace(&env_or("EARLY_IMPORT_DIR", ""))
+        workspace_path(&env_or("EARLY_IMPORT_DIR", ""))
     };
     let out = out.as_path();
     println!(
@@ -741,29 +741,9 @@ fn summary(out: &Path, d: &Definitions) {
     }
 }
 
-/// A path from the environment: relative ones are of the workspace root (where the commands in
-/// the docs are typed), not of `daemon/`, where cargo runs a bench.
-fn from_workspace(p: &str) -> PathBuf {
-    let p = Path::new(p);
-    if p.is_absolute() {
-        p.to_path_buf()
-    } else {
-        Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/..")).join(p)
-    }
-}
-
 fn main() {
-    let file = from_workspace(&env_or(
-        "EARLY_FILE",
-        concat!(env!("CARGO_MANIFEST_DIR"), "/../examples/hysteresis.toml"),
-    ));
-    let out = from_workspace(&env_or(
-        "EARLY_OUT",
-        concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../target/early_decisions.jsonl"
-        ),
-    ));
+    let file = workspace_path(&env_or("EARLY_FILE", "examples/hysteresis.toml"));
+    let out = workspace_path(&env_or("EARLY_OUT", "target/early_decisions.jsonl"));
     let freq_hz: f64 = env_num("EARLY_FREQ", 80.0);
     let plan = match load_scan(&file, &Limits::lab()).map(|s| ScanPlan::from_file(&s)) {
         Ok(Ok(p)) => p,

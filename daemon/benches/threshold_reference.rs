@@ -18,12 +18,14 @@
 //!   fsync'd; an interrupted run resumes from it (finished trials are not run again).
 //! - `REF_SUMMARY_ONLY` — only read `REF_OUT` and print the tables.
 //!
+//! Relative paths are of the workspace root.
+//!
 //! A rig that faults (the engine's stall guard) is recorded as an `"error"` line and replaced
 //! by a fresh rig (seed + 1000); faulted trials are not counted.
 
 use std::collections::HashSet;
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Mutex;
 use std::time::Instant;
 
@@ -42,7 +44,7 @@ use shaker_protocols::step_runner::execute;
 use shaker_protocols::steps::Limits;
 
 mod common;
-use common::{env_num, env_or, grid, read_lines};
+use common::{env_num, env_or, grid, read_lines, workspace_path};
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct Line {
@@ -431,13 +433,8 @@ fn replay(kind: &str, theta: f64, w: f64, lapse: f64, range: [f64; 2]) {
 
 fn main() {
     // `cargo bench` passes `--bench`; any other argument is ignored.
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
-    let file = std::env::var("REF_FILE")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| root.join("examples/hysteresis.toml"));
-    let out = std::env::var("REF_OUT")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| root.join("target/threshold_reference.jsonl"));
+    let file = workspace_path(&env_or("REF_FILE", "examples/hysteresis.toml"));
+    let out = workspace_path(&env_or("REF_OUT", "target/threshold_reference.jsonl"));
     let freq_hz: f64 = env_num("REF_FREQ", 80.0);
     let grids = [
         ("a_l", grid(&env_or("REF_AL_GRID", "0.840:0.890:0.005"))),

@@ -169,7 +169,7 @@ pub fn rolling_spin(vh: [f64; 2], wz: f64, r: f64) -> [f64; 3] {
 }
 
 #[inline]
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+pub(crate) fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 

@@ -4,7 +4,13 @@
 // Each bench is its own crate and uses only some of these.
 #![allow(dead_code)]
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+/// `p` of the workspace root, where the commands in the docs are typed (cargo runs a bench in
+/// `daemon/`); an absolute `p` as it is.
+pub fn workspace_path(p: &str) -> PathBuf {
+    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/..")).join(p)
+}
 
 /// The environment variable `key`, or `default` when it is unset.
 pub fn env_or(key: &str, default: &str) -> String {

@@ -5,7 +5,7 @@
 use super::engine::Layer;
 use super::types::{CHATTER_LOCK_PERIODS, MIN_HOP_PERIODS, Mode, SEPARATION_FLOOR_M_PER_S};
 use crate::G;
-use crate::impact::rebound_relative;
+use crate::impact::{dot, rebound_relative};
 
 /// Two riding beads that collide again within this many drive periods are jammed (see
 /// `collide`). Far below any free flight between neighbours at gas speeds (1e-4 periods at
@@ -461,8 +461,7 @@ impl Layer {
         let Some(mut bare) = nearest_separating(w, &n[..m], &c_bare[..m]) else {
             return;
         };
-        let norm2 = |x: [f64; 3]| x[0] * x[0] + x[1] * x[1] + x[2] * x[2];
-        if norm2(bare) > norm2(w) {
+        if dot(bare, bare) > dot(w, w) {
             // Supports closing in on the bead: separating from all of them at once needs more
             // speed than it has — without bound for nearly opposite normals (a support rate c
             // and a wall opposite it need |v_z| ≥ c/|n_z|: 1e5 times the bead's energy at
@@ -539,7 +538,6 @@ pub(super) fn separating_velocity(v: [f64; 2], a: [[f64; 2]; 2]) -> [f64; 2] {
 /// such projection is tried and the nearest one that satisfies all constraints (to rounding,
 /// 1e-9 of the speeds involved) is returned.
 pub(super) fn nearest_separating(w: [f64; 3], n: &[[f64; 3]], c: &[f64]) -> Option<[f64; 3]> {
-    let dot = |x: [f64; 3], y: [f64; 3]| x[0] * y[0] + x[1] * y[1] + x[2] * y[2];
     let m = n.len().min(c.len()).min(8);
     let scale = dot(w, w).sqrt() + c[..m].iter().fold(0.0f64, |a, &x| a.max(x.abs()));
     let tol = 1e-9 * scale;

@@ -194,11 +194,16 @@ impl Layer {
     }
 
     pub(super) fn bump_and_predict(&mut self, i: usize, t: f64) {
+        self.bump_and_predict_but(i, t, usize::MAX);
+    }
+
+    /// [`Layer::bump_and_predict`] without the pair with bead `skip` (`usize::MAX`: none).
+    fn bump_and_predict_but(&mut self, i: usize, t: f64, skip: usize) {
         self.counter[i] = self.counter[i].wrapping_add(1);
         if self.can_sleep(i) {
-            self.fall_asleep(i, t);
+            self.fall_asleep(i, t, skip);
         } else {
-            self.predict(i, t);
+            self.predict_but(i, t, skip);
         }
     }
 
@@ -207,12 +212,7 @@ impl Layer {
     /// follows, so it would be stale before it could come due; j predicts the pair with both
     /// new counters.
     pub(super) fn bump_and_predict_pair(&mut self, i: usize, j: usize, t: f64) {
-        self.counter[i] = self.counter[i].wrapping_add(1);
-        if self.can_sleep(i) {
-            self.fall_asleep_but(i, t, j);
-        } else {
-            self.predict_but(i, t, j);
-        }
+        self.bump_and_predict_but(i, t, j);
         self.bump_and_predict(j, t);
     }
 }

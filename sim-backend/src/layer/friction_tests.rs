@@ -3,7 +3,7 @@
 //! plate impact, and rolling without slipping at the speed the contact's angular momentum fixes.
 
 use super::scene::Friction;
-use super::tests::rebuild_cells;
+use super::tests::{rebuild_cells, surface_frame_energy};
 use super::*;
 use crate::impact::SPHERE_INERTIA_FACTOR;
 
@@ -604,29 +604,6 @@ mod pair_energy {
     use super::*;
     use proptest::prelude::*;
 
-    /// Σ ½|v − v_f ẑ|² + ½·q·r²·|ω|² at `t` (J/kg), v_f the vertical speed of the plate's
-    /// surface under bead 0 (every surface's on a plate without rocking), and the spread of the
-    /// surface speeds under the beads about it, max |v_surface,k − v_f|.
-    pub(super) fn plate_frame_energy(l: &Layer, t: f64) -> (f64, f64) {
-        let (zp, vp) = l.drive.zv(t);
-        let surface = |k: usize| l.surface_vz(l.pos_at(k, t)[0], l.vel_at(k, t)[0], zp, vp);
-        let vf = surface(0);
-        let q = SPHERE_INERTIA_FACTOR;
-        let r2 = l.radius_m * l.radius_m;
-        let e = (0..l.len())
-            .map(|i| {
-                let v = l.vel_at(i, t);
-                let w = l.spin_at(i);
-                0.5 * (v[0] * v[0] + v[1] * v[1] + (v[2] - vf) * (v[2] - vf))
-                    + 0.5 * q * r2 * (w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-            })
-            .sum();
-        let spread = (0..l.len())
-            .map(|k| (surface(k) - vf).abs())
-            .fold(0.0, f64::max);
-        (e, spread)
-    }
-
     /// One free bead (0) touching a bead on the plate (1), its centre `lift`·d above the higher
     /// of its own plate level and bead 1's centre, and a second bead on the plate (2) touching
     /// bead 0 on the far side (angle `spread` off the line, |spread| ≤ 2 so that it stays ≥ 65°
@@ -752,9 +729,9 @@ mod pair_energy {
     /// u), at most 16 of them (two beads, 8 rounds), |u| ≤ the speed allowance.
     pub(super) fn pair_event(c: &Case) -> (f64, f64, f64) {
         let (mut l, t) = layer_of(c);
-        let (before, spread) = plate_frame_energy(&l, t);
+        let (before, spread) = surface_frame_energy(&l, t);
         l.collide(0, 1, t);
-        let (after, _) = plate_frame_energy(&l, t);
+        let (after, _) = surface_frame_energy(&l, t);
         let s_max = 1.0 + l.scene.plate.rocking;
         let hop = 0.5
             * (crate::G + s_max * l.drive.a_max)

@@ -185,6 +185,6 @@ impl Layer {
         let (ox, oy) = (old % n, old / n);
         let p = self.pos_at(i, t);
         self.predict_cell(i, t, p);
-        self.predict_pairs_from(i, t, Some((ox, oy)), usize::MAX, p);
+        self.predict_pairs(i, t, Some((ox, oy)), usize::MAX, p);
     }
 }

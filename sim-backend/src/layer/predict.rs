@@ -97,7 +97,7 @@ impl Layer {
             self.push(tw, i, i, EventKind::Wall);
         }
         self.predict_cell(i, t, p);
-        self.predict_pairs_from(i, t, None, skip, p);
+        self.predict_pairs(i, t, None, skip, p);
     }
 
     #[cfg(test)]
@@ -157,21 +157,10 @@ impl Layer {
         }
     }
 
-    /// Pair predictions of `i` with the beads of its 3×3 block (minus the block around `old`, if
-    /// given: after a cell crossing only new neighbours need predicting), but bead `skip`
-    /// (`usize::MAX`: none).
+    /// Pair predictions of `i` (at `pos` at time `t`) with the beads of its 3×3 block (minus the
+    /// block around `old`, if given: after a cell crossing only new neighbours need
+    /// predicting), but bead `skip` (`usize::MAX`: none).
     pub(super) fn predict_pairs(
-        &mut self,
-        i: usize,
-        t: f64,
-        old: Option<(usize, usize)>,
-        skip: usize,
-    ) {
-        self.predict_pairs_from(i, t, old, skip, self.pos_at(i, t));
-    }
-
-    /// [`Layer::predict_pairs`] with bead `i`'s position at `t` given.
-    pub(super) fn predict_pairs_from(
         &mut self,
         i: usize,
         t: f64,

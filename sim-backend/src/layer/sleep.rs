@@ -35,12 +35,9 @@ impl Layer {
         }
     }
 
-    pub(super) fn fall_asleep(&mut self, i: usize, t: f64) {
-        self.fall_asleep_but(i, t, usize::MAX);
-    }
-
-    /// [`Layer::fall_asleep`] without the pair with bead `skip` (see `bump_and_predict_pair`).
-    pub(super) fn fall_asleep_but(&mut self, i: usize, t: f64, skip: usize) {
+    /// Puts bead `i` to sleep at `t` and predicts its moving neighbours' pairs with it, but
+    /// bead `skip`'s (`usize::MAX`: none; see `bump_and_predict_pair`).
+    pub(super) fn fall_asleep(&mut self, i: usize, t: f64, skip: usize) {
         self.mode[i] = Mode::Asleep;
         self.moving -= 1;
         self.kin[i].vel = [0.0; 3];
@@ -48,7 +45,7 @@ impl Layer {
         self.kin[i].horizon = f64::INFINITY;
         self.counter[i] = self.counter[i].wrapping_add(1);
         // Moving neighbours must learn about the now static bead.
-        self.predict_pairs(i, t, None, skip);
+        self.predict_pairs(i, t, None, skip, self.pos_at(i, t));
     }
 
     pub(super) fn apply_plate(&mut self, plate: HarmonicPlate) {

@@ -1,8 +1,11 @@
 //! Regression tests built from the layer states of stalls seen in scans (positions and
 //! velocities as logged, to the bit).
+//!
+//! The file is long because each test carries its logged state (tens of beads' positions,
+//! velocities and spins as printed at the stall); the states are data, not code to share.
 
 use super::collide::{nearest_separating, separating_velocity};
-use super::tests::rebuild_cells;
+use super::tests::{rebuild_cells, surface_frame_energy};
 use super::*;
 
 /// The small scene with `n` beads.
@@ -1241,30 +1244,6 @@ fn small_rough_scene(n: usize) -> Scene {
     s.beads.count = Some(n);
     s.roughness.rate_at_1g_hz = 0.0;
     s
-}
-
-/// Σ ½|v − v_f ẑ|² + ½·q·r²·|ω|² over the beads at `t` (J/kg): the energy in the frame that
-/// moves with the plate's surface under bead 0 (v_f = its vertical speed), where the plate,
-/// infinitely massive, does no work at one instant but through the rocking mode's spread of
-/// surface speeds, and that spread (the largest |s(x_k)·v_p − v_f| over the beads).
-fn surface_frame_energy(l: &Layer, t: f64) -> (f64, f64) {
-    let (zp, vp) = l.drive.zv(t);
-    let surface = |k: usize| l.surface_vz(l.pos_at(k, t)[0], l.vel_at(k, t)[0], zp, vp);
-    let vf = surface(0);
-    let q = crate::impact::SPHERE_INERTIA_FACTOR;
-    let r2 = l.radius_m * l.radius_m;
-    let e = (0..l.len())
-        .map(|i| {
-            let v = l.vel_at(i, t);
-            let w = l.spin_at(i);
-            0.5 * (v[0] * v[0] + v[1] * v[1] + (v[2] - vf) * (v[2] - vf))
-                + 0.5 * q * r2 * (w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-        })
-        .sum();
-    let spread = (0..l.len())
-        .map(|k| (surface(k) - vf).abs())
-        .fold(0.0, f64::max);
-    (e, spread)
 }
 
 /// A 40 Hz plate at Γ = 0.74 (the a_l trials of the stalled scan ran at 0.72–0.75 g) with the

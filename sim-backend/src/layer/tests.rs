@@ -34,6 +34,30 @@ fn heat(layer: &mut Layer, speed: f64, seed: u64) {
     }
 }
 
+/// Σ ½|v − v_f ẑ|² + ½·q·r²·|ω|² over the beads at `t` (J/kg): the energy in the frame that
+/// moves with the plate's surface under bead 0 (v_f = its vertical speed), where the plate,
+/// infinitely massive, does no work at one instant but through the rocking mode's spread of
+/// surface speeds, and that spread (the largest |s(x_k)·v_p − v_f| over the beads).
+pub(super) fn surface_frame_energy(l: &Layer, t: f64) -> (f64, f64) {
+    let (zp, vp) = l.drive.zv(t);
+    let surface = |k: usize| l.surface_vz(l.pos_at(k, t)[0], l.vel_at(k, t)[0], zp, vp);
+    let vf = surface(0);
+    let q = crate::impact::SPHERE_INERTIA_FACTOR;
+    let r2 = l.radius_m * l.radius_m;
+    let e = (0..l.len())
+        .map(|i| {
+            let v = l.vel_at(i, t);
+            let w = l.spin_at(i);
+            0.5 * (v[0] * v[0] + v[1] * v[1] + (v[2] - vf) * (v[2] - vf))
+                + 0.5 * q * r2 * (w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+        })
+        .sum();
+    let spread = (0..l.len())
+        .map(|k| (surface(k) - vf).abs())
+        .fold(0.0, f64::max);
+    (e, spread)
+}
+
 /// Puts every bead in the cell of its position (after a test has set positions directly).
 pub(super) fn rebuild_cells(layer: &mut Layer) {
     layer.cells.clear();
