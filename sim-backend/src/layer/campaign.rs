@@ -524,6 +524,42 @@ mod tests {
         }
     }
 
+    #[test]
+    fn rough_campaign_cases_that_failed_now_pass() {
+        // Found by the rough slice (seed 1): a free bead rising at plate level between two rough
+        // beads whose centres straddle its own by nanometres, each backed by an asleep one
+        // (stalls at α 0.5; supports slower than their rolling resistance are at rest in
+        // `leave_wedge`); a free bead hopping on a rolling one, given the separation floor
+        // alone (energy gain with the drive off at α 0.999; the floor is an impulse between
+        // the two); a free bead caged at plate level whose capped wedge exits piled up to
+        // 1.4 m/s at one instant, and a row of beads in contact at 20 Hz fed at one instant by
+        // pushes into backed partners (both found while fixing the first two).
+        let failed = [
+            (0.5, 120.0, 0.3, false, true),
+            (0.5, 200.0, 0.9, true, true),
+            (0.999, 120.0, 5.0, true, true),
+            (0.999, 20.0, 0.3, false, false),
+            (0.5, 120.0, 0.3, true, true),
+            (0.5, 200.0, 0.3, true, true),
+        ];
+        let cases = rough_cases(1, 1);
+        for (alpha, freq_hz, accel_g, tilt, kicks) in failed {
+            let (sc, seed) = cases
+                .iter()
+                .find(|(sc, _)| {
+                    sc.coverage == 0.8
+                        && sc.alpha == alpha
+                        && sc.freq_hz == freq_hz
+                        && sc.accel_g == accel_g
+                        && sc.tilt == tilt
+                        && sc.kicks == kicks
+                })
+                .expect("a scene of the grid");
+            let r = run_case(sc, *seed);
+            assert!(!r.failed(), "{sc} seed {seed}: {r:?}");
+        }
+    }
+
     /// The campaign's bounded slice: every scene of the grid from seed 1 (1024 cases, ~20 s
     /// on one core; `.ci/run` runs it). The whole campaign is
     /// `cargo run --release -p shaker-sim --example layer_stress_campaign` (docs/benchmarks.md).

@@ -302,13 +302,37 @@ impl Layer {
         }
         let extra = floor - vn;
         // n points from j to i: i moves along +n, j along −n.
-        let (b, sign) = if self.mode[i] == Mode::Free {
-            (i, 1.0)
+        let (b, o, sign) = if self.mode[i] == Mode::Free {
+            (i, j, 1.0)
         } else if self.mode[j] == Mode::Free {
-            (j, -1.0)
+            (j, i, -1.0)
         } else {
             return; // both still on the plate: the contact is left horizontally by the rounds
         };
+        if self.laws.any() && self.mode[o] == Mode::Riding && !self.rolls_to_rest(o) {
+            // A rolling partner: the floor is an impulse between the two, as the collision's
+            // own. The partner takes its horizontal part (the plate its vertical one) and rolls
+            // with it (`roll_on_plate`: 5/7 of a horizontal change stays in its velocity), so the
+            // pair's energy in the plate's frame grows by at most ½·floor², in any horizontal
+            // frame. Given to the free bead alone it grows by floor·(n·v) in the frame where the
+            // partner moves at v: a free bead hopping on a rolling bead gained ~1e-5 J/kg a hop
+            // with the drive off (the rough stress campaign). A partner at rest by its rolling
+            // resistance (`rolls_to_rest`) stays still, as before: pushing it sideways into its
+            // backers fed a chain of beads in contact at one instant for ever (the rough
+            // campaign's α = 0.999 row at 20 Hz).
+            let nh = [n[0], n[1], 0.0];
+            let w_o = 5.0 / 7.0 * (n[0] * n[0] + n[1] * n[1]);
+            let lambda = extra / (1.0 + w_o);
+            for (v, nk) in self.kin[b].vel.iter_mut().zip(n) {
+                *v += sign * lambda * nk;
+            }
+            for (v, nk) in self.kin[o].vel.iter_mut().zip(nh) {
+                *v -= sign * lambda * nk;
+            }
+            self.kin[o].vel[2] = 0.0;
+            self.roll_on_plate(o);
+            return;
+        }
         for (v, nk) in self.kin[b].vel.iter_mut().zip(n) {
             *v += sign * extra * nk;
         }
@@ -439,6 +463,18 @@ impl Layer {
             }
             n[k] = d.map(|x| x / len);
             vs[k] = self.vel_at(b, t);
+            if self.laws.any() && self.mode[b] == Mode::Riding && self.rolls_to_rest(b) {
+                // A rolling support slower than the hop window's rolling resistance is at rest:
+                // it stops where it next collides (`rolls_to_rest`), within ~1e-11 m. Following
+                // it at its speed left the bead closing on it again once it had stopped against
+                // its backer: a free bead rising at plate level between rough beads whose centres
+                // straddle its own by nanometres pushed them apart by n_z·u at every contact, for
+                // ever (the rough stress campaign's α = 0.5 stalls, `campaign::tests`). Smooth
+                // beads keep following their supports (the smooth campaign has no such stall, and
+                // the smooth engine's trajectories stay those of the committed journals).
+                vs[k][0] = 0.0;
+                vs[k][1] = 0.0;
+            }
             rock = rock.max(self.rock(pb[0]));
         }
         let h = G + rock * self.drive.a_max;
@@ -495,7 +531,36 @@ impl Layer {
                 ];
                 let len = (dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2]).sqrt();
                 let cap = 0.5 * h * stack_window;
-                let k = if len > cap { cap / len } else { 1.0 };
+                let k = if len <= cap {
+                    1.0
+                } else if t - self.wedge_capped_t[f] < stack_window {
+                    // Back in the wedge within the hop window of a capped exit: the bead is caged
+                    // (separating from every contact needs more than the hop). Added at every
+                    // exit, the floors' part piled up: a free bead at plate level between three
+                    // rough beads on the plate (two nearly opposite) gained 0.53 mm/s upward at
+                    // each of ~2,600 exits at one instant, 1.4 m/s in all (the rough stress
+                    // campaign, α 0.5 at 120 Hz, 0.3 g). Within a hop of the plate it rests on
+                    // it, as a jammed bead does (`collide`); above, the floors' part tops its
+                    // speed along it up to the cap.
+                    let s = self.rock(pf[0]);
+                    let (zp, _, ap) = self.drive.zva(t);
+                    let gap = pf[2] - self.radius_m - s * zp;
+                    if G + s * ap > 1e-6 && gap <= 0.5 * h * stack_window * stack_window {
+                        self.mode[f] = Mode::Riding;
+                        self.kin[f].pos = pf;
+                        self.kin[f].vel = [0.0; 3];
+                        self.roll_t[f] = t;
+                        self.spin[f] = [0.0, 0.0, self.spin[f][2]];
+                        return;
+                    }
+                    let along = dot(bare, dv) / len;
+                    (cap - along.clamp(0.0, cap)) / len
+                } else {
+                    cap / len
+                };
+                if len > cap {
+                    self.wedge_capped_t[f] = t;
+                }
                 [
                     bare[0] + k * dv[0],
                     bare[1] + k * dv[1],

@@ -64,6 +64,8 @@ pub struct Layer {
     pub(super) last_coll: Vec<f64>,
     /// Partner of the bead's last bead–bead collision (u32::MAX: none).
     pub(super) last_partner: Vec<u32>,
+    /// Time the bead last left a wedge with the floors' part capped (`leave_wedge`).
+    pub(super) wedge_capped_t: Vec<f64>,
     /// Exit speed (relative to the plate) at the end of a summed chatter stretch; NaN: none
     /// (see `plate_impact`).
     pub(super) chatter_exit: Vec<f64>,
@@ -138,6 +140,7 @@ impl Layer {
             cell_of: vec![0; pos.len()],
             last_coll: vec![f64::NEG_INFINITY; pos.len()],
             last_partner: vec![u32::MAX; pos.len()],
+            wedge_capped_t: vec![f64::NEG_INFINITY; pos.len()],
             chatter_exit: vec![f64::NAN; pos.len()],
             roll_t: vec![0.0; pos.len()],
             search_from: vec![f64::NEG_INFINITY; pos.len()],
