@@ -533,21 +533,25 @@ mod tests {
         // alone (energy gain with the drive off at α 0.999; the floor is an impulse between
         // the two); a free bead caged at plate level whose capped wedge exits piled up to
         // 1.4 m/s at one instant, and a row of beads in contact at 20 Hz fed at one instant by
-        // pushes into backed partners (both found while fixing the first two).
+        // pushes into backed partners (both found while fixing the first two); seed 2: a free
+        // bead rising at plate level under a backed bead's overhang, the push handed to the
+        // support at every collision, at one instant (`INSTANT_JAM_COLLISIONS`).
         let failed = [
-            (0.5, 120.0, 0.3, false, true),
-            (0.5, 200.0, 0.9, true, true),
-            (0.999, 120.0, 5.0, true, true),
-            (0.999, 20.0, 0.3, false, false),
-            (0.5, 120.0, 0.3, true, true),
-            (0.5, 200.0, 0.3, true, true),
+            (0.5, 120.0, 0.3, false, true, 1),
+            (0.5, 200.0, 0.9, true, true, 1),
+            (0.999, 120.0, 5.0, true, true, 1),
+            (0.999, 20.0, 0.3, false, false, 1),
+            (0.5, 120.0, 0.3, true, true, 1),
+            (0.5, 200.0, 0.3, true, true, 1),
+            (0.9, 20.0, 0.3, true, true, 2),
         ];
-        let cases = rough_cases(1, 1);
-        for (alpha, freq_hz, accel_g, tilt, kicks) in failed {
-            let (sc, seed) = cases
+        let cases = rough_cases(2, 1);
+        for (alpha, freq_hz, accel_g, tilt, kicks, seed) in failed {
+            let (sc, _) = cases
                 .iter()
-                .find(|(sc, _)| {
-                    sc.coverage == 0.8
+                .find(|(sc, s)| {
+                    *s == seed
+                        && sc.coverage == 0.8
                         && sc.alpha == alpha
                         && sc.freq_hz == freq_hz
                         && sc.accel_g == accel_g
@@ -555,7 +559,7 @@ mod tests {
                         && sc.kicks == kicks
                 })
                 .expect("a scene of the grid");
-            let r = run_case(sc, *seed);
+            let r = run_case(sc, seed);
             assert!(!r.failed(), "{sc} seed {seed}: {r:?}");
         }
     }

@@ -12,6 +12,12 @@ use crate::impact::{dot, rebound_relative};
 /// 80 Hz is 1.25 µs: 0.1 m/s covers 1e-4 d in it).
 const JAM_PERIODS: f64 = 1e-4;
 
+/// Bead–bead collisions of a free rough bead at one instant after which it is jammed against
+/// the beads on the plate it meets, whatever `held_between` says (see `collide`). A sequence of
+/// binary collisions among touching beads settles within a few collisions per bead; one that
+/// goes on at one instant is a bead pinned by supports that are each backed by an asleep bead.
+const INSTANT_JAM_COLLISIONS: u32 = 64;
+
 impl Layer {
     /// Smooth hard spheres: the normal relative velocity is reversed and scaled by α_bead (1 under
     /// the TC rule), the tangential one kept; momentum is conserved between free beads. A bead on
@@ -141,6 +147,13 @@ impl Layer {
         } else {
             None
         };
+        for k in [i, j] {
+            self.same_instant[k] = if self.last_coll[k] == t {
+                self.same_instant[k].saturating_add(1)
+            } else {
+                0
+            };
+        }
         self.last_coll[i] = t;
         self.last_coll[j] = t;
         self.last_partner[i] = j as u32;
@@ -217,7 +230,27 @@ impl Layer {
                     && self.mode[q] == Mode::Riding
                     && self.presses_on_wall(f, t)
                 {
+                    wedged = true;
                     self.leave_wedge(f, &[q], t, stack_window);
+                }
+                // Rotating beads: a free bead still meeting beads on the plate at one instant
+                // after `INSTANT_JAM_COLLISIONS` collisions is pinned by supports that
+                // `held_between` does not see as a wedge (it moves away from its last partner):
+                // a free bead rising at plate level under the overhang of a backed bead, each
+                // collision handing the push to the support, which stops against its backer
+                // (a rough 40 Hz scan and the rough campaign, 1e6 events in 0 s). Within a hop of
+                // the plate it rests on it; above, it leaves the wedge.
+                if self.laws.any()
+                    && !wedged
+                    && self.mode[f] == Mode::Free
+                    && self.mode[q] == Mode::Riding
+                    && self.same_instant[f] >= INSTANT_JAM_COLLISIONS
+                {
+                    self.same_instant[f] = 0;
+                    let pf = self.pos_at(f, t);
+                    if !self.rest_on_plate_if_within_hop(f, pf, t, stack_window) {
+                        self.leave_wedge(f, &[q], t, stack_window);
+                    }
                 }
             }
             if self.mode[i] == Mode::Riding
@@ -357,6 +390,31 @@ impl Layer {
         }
         let approach = -(0..3).map(|k| dr[k] * (vf[k] - vp[k])).sum::<f64>() / dist;
         approach > 0.0 && (dist - self.diameter_m).max(0.0) < approach * jam_window
+    }
+
+    /// Puts free bead `f` (at `pf`) at rest on the plate, as a jammed bead, if its gap to the
+    /// surface is within a stacking window's hop, ½·H·window² (H = g + s·a_max), and the plate
+    /// holds it (its acceleration above −g); returns whether it did.
+    pub(super) fn rest_on_plate_if_within_hop(
+        &mut self,
+        f: usize,
+        pf: [f64; 3],
+        t: f64,
+        stack_window: f64,
+    ) -> bool {
+        let s = self.rock(pf[0]);
+        let (zp, _, ap) = self.drive.zva(t);
+        let h = G + s * self.drive.a_max;
+        let gap = pf[2] - self.radius_m - s * zp;
+        if G + s * ap <= 1e-6 || gap > 0.5 * h * stack_window * stack_window {
+            return false;
+        }
+        self.mode[f] = Mode::Riding;
+        self.kin[f].pos = pf;
+        self.kin[f].vel = [0.0; 3];
+        self.roll_t[f] = t;
+        self.spin[f] = [0.0, 0.0, self.spin[f][2]];
+        true
     }
 
     /// True if a centre at `p` is at the wall's reach (to rounding: 1e-12 of the radius).
@@ -542,15 +600,7 @@ impl Layer {
                     // campaign, α 0.5 at 120 Hz, 0.3 g). Within a hop of the plate it rests on
                     // it, as a jammed bead does (`collide`); above, the floors' part tops its
                     // speed along it up to the cap.
-                    let s = self.rock(pf[0]);
-                    let (zp, _, ap) = self.drive.zva(t);
-                    let gap = pf[2] - self.radius_m - s * zp;
-                    if G + s * ap > 1e-6 && gap <= 0.5 * h * stack_window * stack_window {
-                        self.mode[f] = Mode::Riding;
-                        self.kin[f].pos = pf;
-                        self.kin[f].vel = [0.0; 3];
-                        self.roll_t[f] = t;
-                        self.spin[f] = [0.0, 0.0, self.spin[f][2]];
+                    if self.rest_on_plate_if_within_hop(f, pf, t, stack_window) {
                         return;
                     }
                     let along = dot(bare, dv) / len;
