@@ -12,10 +12,11 @@ use crate::impact::{dot, rebound_relative};
 /// 80 Hz is 1.25 µs: 0.1 m/s covers 1e-4 d in it).
 const JAM_PERIODS: f64 = 1e-4;
 
-/// Bead–bead collisions of a free rough bead at one instant after which it is jammed against
-/// the beads on the plate it meets, whatever `held_between` says (see `collide`). A sequence of
-/// binary collisions among touching beads settles within a few collisions per bead; one that
-/// goes on at one instant is a bead pinned by supports that are each backed by an asleep bead.
+/// Bead–bead collisions of a free rough bead in a row, each within the jam window
+/// (`JAM_PERIODS`) of the one before, after which it is jammed against the beads on the plate it
+/// meets, whatever `held_between` says (see `collide`). A sequence of binary collisions among
+/// touching beads settles within a few collisions per bead; one that goes on at one instant (or
+/// ever closer to one) is a bead pinned by supports that are each backed by an asleep bead.
 const INSTANT_JAM_COLLISIONS: u32 = 64;
 
 impl Layer {
@@ -148,7 +149,7 @@ impl Layer {
             None
         };
         for k in [i, j] {
-            self.same_instant[k] = if self.last_coll[k] == t {
+            self.same_instant[k] = if t - self.last_coll[k] < jam_window {
                 self.same_instant[k].saturating_add(1)
             } else {
                 0
@@ -230,18 +231,16 @@ impl Layer {
                     && self.mode[q] == Mode::Riding
                     && self.presses_on_wall(f, t)
                 {
-                    wedged = true;
                     self.leave_wedge(f, &[q], t, stack_window);
                 }
-                // Rotating beads: a free bead still meeting beads on the plate at one instant
-                // after `INSTANT_JAM_COLLISIONS` collisions is pinned by supports that
-                // `held_between` does not see as a wedge (it moves away from its last partner):
-                // a free bead rising at plate level under the overhang of a backed bead, each
-                // collision handing the push to the support, which stops against its backer
-                // (a rough 40 Hz scan and the rough campaign, 1e6 events in 0 s). Within a hop of
-                // the plate it rests on it; above, it leaves the wedge.
+                // Rotating beads: a free bead still meeting beads on the plate after
+                // `INSTANT_JAM_COLLISIONS` collisions within the jam window is pinned, whether or not
+                // `held_between` sees a wedge: a free bead rising at plate level under the
+                // overhang of a backed bead, each collision (or wedge exit) handing the push to
+                // the support, which stops against its backer (rough 40 and 120 Hz scans and the
+                // rough campaign, 1e6 events in 0 s). Within a hop of the plate it rests on it;
+                // above, it leaves the wedge.
                 if self.laws.any()
-                    && !wedged
                     && self.mode[f] == Mode::Free
                     && self.mode[q] == Mode::Riding
                     && self.same_instant[f] >= INSTANT_JAM_COLLISIONS

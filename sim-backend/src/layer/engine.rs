@@ -65,8 +65,8 @@ pub struct Layer {
     /// Partner of the bead's last bead–bead collision (u32::MAX: none).
     pub(super) last_partner: Vec<u32>,
     /// Time the bead last left a wedge with the floors' part capped (`leave_wedge`).
-    /// Bead–bead collisions of the bead in a row at one instant (its `last_coll`), the first
-    /// not counted (see `INSTANT_JAM_COLLISIONS`).
+    /// Bead–bead collisions of the bead in a row, each within the jam window of the one before
+    /// (its `last_coll`), the first not counted (see `INSTANT_JAM_COLLISIONS`).
     pub(super) same_instant: Vec<u32>,
     pub(super) wedge_capped_t: Vec<f64>,
     /// Exit speed (relative to the plate) at the end of a summed chatter stretch; NaN: none
