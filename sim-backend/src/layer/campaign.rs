@@ -535,7 +535,7 @@ mod tests {
         // 1.4 m/s at one instant, and a row of beads in contact at 20 Hz fed at one instant by
         // pushes into backed partners (both found while fixing the first two); seed 2: a free
         // bead rising at plate level under a backed bead's overhang, the push handed to the
-        // support at every collision, at one instant (`INSTANT_JAM_COLLISIONS`).
+        // support at every collision, at one instant (`JAM_RUN_COLLISIONS`).
         let failed = [
             (0.5, 120.0, 0.3, false, true, 1),
             (0.5, 200.0, 0.9, true, true, 1),

@@ -17,7 +17,7 @@ const JAM_PERIODS: f64 = 1e-4;
 /// meets, whatever `held_between` says (see `collide`). A sequence of binary collisions among
 /// touching beads settles within a few collisions per bead; one that goes on at one instant (or
 /// ever closer to one) is a bead pinned by supports that are each backed by an asleep bead.
-const INSTANT_JAM_COLLISIONS: u32 = 64;
+const JAM_RUN_COLLISIONS: u32 = 64;
 
 impl Layer {
     /// Smooth hard spheres: the normal relative velocity is reversed and scaled by α_bead (1 under
@@ -149,8 +149,8 @@ impl Layer {
             None
         };
         for k in [i, j] {
-            self.same_instant[k] = if t - self.last_coll[k] < jam_window {
-                self.same_instant[k].saturating_add(1)
+            self.jam_run[k] = if t - self.last_coll[k] < jam_window {
+                self.jam_run[k].saturating_add(1)
             } else {
                 0
             };
@@ -234,7 +234,7 @@ impl Layer {
                     self.leave_wedge(f, &[q], t, stack_window);
                 }
                 // Rotating beads: a free bead still meeting beads on the plate after
-                // `INSTANT_JAM_COLLISIONS` collisions within the jam window is pinned, whether or not
+                // `JAM_RUN_COLLISIONS` collisions within the jam window is pinned, whether or not
                 // `held_between` sees a wedge: a free bead rising at plate level under the
                 // overhang of a backed bead, each collision (or wedge exit) handing the push to
                 // the support, which stops against its backer (rough 40 and 120 Hz scans and the
@@ -243,9 +243,9 @@ impl Layer {
                 if self.laws.any()
                     && self.mode[f] == Mode::Free
                     && self.mode[q] == Mode::Riding
-                    && self.same_instant[f] >= INSTANT_JAM_COLLISIONS
+                    && self.jam_run[f] >= JAM_RUN_COLLISIONS
                 {
-                    self.same_instant[f] = 0;
+                    self.jam_run[f] = 0;
                     let pf = self.pos_at(f, t);
                     if !self.rest_on_plate_if_within_hop(f, pf, t, stack_window) {
                         self.leave_wedge(f, &[q], t, stack_window);

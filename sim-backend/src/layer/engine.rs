@@ -66,8 +66,8 @@ pub struct Layer {
     pub(super) last_partner: Vec<u32>,
     /// Time the bead last left a wedge with the floors' part capped (`leave_wedge`).
     /// Bead–bead collisions of the bead in a row, each within the jam window of the one before
-    /// (its `last_coll`), the first not counted (see `INSTANT_JAM_COLLISIONS`).
-    pub(super) same_instant: Vec<u32>,
+    /// (its `last_coll`), the first not counted (see `JAM_RUN_COLLISIONS`).
+    pub(super) jam_run: Vec<u32>,
     pub(super) wedge_capped_t: Vec<f64>,
     /// Exit speed (relative to the plate) at the end of a summed chatter stretch; NaN: none
     /// (see `plate_impact`).
@@ -144,7 +144,7 @@ impl Layer {
             last_coll: vec![f64::NEG_INFINITY; pos.len()],
             last_partner: vec![u32::MAX; pos.len()],
             wedge_capped_t: vec![f64::NEG_INFINITY; pos.len()],
-            same_instant: vec![0; pos.len()],
+            jam_run: vec![0; pos.len()],
             chatter_exit: vec![f64::NAN; pos.len()],
             roll_t: vec![0.0; pos.len()],
             search_from: vec![f64::NEG_INFINITY; pos.len()],
