@@ -148,12 +148,15 @@ impl Layer {
         } else {
             None
         };
-        for k in [i, j] {
-            self.jam_run[k] = if t - self.last_coll[k] < jam_window {
-                self.jam_run[k].saturating_add(1)
-            } else {
-                0
-            };
+        if self.laws.any() {
+            // Read by the rotating beads' jam rule below only.
+            for k in [i, j] {
+                self.jam_run[k] = if t - self.last_coll[k] < jam_window {
+                    self.jam_run[k].saturating_add(1)
+                } else {
+                    0
+                };
+            }
         }
         self.last_coll[i] = t;
         self.last_coll[j] = t;
@@ -199,15 +202,8 @@ impl Layer {
             // `separate_from_plate_bead` sideways, and wedged between riding neighbours and
             // the wall it bounced between them ~1e-10 s apart for ever (stalls seen in
             // hysteresis scans; `stall_tests`).
-            for (idx, &b) in [i, j].iter().enumerate() {
-                if self.mode[b] == Mode::Free {
-                    self.kin[b].pos = if idx == 0 { pi } else { pj };
-                    self.mode[b] = Mode::Riding;
-                    self.roll_t[b] = t;
-                }
-                self.kin[b].vel = [0.0; 3];
-                self.spin[b] = [0.0, 0.0, self.spin[b][2]];
-            }
+            self.come_to_rest_on_plate(i, pi, t);
+            self.come_to_rest_on_plate(j, pj, t);
         } else {
             if on_plate[0] != on_plate[1] && len > 0.0 {
                 self.separate_from_plate_bead(i, j, t, n, repeat, stack_window);
@@ -352,16 +348,19 @@ impl Layer {
             // resistance (`rolls_to_rest`) stays still, as before: pushing it sideways into its
             // backers fed a chain of beads in contact at one instant for ever (the rough
             // campaign's α = 0.999 row at 20 Hz).
-            let nh = [n[0], n[1], 0.0];
-            let w_o = 5.0 / 7.0 * (n[0] * n[0] + n[1] * n[1]);
+            // A riding bead's vertical velocity is the plate's (kin holds 0): only n_h moves it.
+            let nh2 = n[0] * n[0] + n[1] * n[1];
+            let w_o = if self.laws.plate.is_some() {
+                5.0 / 7.0 * nh2
+            } else {
+                nh2
+            };
             let lambda = extra / (1.0 + w_o);
             for (v, nk) in self.kin[b].vel.iter_mut().zip(n) {
                 *v += sign * lambda * nk;
             }
-            for (v, nk) in self.kin[o].vel.iter_mut().zip(nh) {
-                *v -= sign * lambda * nk;
-            }
-            self.kin[o].vel[2] = 0.0;
+            self.kin[o].vel[0] -= sign * lambda * n[0];
+            self.kin[o].vel[1] -= sign * lambda * n[1];
             self.roll_on_plate(o);
             return;
         }
@@ -408,12 +407,20 @@ impl Layer {
         if G + s * ap <= 1e-6 || gap > 0.5 * h * stack_window * stack_window {
             return false;
         }
-        self.mode[f] = Mode::Riding;
-        self.kin[f].pos = pf;
-        self.kin[f].vel = [0.0; 3];
-        self.roll_t[f] = t;
-        self.spin[f] = [0.0, 0.0, self.spin[f][2]];
+        self.come_to_rest_on_plate(f, pf, t);
         true
+    }
+
+    /// Bead `b` (at `p`) at rest on the plate at `t`: a free one riding it from `p`, its
+    /// velocity and horizontal spin zero (the plate takes the momentum).
+    fn come_to_rest_on_plate(&mut self, b: usize, p: [f64; 3], t: f64) {
+        if self.mode[b] == Mode::Free {
+            self.kin[b].pos = p;
+            self.mode[b] = Mode::Riding;
+            self.roll_t[b] = t;
+        }
+        self.kin[b].vel = [0.0; 3];
+        self.spin[b] = [0.0, 0.0, self.spin[b][2]];
     }
 
     /// True if a centre at `p` is at the wall's reach (to rounding: 1e-12 of the radius).

@@ -64,10 +64,11 @@ pub struct Layer {
     pub(super) last_coll: Vec<f64>,
     /// Partner of the bead's last bead–bead collision (u32::MAX: none).
     pub(super) last_partner: Vec<u32>,
-    /// Time the bead last left a wedge with the floors' part capped (`leave_wedge`).
     /// Bead–bead collisions of the bead in a row, each within the jam window of the one before
-    /// (its `last_coll`), the first not counted (see `JAM_RUN_COLLISIONS`).
+    /// (its `last_coll`), the first not counted (see `JAM_RUN_COLLISIONS`; counted for rotating
+    /// beads only).
     pub(super) jam_run: Vec<u32>,
+    /// Time the bead last left a wedge with the floors' part capped (`leave_wedge`).
     pub(super) wedge_capped_t: Vec<f64>,
     /// Exit speed (relative to the plate) at the end of a summed chatter stretch; NaN: none
     /// (see `plate_impact`).
